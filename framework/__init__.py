@@ -1,0 +1,1 @@
+"""dcvla framework: registry, experiment files, data, training, CLI."""

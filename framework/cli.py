@@ -1,0 +1,3 @@
+"""Placeholder entry point replaced below."""
+def main() -> int:
+    return 0

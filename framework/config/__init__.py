@@ -1,0 +1,1 @@
+"""Experiment files: typed schema, YAML loading with ``base:``, ``--set`` overrides and ``grid:`` expansion."""

@@ -1,0 +1,93 @@
+"""Typed schema of an experiment file.
+
+An experiment file is YAML with the top-level keys of :class:`ExperimentConfig`, plus two keys that the
+loader consumes before validation: ``base:`` (one parent file whose values this file overrides) and
+``grid:`` (axes that expand the file into several runs). ``backbone.type`` and ``method.type`` select a
+registered config class, whose own fields are validated next.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import Field, SerializeAsAny, model_validator
+
+from framework.config.base import RegisteredConfig, StrictModel
+
+
+class SyntheticDataConfig(StrictModel):
+    """Procedural tabletop dataset written to ``data.dataset`` when that directory does not exist yet.
+
+    It is a real LeRobot v3.0 dataset (two static cameras, a wrist camera, end-effector positions,
+    camera calibration, one instruction per episode) plus a paired demonstration dataset of another
+    embodiment, so that training and tests need no simulator.
+    """
+
+    num_tasks: int = Field(4, ge=1, le=16)  # distinct tasks (instructions)
+    episodes_per_task: int = Field(6, ge=1)  # robot episodes per task (each gets one paired demo)
+    min_length: int = Field(40, ge=8)  # shortest episode, frames
+    max_length: int = Field(60, ge=8)  # longest episode, frames
+    image_size: int = Field(64, ge=16)  # square camera images, pixels
+    fps: int = Field(20, ge=1)  # frames per second of the recorded episodes
+    use_videos: bool = True  # mp4 camera streams (True) or PNG images in the parquet files (False)
+    seed: int = 0  # generator seed: same seed, same dataset
+
+    @model_validator(mode="after")
+    def _lengths(self) -> SyntheticDataConfig:
+        if self.max_length < self.min_length:
+            raise ValueError(f"max_length ({self.max_length}) must be >= min_length ({self.min_length})")
+        return self
+
+
+class DataConfig(StrictModel):
+    """Where the training episodes come from and how samples are built."""
+
+    dataset: str  # LeRobot v3.0 dataset root of the policy embodiment (relative to the experiment file)
+    demo_dataset: str | None = None  # dataset holding the paired demonstration videos (None: `dataset`)
+    synthetic: SyntheticDataConfig | None = None  # generate `dataset` (and its demos) if it is missing
+    cameras: list[str] | None = None  # image feature keys fed to the VLM, in order (None: all, sorted)
+    state_key: str = "observation.state"  # proprioceptive state feature
+    action_key: str = "action"  # action feature
+    episodes: list[int] | None = None  # restrict training to these episode indices (None: all)
+    embodiment_id: int = Field(31, ge=0, lt=32)  # action-expert projector slot (GR00T: new_embodiment=31)
+    normalization: Literal["min_max", "mean_std", "identity"] = "min_max"  # state/action normalization
+    num_workers: int = Field(2, ge=0)  # DataLoader worker processes (0: load in the main process)
+    prefetch_factor: int = Field(2, ge=1)  # batches prefetched per worker
+
+
+class TrainConfig(StrictModel):
+    """Optimization and bookkeeping. Defaults are the paper's appendix values (full scale)."""
+
+    steps: int = Field(50_000, ge=1)  # optimizer steps
+    batch_size: int = Field(128, ge=1)  # global batch size (split over processes)
+    lr: float = Field(1e-4, gt=0)  # peak learning rate
+    betas: list[float] = Field(default_factory=lambda: [0.95, 0.999], min_length=2, max_length=2)  # AdamW
+    eps: float = Field(1e-8, gt=0)  # AdamW epsilon
+    weight_decay: float = Field(1e-5, ge=0)  # AdamW decoupled weight decay
+    warmup_steps: int = Field(2_500, ge=0)  # linear warmup from 0 to `lr`
+    scheduler: Literal["cosine", "constant"] = "cosine"  # decay after warmup (cosine to 0 at `steps`)
+    grad_clip: float | None = Field(1.0, gt=0)  # max global grad norm (None: no clipping)
+    mixed_precision: Literal["no", "bf16"] = "no"  # bf16 autocast (also ~5x faster matmuls on AMX CPUs)
+    seed: int = 0  # seeds model init, data order and flow-matching noise
+    log_every: int = Field(10, ge=1)  # steps between metrics-log lines
+    checkpoint_every: int = Field(1_000, ge=1)  # steps between checkpoints (the last step always saves)
+    keep_checkpoints: int = Field(2, ge=1)  # most recent checkpoints kept on disk
+    device: Literal["auto", "cpu", "cuda"] = "auto"  # accelerate picks the device for "auto"
+
+    @model_validator(mode="after")
+    def _warmup(self) -> TrainConfig:
+        if self.warmup_steps > self.steps:
+            raise ValueError(f"warmup_steps ({self.warmup_steps}) must be <= steps ({self.steps})")
+        return self
+
+
+class ExperimentConfig(StrictModel):
+    """One fully resolved run: what to train, on which data, how."""
+
+    name: str = Field(min_length=1, pattern=r"^[A-Za-z0-9_.\-/]+$")  # run name (prefix of grid runs)
+    description: str = ""  # free text shown by `dcvla validate`
+    output_dir: str = "outputs"  # root of run directories (relative to the current directory)
+    backbone: SerializeAsAny[RegisteredConfig]  # `type:` selects a registered backbone config
+    method: SerializeAsAny[RegisteredConfig]  # `type:` selects a registered method config
+    data: DataConfig
+    train: TrainConfig = Field(default_factory=TrainConfig)

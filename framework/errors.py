@@ -1,0 +1,64 @@
+"""Errors with a user-facing message and a CLI exit code.
+
+The CLI maps :class:`InvalidInputError` (bad experiment file, bad dataset, bad argument) to exit code 2
+and every other :class:`DcvlaError` to exit code 1. Messages name the file, the key or field and what
+was expected, so that a user can fix the input without reading a traceback.
+"""
+
+from __future__ import annotations
+
+import difflib
+from collections.abc import Iterable
+
+
+class DcvlaError(Exception):
+    """A failure that is reported to the user as a message (exit code 1)."""
+
+    exit_code = 1
+
+
+class InvalidInputError(DcvlaError):
+    """The user's input is invalid: an experiment file, a dataset, a CLI argument (exit code 2)."""
+
+    exit_code = 2
+
+
+class ConfigError(InvalidInputError):
+    """An experiment file or override does not validate.
+
+    Args:
+        source: The file (or "--set") the bad value came from.
+        key_path: Dotted key path of the offending value, e.g. ``"train.lr"`` ("" for the whole file).
+        message: What was wrong and what was expected.
+    """
+
+    def __init__(self, source: str, key_path: str, message: str) -> None:
+        self.source = source
+        self.key_path = key_path
+        self.message = message
+        where = f"{source}: {key_path}" if key_path else source
+        super().__init__(f"{where}: {message}")
+
+
+class DatasetError(InvalidInputError):
+    """A dataset on disk is malformed or does not match what was asked for.
+
+    Args:
+        path: The file or directory that is wrong.
+        message: What was wrong and what was expected (name the episode / key where it applies).
+    """
+
+    def __init__(self, path: object, message: str) -> None:
+        self.path = str(path)
+        self.message = message
+        super().__init__(f"{path}: {message}")
+
+
+class NonFiniteLossError(DcvlaError):
+    """Training produced a NaN/inf loss; the run stops and the last good checkpoint is kept."""
+
+
+def did_you_mean(name: str, candidates: Iterable[str]) -> str:
+    """Return ``" (did you mean 'x'?)"`` for the closest candidate, or ``""`` when nothing is close."""
+    matches = difflib.get_close_matches(name, list(candidates), n=1, cutoff=0.6)
+    return f" (did you mean '{matches[0]}'?)" if matches else ""

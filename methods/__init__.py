@@ -1,0 +1,1 @@
+"""Built-in method plugins (registered by explicit import)."""
