@@ -1,3 +1,176 @@
-"""Placeholder entry point replaced below."""
-def main() -> int:
+"""The ``dcvla`` command line.
+
+Exit codes: 0 success, 2 invalid input (experiment file, dataset, argument), 1 any other failure,
+128 + signal number when training was interrupted by SIGTERM/SIGINT (after writing a checkpoint).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import shlex
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from framework.errors import DcvlaError, InvalidInputError, TrainingInterrupted
+
+log = logging.getLogger("dcvla")
+
+
+def _cmd_methods(args: argparse.Namespace) -> int:
+    from framework.registry import METHODS
+
+    names = METHODS.names(args.pattern)
+    if args.json:
+        print(json.dumps([{"name": n, "config": METHODS.origin(n)} for n in names], indent=2))
+        return 0
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table("method", "config class", "summary", title="registered methods")
+    for name in names:
+        cls = METHODS.get(name)
+        summary = (cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else ""
+        table.add_row(name, METHODS.origin(name), summary)
+    Console().print(table)
     return 0
+
+
+def _cmd_validate(args: argparse.Namespace) -> int:
+    from framework.config.loader import validate_paths
+
+    results = validate_paths(args.paths)
+    failures = 0
+    for source, outcome in results:
+        if isinstance(outcome, Exception):
+            failures += 1
+            print(f"INVALID {outcome}", file=sys.stderr)
+            continue
+        print(f"ok      {source}: {len(outcome)} run(s)")
+        for run in outcome:
+            print(f"          {run.name}")
+    if not results:
+        raise InvalidInputError(f"no experiment files (*.yaml, *.yml) found under {' '.join(args.paths)}")
+    if failures:
+        print(f"{failures} of {len(results)} experiment file(s) are invalid", file=sys.stderr)
+        return 2
+    return 0
+
+
+def _select_runs(runs: list, wanted: str | None, source: str) -> list:
+    if wanted is None:
+        if len(runs) > 1:
+            names = "\n  ".join(r.name for r in runs)
+            raise InvalidInputError(
+                f"{source} declares a grid of {len(runs)} runs; pick one with --run NAME:\n  {names}"
+            )
+        return runs
+    chosen = [r for r in runs if r.name == wanted]
+    if not chosen:
+        from framework.errors import did_you_mean
+
+        raise InvalidInputError(f"{source}: no run named {wanted!r}{did_you_mean(wanted, [r.name for r in runs])}")
+    return chosen
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    from framework.config.loader import load_experiment, rerun_command
+    from framework.train import train
+
+    runs = _select_runs(load_experiment(args.file, args.set), args.run, args.file)
+    run = runs[0]
+    run_dir = Path(args.out) if args.out else Path(run.config.output_dir) / run.name
+    command = rerun_command(run_dir)
+    result = train(run, run_dir, resume=args.resume, command=command, progress=not args.no_progress)
+    print(
+        f"finished {run.name}: {result.step} steps, final loss {result.final_loss:.4f}\n"
+        f"  run directory: {result.run_dir}\n  checkpoint:    {result.checkpoint}"
+    )
+    return 0
+
+
+def _cmd_data_info(args: argparse.Namespace) -> int:
+    from framework.data.info import dataset_summary
+
+    print(json.dumps(dataset_summary(Path(args.path)), indent=2))
+    return 0
+
+
+def _cmd_data_synth(args: argparse.Namespace) -> int:
+    from framework.config.loader import apply_overrides
+    from framework.config.schema import SyntheticDataConfig
+    from framework.data.synthetic import write_synthetic_dataset
+
+    raw = apply_overrides({}, args.set, source="--set")
+    try:
+        config = SyntheticDataConfig.model_validate(raw)
+    except Exception as exc:  # pydantic.ValidationError
+        raise InvalidInputError(f"--set: invalid synthetic dataset options: {exc}") from exc
+    out = Path(args.out)
+    if out.exists():
+        raise InvalidInputError(f"{out}: already exists; choose a new directory")
+    demo = Path(args.demo_out) if args.demo_out else None
+    write_synthetic_dataset(out, config, demo_root=demo)
+    print(f"wrote {out}" + (f" and paired demos {demo}" if demo else ""))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``dcvla``."""
+    parser = argparse.ArgumentParser(prog="dcvla", description=__doc__.splitlines()[0])
+    parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser("methods", help="list registered methods (built-in and dcvla.methods entry points)")
+    p.add_argument("pattern", nargs="?", default="*", help="fnmatch pattern, e.g. 'vid*'")
+    p.add_argument("--json", action="store_true", help="machine-readable output")
+    p.set_defaults(func=_cmd_methods)
+
+    p = sub.add_parser("validate", help="validate experiment files, expand grids, list runs (trains nothing)")
+    p.add_argument("paths", nargs="+", help="experiment files or directories (searched recursively)")
+    p.set_defaults(func=_cmd_validate)
+
+    p = sub.add_parser("train", help="train one run of an experiment file")
+    p.add_argument("file", help="experiment file (YAML)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override, e.g. train.lr=3e-4")
+    p.add_argument("--out", help="run directory (default: OUTPUT_DIR/RUN_NAME)")
+    p.add_argument("--run", help="which run of a grid file to train (see `dcvla validate FILE`)")
+    p.add_argument("--resume", action="store_true", help="continue from the run directory's latest checkpoint")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_train)
+
+    data = sub.add_parser("data", help="dataset tools").add_subparsers(dest="data_command", required=True)
+    p = data.add_parser("info", help="print a JSON summary of a LeRobot v3.0 dataset")
+    p.add_argument("path", help="dataset root (holds meta/info.json)")
+    p.set_defaults(func=_cmd_data_info)
+    p = data.add_parser("synth", help="write the procedural synthetic tabletop dataset (and paired demos)")
+    p.add_argument("out", help="new dataset directory")
+    p.add_argument("--demo-out", help="also write a paired cross-embodiment demo dataset here")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="e.g. num_tasks=2")
+    p.set_defaults(func=_cmd_data_synth)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run ``dcvla``; returns the process exit code."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO, format="[dcvla] %(message)s")
+    try:
+        return args.func(args)
+    except TrainingInterrupted as exc:
+        print(f"{exc}\n  resume with: {shlex.join(['dcvla', *argv, *([] if '--resume' in argv else ['--resume'])])}", file=sys.stderr)
+        return exc.exit_code
+    except DcvlaError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

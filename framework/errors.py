@@ -58,6 +58,25 @@ class NonFiniteLossError(DcvlaError):
     """Training produced a NaN/inf loss; the run stops and the last good checkpoint is kept."""
 
 
+class TrainingInterrupted(DcvlaError):  # noqa: N818 - a control-flow signal, not a failure
+    """SIGTERM/SIGINT arrived and a checkpoint was written; ``exit_code`` is 128 + the signal number.
+
+    Args:
+        signum: The signal received.
+        step: The last completed optimizer step (the checkpoint's step).
+        checkpoint: The checkpoint directory written.
+    """
+
+    def __init__(self, signum: int, step: int, checkpoint: object) -> None:
+        import signal
+
+        self.signum = signum
+        self.step = step
+        self.checkpoint = checkpoint
+        self.exit_code = 128 + signum
+        super().__init__(f"interrupted by {signal.Signals(signum).name} at step {step}; checkpoint {checkpoint}")
+
+
 def did_you_mean(name: str, candidates: Iterable[str]) -> str:
     """Return ``" (did you mean 'x'?)"`` for the closest candidate, or ``""`` when nothing is close."""
     matches = difflib.get_close_matches(name, list(candidates), n=1, cutoff=0.6)

@@ -1,0 +1,174 @@
+"""Training checkpoints: written atomically, found again for ``--resume``.
+
+Layout of a run directory::
+
+    run_dir/checkpoints/step_00000500/model.safetensors     # Policy state dict (backbone.* + method.*)
+    run_dir/checkpoints/step_00000500/training_state.pt     # optimizer, scheduler, RNG, data position
+    run_dir/checkpoints/step_00000500/meta.json             # step, time, normalizer, dimensions
+    run_dir/checkpoints/latest                              # name of the newest complete checkpoint
+
+A checkpoint is written into a hidden temporary directory and renamed into place, and ``latest`` is
+replaced atomically afterwards, so a crash at any moment leaves the previous checkpoint intact.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import shutil
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from safetensors.torch import load_file, save_file
+
+from framework.errors import InvalidInputError
+
+MODEL_FILE = "model.safetensors"
+STATE_FILE = "training_state.pt"
+META_FILE = "meta.json"
+LATEST = "latest"
+
+
+def checkpoint_dir(run_dir: Path) -> Path:
+    """``run_dir/checkpoints``."""
+    return Path(run_dir) / "checkpoints"
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file and ``os.replace``."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as handle:
+            handle.write(text)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def rng_state() -> dict[str, Any]:
+    """Python, NumPy and torch (CPU and CUDA) RNG states."""
+    state: dict[str, Any] = {
+        "python": random.getstate(),
+        "numpy": np.random.get_state(),
+        "torch": torch.get_rng_state(),
+    }
+    if torch.cuda.is_available():
+        state["cuda"] = torch.cuda.get_rng_state_all()
+    return state
+
+
+def set_rng_state(state: dict[str, Any]) -> None:
+    """Restore what :func:`rng_state` captured."""
+    random.setstate(state["python"])
+    np.random.set_state(state["numpy"])
+    torch.set_rng_state(state["torch"])
+    if "cuda" in state and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(state["cuda"])
+
+
+@dataclass
+class Checkpoint:
+    """A loaded checkpoint.
+
+    Attributes:
+        path: Its directory.
+        step: Optimizer steps completed.
+        model: Policy state dict.
+        training_state: Optimizer/scheduler/RNG/data-position state (empty when only weights were read).
+        meta: Contents of meta.json.
+    """
+
+    path: Path
+    step: int
+    model: dict[str, torch.Tensor]
+    training_state: dict[str, Any]
+    meta: dict[str, Any]
+
+
+def save_checkpoint(
+    run_dir: Path,
+    step: int,
+    model_state: dict[str, torch.Tensor],
+    training_state: dict[str, Any],
+    meta: dict[str, Any],
+    keep: int,
+) -> Path:
+    """Write checkpoint ``step`` atomically, point ``latest`` at it and prune old ones.
+
+    Args:
+        run_dir: The run directory.
+        step: Optimizer steps completed.
+        model_state: Policy state dict (tensors are made contiguous CPU copies).
+        training_state: Picklable optimizer/scheduler/RNG/data state.
+        meta: JSON-serializable metadata (normalizer, dimensions, ...).
+        keep: Number of most recent checkpoints to keep.
+
+    Returns:
+        The checkpoint directory.
+    """
+    root = checkpoint_dir(run_dir)
+    root.mkdir(parents=True, exist_ok=True)
+    final = root / f"step_{step:08d}"
+    tmp = Path(tempfile.mkdtemp(dir=root, prefix=f".{final.name}."))
+    try:
+        tensors = {k: v.detach().to("cpu").contiguous() for k, v in model_state.items()}
+        save_file(tensors, str(tmp / MODEL_FILE), metadata={"format": "pt", "step": str(step)})
+        torch.save(training_state, tmp / STATE_FILE)
+        (tmp / META_FILE).write_text(json.dumps({"step": step, **meta}, indent=2))
+        if final.exists():
+            shutil.rmtree(final)
+        os.replace(tmp, final)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    atomic_write_text(root / LATEST, final.name + "\n")
+    for old in sorted(p for p in root.glob("step_*") if p.is_dir())[:-keep]:
+        if old != final:
+            shutil.rmtree(old, ignore_errors=True)
+    return final
+
+
+def latest_checkpoint(run_dir: Path) -> Path | None:
+    """The newest complete checkpoint of ``run_dir``, or None."""
+    root = checkpoint_dir(run_dir)
+    pointer = root / LATEST
+    if pointer.is_file():
+        candidate = root / pointer.read_text().strip()
+        if (candidate / MODEL_FILE).is_file() and (candidate / META_FILE).is_file():
+            return candidate
+    complete = sorted(p for p in root.glob("step_*") if (p / META_FILE).is_file() and (p / MODEL_FILE).is_file())
+    return complete[-1] if complete else None
+
+
+def resolve_checkpoint(path: Path) -> Path:
+    """Accept a checkpoint directory or a run directory (its latest checkpoint)."""
+    path = Path(path)
+    if (path / MODEL_FILE).is_file():
+        return path
+    found = latest_checkpoint(path)
+    if found is None:
+        raise InvalidInputError(f"{path}: no checkpoint found (expected {MODEL_FILE} or checkpoints/{LATEST})")
+    return found
+
+
+def load_checkpoint(path: Path, with_training_state: bool = True) -> Checkpoint:
+    """Load a checkpoint directory, or the latest checkpoint of a run directory."""
+    ckpt = resolve_checkpoint(path)
+    try:
+        meta = json.loads((ckpt / META_FILE).read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise InvalidInputError(f"{ckpt / META_FILE}: unreadable checkpoint metadata ({exc})") from exc
+    model = load_file(str(ckpt / MODEL_FILE))
+    state: dict[str, Any] = {}
+    if with_training_state:
+        state = torch.load(ckpt / STATE_FILE, map_location="cpu", weights_only=False)
+    return Checkpoint(path=ckpt, step=int(meta["step"]), model=model, training_state=state, meta=meta)

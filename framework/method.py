@@ -1,0 +1,128 @@
+"""The method plugin API.
+
+A method is two classes in its own folder (``methods/<name>/``, or a third-party package):
+
+* ``<Name>Config(MethodConfig)``: a strict pydantic model registered with ``@METHODS.register("<name>")``;
+  its fields are the method's hyperparameters *and* its ablation switches. ``build(backbone)`` creates
+  the method (import heavy modules inside ``build`` so that validating experiment files stays fast).
+* ``<Name>Method(Method)``: an ``nn.Module`` that contributes to the shared backbone through the three
+  hooks of :mod:`framework.hooks` and never subclasses or edits the backbone.
+
+The policy (:class:`framework.policy.Policy`) calls, per training step::
+
+    hooks = method.hook_inputs(batch)                 # video / query tokens
+    vl = backbone.encode(images, instructions, hooks) # one VLM pass
+    loss = L_act(vl) + sum(w * l for l in method.auxiliary_losses(batch, vl))
+
+and at inference only ``hook_inputs`` (with ``training=False``) before sampling actions.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, ClassVar
+
+import torch
+from torch import nn
+
+from framework.config.base import RegisteredConfig
+from framework.hooks import BackboneOutput, HookInputs
+
+if TYPE_CHECKING:
+    from backbones.gr00t_n15.model import Gr00tN15
+
+
+@dataclass(frozen=True)
+class ExtraFeature:
+    """A dataset feature a method needs at offsets from the current frame.
+
+    The sample then holds ``name`` with shape ``(len(offsets), *feature_shape)`` and ``name + "_is_pad"``
+    ``(len(offsets),)`` bool, True where ``t + offset`` falls past the episode end (the value there is the
+    episode's last frame).
+    """
+
+    feature: str  # dataset feature key, e.g. "observation.eef_pos"
+    offsets: tuple[int, ...]  # frame offsets from t, e.g. (5, 10, 15, 20, 25)
+    name: str  # key of the values in the batch
+
+
+@dataclass(frozen=True)
+class DemoVideo:
+    """The paired demonstration video a method conditions on."""
+
+    num_frames: int  # frames sampled uniformly over the demo episode
+    image_size: int | None = None  # square resize in the loader (None: the dataset's resolution)
+    camera: str | None = None  # demo camera key (None: the demo dataset's first camera)
+
+
+@dataclass(frozen=True)
+class DataRequirements:
+    """What a method needs from the data pipeline beyond images, state, actions and instruction."""
+
+    extra: tuple[ExtraFeature, ...] = ()  # per-frame features at offsets
+    demo: DemoVideo | None = None  # the paired demo video (None: the method uses no demo)
+    training_only: tuple[str, ...] = field(default=())  # batch keys used only by auxiliary losses
+
+
+class MethodConfig(RegisteredConfig):
+    """Base of every method config (the registered unit of a method plugin)."""
+
+    @abstractmethod
+    def build(self, backbone: Gr00tN15) -> Method:
+        """Create the method for ``backbone`` (its ``hidden_size`` is the width of hook tokens)."""
+
+
+class Method(nn.Module, ABC):
+    """Base of every method: contributes hook inputs and auxiliary losses to the shared backbone.
+
+    Subclasses set ``config_class`` (checked when the class is defined) and implement
+    :meth:`hook_inputs`. Modules only needed for auxiliary losses (trace decoders, contrastive heads)
+    are listed in ``training_only_modules``: they are never called at inference.
+
+    Args:
+        config: The method's validated config.
+        backbone: The backbone the method contributes to (read its dimensions; do not store it as a
+            submodule: the policy owns it).
+    """
+
+    config_class: ClassVar[type[MethodConfig]]
+    training_only_modules: ClassVar[tuple[str, ...]] = ()
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        if ABC in cls.__bases__:
+            return
+        config_class = cls.__dict__.get("config_class") or getattr(cls, "config_class", None)
+        if not (isinstance(config_class, type) and issubclass(config_class, MethodConfig)):
+            raise TypeError(f"{cls.__qualname__} must set `config_class` to its MethodConfig subclass")
+
+    def __init__(self, config: MethodConfig, backbone: Gr00tN15) -> None:
+        super().__init__()
+        self.config = config
+        self.hidden_size = backbone.hidden_size
+
+    def data_requirements(self) -> DataRequirements:
+        """Extra batch keys this method reads (default: none)."""
+        return DataRequirements()
+
+    @abstractmethod
+    def hook_inputs(self, batch: dict[str, Any], training: bool) -> HookInputs:
+        """Video and query tokens for this batch.
+
+        Args:
+            batch: The collated batch (see :class:`framework.data.samples.TrainingSamples`); images
+                ``(B, V, 3, H, W)`` uint8, ``state`` ``(B, S)``, plus the keys of :meth:`data_requirements`.
+            training: False at inference, where training-only keys are absent.
+
+        Returns:
+            Tokens of width ``self.hidden_size``; empty :class:`HookInputs` for none.
+        """
+
+    def auxiliary_losses(self, batch: dict[str, Any], vl: BackboneOutput) -> dict[str, torch.Tensor]:
+        """Named scalar auxiliary losses (unweighted) computed from the VLM pass (default: none)."""
+        return {}
+
+    def loss_weights(self) -> dict[str, float]:
+        """Weight of each auxiliary loss in ``L_total = L_act + sum(w_i * L_i)`` (missing names: 1.0)."""
+        return {}

@@ -1,0 +1,301 @@
+"""The training loop: one explicit loop on accelerate.
+
+Single process: ``dcvla train FILE``. Several GPUs or nodes: ``accelerate launch -m framework.cli train FILE``
+(or ``torchrun``); each process reads its own shard of the deterministic sample order, accelerate wraps
+the model for DDP and reduces gradients.
+
+What a run directory receives (see :mod:`framework.checkpoint` for the checkpoint layout)::
+
+    config.yaml  run.json  normalizer.json  status.json  metrics.jsonl  checkpoints/
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import random
+import signal
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from framework.checkpoint import (
+    atomic_write_text,
+    latest_checkpoint,
+    load_checkpoint,
+    rng_state,
+    save_checkpoint,
+    set_rng_state,
+)
+from framework.config.loader import Run, dump_config, write_run_files
+from framework.data_pipeline import TrainingData, build_training_data
+from framework.errors import InvalidInputError, NonFiniteLossError, TrainingInterrupted
+from framework.policy import Policy, build_policy
+from framework.sampler import ResumableSampler
+from framework.schedule import make_scheduler
+
+log = logging.getLogger(__name__)
+
+METRICS_FILE = "metrics.jsonl"
+STATUS_FILE = "status.json"
+NORMALIZER_FILE = "normalizer.json"
+
+
+@dataclass
+class TrainResult:
+    """Where a finished run left its outputs."""
+
+    run_dir: Path
+    step: int
+    checkpoint: Path
+    final_loss: float | None
+
+
+def write_status(run_dir: Path, state: str, step: int, message: str = "") -> None:
+    """Record the run state (running / finished / interrupted / failed) in ``status.json`` atomically."""
+    payload = {"state": state, "step": step, "message": message, "updated": time.strftime("%Y-%m-%dT%H:%M:%S")}
+    atomic_write_text(run_dir / STATUS_FILE, json.dumps(payload, indent=2) + "\n")
+
+
+def read_status(run_dir: Path) -> dict[str, Any] | None:
+    """The run's ``status.json``, or None."""
+    path = Path(run_dir) / STATUS_FILE
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+class _StopFlag:
+    """Turns SIGTERM/SIGINT into a flag checked between optimizer steps."""
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+
+    def __call__(self, signum: int, frame: object) -> None:
+        if self.signum is not None and signum == signal.SIGINT:
+            raise KeyboardInterrupt  # a second Ctrl-C aborts without waiting for the step to end
+        self.signum = signum
+        log.warning("received %s: finishing this step, then writing a checkpoint", signal.Signals(signum).name)
+
+
+@contextmanager
+def _signals_to_flag() -> Iterator[_StopFlag]:
+    flag = _StopFlag()
+    previous = {sig: signal.signal(sig, flag) for sig in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        yield flag
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+def seed_everything(seed: int) -> None:
+    """Seed Python, NumPy and torch."""
+    random.seed(seed)
+    np.random.seed(seed % 2**32)
+    torch.manual_seed(seed)
+
+
+def _trim_metrics(run_dir: Path, last_step: int) -> None:
+    """Drop metrics lines logged after ``last_step`` (the steps a resumed run will redo)."""
+    path = run_dir / METRICS_FILE
+    if not path.is_file():
+        return
+    kept = [line for line in path.read_text().splitlines() if line and json.loads(line)["step"] <= last_step]
+    atomic_write_text(path, "".join(line + "\n" for line in kept))
+
+
+def _to_device(batch: dict[str, Any], device: torch.device) -> dict[str, Any]:
+    return {k: v.to(device, non_blocking=True) if isinstance(v, torch.Tensor) else v for k, v in batch.items()}
+
+
+def _make_optimizer(policy: Policy, config: Any) -> torch.optim.Optimizer:
+    params = [p for p in policy.parameters() if p.requires_grad]
+    if not params:
+        raise InvalidInputError("every parameter is frozen: check backbone.tune_* and the method's config")
+    kwargs = dict(lr=config.lr, betas=tuple(config.betas), eps=config.eps, weight_decay=config.weight_decay)
+    try:  # fused AdamW runs on CPU and CUDA in recent torch; fall back where it is not built
+        return torch.optim.AdamW(params, fused=True, **kwargs)
+    except (RuntimeError, TypeError):
+        return torch.optim.AdamW(params, **kwargs)
+
+
+def _prepare_run_dir(run: Run, run_dir: Path, resume: bool, command: str) -> Path | None:
+    """Create or check the run directory; return the checkpoint to resume from, if any."""
+    existing = latest_checkpoint(run_dir) if run_dir.exists() else None
+    if existing is not None and not resume:
+        raise InvalidInputError(
+            f"{run_dir}: this run directory already has checkpoints; pass --resume to continue it "
+            "or --out to start a new run elsewhere"
+        )
+    if existing is not None:
+        saved = (run_dir / "config.yaml").read_text() if (run_dir / "config.yaml").is_file() else None
+        if saved is not None and saved != dump_config(run.config):
+            raise InvalidInputError(
+                f"{run_dir / 'config.yaml'}: the resolved config differs from the one this run was started with; "
+                "resume with the same file and --set values, or start a new run with --out"
+            )
+        return existing
+    run_dir.mkdir(parents=True, exist_ok=True)
+    write_run_files(run_dir, run, command)
+    return None
+
+
+def train(run: Run, run_dir: Path, resume: bool = False, command: str = "", progress: bool = True) -> TrainResult:
+    """Train one run to ``train.steps`` optimizer steps (or continue it with ``resume``).
+
+    Args:
+        run: The resolved run (config + grid point).
+        run_dir: Its directory (created; must not hold checkpoints unless ``resume``).
+        resume: Continue from the latest checkpoint of ``run_dir`` when there is one.
+        command: The one-line command that reruns this run (stored in ``run.json``).
+        progress: Show a progress bar.
+
+    Returns:
+        The final step, checkpoint and loss.
+
+    Raises:
+        TrainingInterrupted: SIGTERM/SIGINT; a checkpoint of the last completed step was written.
+        NonFiniteLossError: A NaN/inf loss or gradient; nothing is written over the last good checkpoint.
+    """
+    from accelerate import Accelerator
+    from tqdm.auto import tqdm
+
+    cfg = run.config
+    tcfg = cfg.train
+    run_dir = Path(run_dir)
+    resume_from = _prepare_run_dir(run, run_dir, resume, command)
+
+    accelerator = Accelerator(
+        mixed_precision=tcfg.mixed_precision, cpu=tcfg.device == "cpu", step_scheduler_with_optimizer=False
+    )
+    if tcfg.batch_size % accelerator.num_processes:
+        raise InvalidInputError(
+            f"train.batch_size ({tcfg.batch_size}) must be divisible by the number of processes "
+            f"({accelerator.num_processes})"
+        )
+    per_process_batch = tcfg.batch_size // accelerator.num_processes
+    seed_everything(tcfg.seed)
+
+    data: TrainingData = build_training_data(cfg)
+    seed_everything(tcfg.seed)  # model init does not depend on how much randomness data loading used
+    policy = build_policy(cfg, action_dim=data.action_dim)
+    data.attach_method(policy.method)
+    optimizer = _make_optimizer(policy, tcfg)
+    scheduler = make_scheduler(optimizer, tcfg.warmup_steps, tcfg.steps, tcfg.scheduler)
+    noise = torch.Generator(device=accelerator.device).manual_seed(tcfg.seed + 1)
+
+    step = 0
+    if resume_from is not None:
+        ckpt = load_checkpoint(resume_from)
+        policy.load_state_dict(ckpt.model)
+        optimizer.load_state_dict(ckpt.training_state["optimizer"])
+        scheduler.load_state_dict(ckpt.training_state["scheduler"])
+        set_rng_state(ckpt.training_state["rng"])
+        noise.set_state(ckpt.training_state["noise_rng"])
+        step = ckpt.step
+        _trim_metrics(run_dir, step)
+        log.info("resuming %s from step %d (%s)", run.name, step, ckpt.path)
+    elif accelerator.is_main_process:
+        atomic_write_text(run_dir / NORMALIZER_FILE, json.dumps(data.normalizer.to_dict(), indent=2))
+
+    sampler = ResumableSampler(
+        len(data.samples), seed=tcfg.seed, rank=accelerator.process_index,
+        world_size=accelerator.num_processes, start=step * per_process_batch,
+    )
+    loader = data.dataloader(per_process_batch, sampler, seed=tcfg.seed)
+    policy, optimizer = accelerator.prepare(policy, optimizer)
+    policy.train()
+
+    def checkpoint_now() -> Path:
+        unwrapped: Policy = accelerator.unwrap_model(policy)
+        state = {
+            "optimizer": optimizer.state_dict(),
+            "scheduler": scheduler.state_dict(),
+            "rng": rng_state(),
+            "noise_rng": noise.get_state(),
+            "samples_consumed_per_process": step * per_process_batch,
+        }
+        meta = {"run": run.name, "normalizer": data.normalizer.to_dict(), **data.describe()}
+        path = run_dir / "checkpoints" / f"step_{step:08d}"
+        if accelerator.is_main_process:
+            path = save_checkpoint(run_dir, step, unwrapped.state_dict(), state, meta, keep=tcfg.keep_checkpoints)
+        accelerator.wait_for_everyone()
+        return path
+
+    if accelerator.is_main_process:
+        write_status(run_dir, "running", step)
+    metrics = (run_dir / METRICS_FILE).open("a") if accelerator.is_main_process else None
+    bar = tqdm(total=tcfg.steps, initial=step, disable=not progress or not accelerator.is_main_process,
+               desc=run.name, unit="step", dynamic_ncols=True, mininterval=1.0)
+    last_loss: float | None = None
+    window_start, window_samples = time.perf_counter(), 0
+    ckpt_path = latest_checkpoint(run_dir)
+    try:
+        with _signals_to_flag() as stop:
+            batches = iter(loader)
+            while step < tcfg.steps:
+                batch = _to_device(next(batches), accelerator.device)
+                out = policy(batch, generator=noise)
+                if not torch.isfinite(out.total.detach()):
+                    terms = {k: float(v.detach()) for k, v in out.terms.items()}
+                    raise NonFiniteLossError(
+                        f"non-finite loss at step {step + 1} ({terms}); the run stopped and its last good "
+                        f"checkpoint ({ckpt_path or 'none yet'}) is intact; lower train.lr or check the data"
+                    )
+                optimizer.zero_grad(set_to_none=True)
+                accelerator.backward(out.total)
+                grad_norm = None
+                if tcfg.grad_clip is not None:
+                    grad_norm = float(accelerator.clip_grad_norm_(policy.parameters(), tcfg.grad_clip))
+                    if not math.isfinite(grad_norm):
+                        raise NonFiniteLossError(
+                            f"non-finite gradient norm at step {step + 1}; the run stopped and its last good "
+                            f"checkpoint ({ckpt_path or 'none yet'}) is intact"
+                        )
+                optimizer.step()
+                scheduler.step()
+                step += 1
+                window_samples += tcfg.batch_size
+                last_loss = float(out.total.detach())
+                bar.update(1)
+                if step % tcfg.log_every == 0 or step == tcfg.steps:
+                    elapsed = time.perf_counter() - window_start
+                    record = {
+                        "step": step,
+                        "loss": last_loss,
+                        **{f"loss/{k}": float(v.detach()) for k, v in out.terms.items()},
+                        "lr": scheduler.get_last_lr()[0],
+                        "grad_norm": grad_norm,
+                        "samples_per_s": window_samples / elapsed if elapsed > 0 else None,
+                        "time": time.time(),
+                    }
+                    if metrics is not None:
+                        metrics.write(json.dumps(record) + "\n")
+                        metrics.flush()
+                    bar.set_postfix(loss=f"{last_loss:.4f}", lr=f"{record['lr']:.2e}")
+                    window_start, window_samples = time.perf_counter(), 0
+                if step % tcfg.checkpoint_every == 0 or step == tcfg.steps:
+                    ckpt_path = checkpoint_now()
+                if stop.signum is not None and step < tcfg.steps:
+                    ckpt_path = checkpoint_now()
+                    if accelerator.is_main_process:
+                        write_status(run_dir, "interrupted", step, f"{signal.Signals(stop.signum).name}")
+                    raise TrainingInterrupted(stop.signum, step, ckpt_path)
+    except NonFiniteLossError as exc:
+        if accelerator.is_main_process:
+            write_status(run_dir, "failed", step, str(exc))
+        raise
+    finally:
+        bar.close()
+        if metrics is not None:
+            metrics.close()
+    if accelerator.is_main_process:
+        write_status(run_dir, "finished", step)
+    assert ckpt_path is not None
+    return TrainResult(run_dir=run_dir, step=step, checkpoint=ckpt_path, final_loss=last_loss)

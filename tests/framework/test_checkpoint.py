@@ -1,0 +1,58 @@
+import json
+
+import pytest
+import torch
+
+from framework.checkpoint import latest_checkpoint, load_checkpoint, save_checkpoint
+from framework.errors import InvalidInputError
+
+
+def _save(run_dir, step, keep=2):
+    model = {"w": torch.full((2, 3), float(step)), "b": torch.arange(3.0)}
+    return save_checkpoint(run_dir, step, model, {"optimizer": {"step": step}}, {"note": "x"}, keep=keep)
+
+
+def test_round_trip_and_latest(tmp_path) -> None:
+    _save(tmp_path, 5)
+    path = _save(tmp_path, 10)
+    assert latest_checkpoint(tmp_path) == path
+    ckpt = load_checkpoint(tmp_path)
+    assert ckpt.step == 10 and ckpt.meta["note"] == "x"
+    assert torch.equal(ckpt.model["w"], torch.full((2, 3), 10.0))
+    assert ckpt.training_state["optimizer"] == {"step": 10}
+
+
+def test_prunes_to_keep(tmp_path) -> None:
+    for step in (1, 2, 3, 4):
+        _save(tmp_path, step, keep=2)
+    names = sorted(p.name for p in (tmp_path / "checkpoints").glob("step_*"))
+    assert names == ["step_00000003", "step_00000004"]
+
+
+def test_failed_write_keeps_previous_checkpoint(tmp_path, monkeypatch) -> None:
+    good = _save(tmp_path, 1)
+
+    def broken(*args, **kwargs):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(torch, "save", broken)
+    with pytest.raises(OSError, match="disk full"):
+        _save(tmp_path, 2)
+    assert latest_checkpoint(tmp_path) == good
+    assert not list((tmp_path / "checkpoints").glob(".step_*")), "temporary directory left behind"
+    assert not (tmp_path / "checkpoints" / "step_00000002").exists()
+
+
+def test_stale_latest_pointer_falls_back_to_newest_complete(tmp_path) -> None:
+    good = _save(tmp_path, 3)
+    (tmp_path / "checkpoints" / "latest").write_text("step_00000099\n")
+    assert latest_checkpoint(tmp_path) == good
+
+
+def test_missing_checkpoint_is_invalid_input(tmp_path) -> None:
+    with pytest.raises(InvalidInputError, match="no checkpoint found"):
+        load_checkpoint(tmp_path)
+    _save(tmp_path, 1)
+    (tmp_path / "checkpoints" / "step_00000001" / "meta.json").write_text("{not json")
+    with pytest.raises(InvalidInputError):
+        load_checkpoint(tmp_path / "checkpoints" / "step_00000001")
