@@ -1,0 +1,306 @@
+"""Reader of LeRobotDataset v3.0 directories (pyarrow + PyAV, no lerobot import).
+
+Layout (see ``framework/data/README.md``)::
+
+    meta/info.json                      codebase_version "v3.0", fps, features, path templates, totals
+    meta/tasks.parquet                  task string (pandas index ``__index_level_0__``) -> task_index
+    meta/episodes/chunk-*/file-*.parquet  one row per episode: length, data file, global row range,
+                                          per-camera video file and time range, per-episode stats
+    meta/stats.json                     aggregated stats per feature
+    data/chunk-*/file-*.parquet         one row per frame (several episodes per file)
+    videos/<key>/chunk-*/file-*.mp4     one stream per camera, episodes back to back
+
+Problems with the files raise :class:`~framework.errors.DatasetError` naming the file and, where it
+applies, the episode and key.
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from framework.data.images import decode_image
+from framework.data.meta import (
+    CAMERA_DTYPES,
+    INFO_PATH,
+    EpisodeInfo,
+    VideoSegment,
+    check_totals,
+    column_to_numpy,
+    load_episodes,
+    load_info,
+    load_stats,
+    load_tasks,
+    read_json,
+    read_parquet,
+)
+from framework.data.stats import Stats
+from framework.data.video import VideoDecoder
+from framework.errors import DatasetError, did_you_mean
+
+__all__ = ["EpisodeInfo", "LeRobotV3Dataset", "VideoSegment"]
+
+
+class LeRobotV3Dataset:
+    """A LeRobotDataset v3.0 on disk.
+
+    Args:
+        root: The dataset directory (holding ``meta/``, ``data/`` and, for videos, ``videos/``).
+        validate: Check at once that every data file's rows match ``meta/episodes`` (reads only the
+            ``episode_index`` and ``index`` columns); otherwise each file is checked on first use.
+        max_cached_files: Data parquet files whose decoded columns are kept in memory.
+    """
+
+    def __init__(self, root: str | Path, validate: bool = True, max_cached_files: int = 4) -> None:
+        self.root = Path(root)
+        if not self.root.is_dir():
+            raise DatasetError(self.root, "dataset directory does not exist")
+        self.max_cached_files = max_cached_files
+        self.info = load_info(self.root)
+        self._tasks = load_tasks(self.root)
+        self._episodes, self._episode_files = load_episodes(self.root, self.video_keys)
+        check_totals(self.root, self.info, self._episodes)
+        self._stats = load_stats(self.root)
+        self._rows: dict[int, tuple[int, int]] = {}  # episode -> (first row, stop row) in its data file
+        self._init_caches()
+        if validate:
+            for chunk, file in sorted({(e.data_chunk_index, e.data_file_index) for e in self._episodes}):
+                self._check_data_file(chunk, file)
+
+    # ----------------------------------------------------------------------------------- metadata
+
+    def _init_caches(self) -> None:
+        self._files: OrderedDict[Path, dict[str, Any]] = OrderedDict()
+        self._episode_stats: dict[int, dict[str, Stats]] = {}
+        self._decoder = VideoDecoder()
+
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        for key in ("_files", "_episode_stats", "_decoder"):
+            state.pop(key)
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._init_caches()
+
+    @property
+    def codebase_version(self) -> str:
+        """The format version ("v3.0")."""
+        return self.info["codebase_version"]
+
+    @property
+    def fps(self) -> int:
+        """Frames per second."""
+        return int(self.info["fps"])
+
+    @property
+    def robot_type(self) -> str | None:
+        """The embodiment name recorded by the writer (may be None)."""
+        return self.info.get("robot_type")
+
+    @property
+    def features(self) -> dict[str, dict]:
+        """``meta/info.json`` features: ``{key: {"dtype", "shape", "names", ...}}``."""
+        return self.info["features"]
+
+    @property
+    def video_keys(self) -> list[str]:
+        """Camera features stored as mp4."""
+        return [k for k, f in self.features.items() if f["dtype"] == "video"]
+
+    @property
+    def image_keys(self) -> list[str]:
+        """Camera features stored as PNG in the data parquet."""
+        return [k for k, f in self.features.items() if f["dtype"] == "image"]
+
+    @property
+    def camera_keys(self) -> list[str]:
+        """All camera features (video and image), in ``info.json`` order."""
+        return [k for k, f in self.features.items() if f["dtype"] in CAMERA_DTYPES]
+
+    @property
+    def num_episodes(self) -> int:
+        """Number of episodes."""
+        return len(self._episodes)
+
+    @property
+    def num_frames(self) -> int:
+        """Number of frames over all episodes."""
+        return int(self.info["total_frames"])
+
+    @property
+    def episodes(self) -> list[EpisodeInfo]:
+        """Episode metadata, by episode index."""
+        return list(self._episodes)
+
+    @property
+    def tasks(self) -> list[str]:
+        """Task strings, by task_index."""
+        return list(self._tasks)
+
+    @property
+    def stats(self) -> dict[str, Stats]:
+        """``meta/stats.json`` as arrays (``{}`` when the file is absent)."""
+        return self._stats
+
+    def episode(self, index: int) -> EpisodeInfo:
+        """Metadata of one episode."""
+        if not 0 <= index < len(self._episodes):
+            raise IndexError(f"episode {index} out of range (dataset has {len(self._episodes)})")
+        return self._episodes[index]
+
+    def episode_stats(self, index: int) -> dict[str, Stats]:
+        """The per-episode ``stats/<feature>/<stat>`` columns of ``meta/episodes`` as arrays."""
+        self.episode(index)
+        if index not in self._episode_stats:
+            path = self._episode_files[index]
+            names = [n for n in pq.read_schema(path).names if n.startswith("stats/")]
+            table = read_parquet(path, ["episode_index", *names])
+            for row in table.to_pylist():
+                parsed: dict[str, Stats] = {}
+                for name in names:
+                    feature, stat = name.removeprefix("stats/").rsplit("/", 1)
+                    parsed.setdefault(feature, {})[stat] = np.asarray(row[name])
+                self._episode_stats[int(row["episode_index"])] = parsed
+        return self._episode_stats[index]
+
+    def read_meta_json(self, name: str) -> Any | None:
+        """A JSON file of ``meta/`` (e.g. the ``cameras.json`` / ``pairing.json`` extensions), or None."""
+        path = self.root / "meta" / name
+        return read_json(path) if path.exists() else None
+
+    # ------------------------------------------------------------------------------------ frames
+
+    def data_file(self, episode: int) -> Path:
+        """The data parquet file holding an episode's frames."""
+        ep = self.episode(episode)
+        return self._data_path(ep.data_chunk_index, ep.data_file_index)
+
+    def _data_path(self, chunk: int, file: int) -> Path:
+        try:
+            return self.root / self.info["data_path"].format(chunk_index=chunk, file_index=file)
+        except (KeyError, IndexError, ValueError) as exc:
+            raise DatasetError(self.root / INFO_PATH, f"data_path template is invalid: {exc}") from exc
+
+    def _check_data_file(self, chunk: int, file: int) -> None:
+        path = self._data_path(chunk, file)
+        in_file = [e for e in self._episodes if (e.data_chunk_index, e.data_file_index) == (chunk, file)]
+        table = read_parquet(path, ["episode_index", "index"])
+        episode_col = column_to_numpy(table.column("episode_index"))
+        index_col = column_to_numpy(table.column("index"))
+        for ep in in_file:
+            rows = np.flatnonzero(episode_col == ep.index)
+            expected = np.arange(ep.dataset_from_index, ep.dataset_to_index)
+            contiguous = len(rows) == 0 or rows[-1] - rows[0] + 1 == len(rows)
+            if len(rows) != ep.length or not contiguous or not np.array_equal(index_col[rows], expected):
+                raise DatasetError(
+                    path,
+                    f"episode {ep.index}: meta/episodes gives {ep.length} frames (index "
+                    f"{ep.dataset_from_index}..{ep.dataset_to_index - 1}) but this file has {len(rows)} "
+                    f"rows of that episode" + ("" if contiguous else " (not contiguous)"),
+                )
+            self._rows[ep.index] = (int(rows[0]), int(rows[0]) + ep.length)
+
+    def _file_columns(self, path: Path, keys: list[str]) -> dict[str, Any]:
+        cached = self._files.get(path)
+        if cached is None:
+            cached = self._files[path] = {}
+            while len(self._files) > self.max_cached_files:
+                self._files.popitem(last=False)
+        self._files.move_to_end(path)
+        missing = [k for k in keys if k not in cached]
+        if missing:
+            names = pq.read_schema(path).names if path.exists() else []
+            absent = [k for k in missing if k not in names]
+            if absent and names:
+                raise DatasetError(path, f"column(s) {absent} declared in meta/info.json are missing")
+            table = read_parquet(path, missing)
+            for key in missing:
+                column = table.column(key)
+                if pa.types.is_struct(column.type):  # image: keep the PNG bytes, decode on request
+                    cached[key] = column.combine_chunks().field("bytes")
+                else:
+                    cached[key] = column_to_numpy(column)
+        return {k: cached[k] for k in keys}
+
+    def _episode_rows(self, episode: int) -> tuple[Path, int, int]:
+        ep = self.episode(episode)
+        if episode not in self._rows:
+            self._check_data_file(ep.data_chunk_index, ep.data_file_index)
+        start, stop = self._rows[episode]
+        return self.data_file(episode), start, stop
+
+    def read_columns(self, episode: int, keys: list[str]) -> dict[str, np.ndarray]:
+        """Read numeric features of a whole episode.
+
+        Args:
+            episode: Episode index.
+            keys: Feature names (not cameras), e.g. ``["observation.state", "action", "task_index"]``.
+
+        Returns:
+            ``{key: array}``: (N, D) for vector features, (N,) for scalar ones (N = episode length).
+        """
+        for key in keys:
+            if key not in self.features:
+                raise KeyError(f"unknown feature {key!r}{did_you_mean(key, self.features)}")
+            if self.features[key]["dtype"] in CAMERA_DTYPES:
+                raise KeyError(f"{key!r} is a camera feature: use read_frames")
+        path, start, stop = self._episode_rows(episode)
+        columns = self._file_columns(path, list(keys))
+        return {k: np.array(v[start:stop]) for k, v in columns.items()}
+
+    def read_frames(self, key: str, episode: int, frame_indices: np.ndarray | list[int]) -> np.ndarray:
+        """Read camera frames of one episode.
+
+        Args:
+            key: A camera feature (``video`` or ``image`` dtype).
+            episode: Episode index.
+            frame_indices: Frame indices within the episode, shape (T,).
+
+        Returns:
+            uint8 array (T, H, W, 3), RGB.
+        """
+        if key not in self.camera_keys:
+            raise KeyError(f"{key!r} is not a camera feature{did_you_mean(key, self.camera_keys)}")
+        ep = self.episode(episode)
+        frames = np.asarray(frame_indices, dtype=np.int64).reshape(-1)
+        if frames.size and (frames.min() < 0 or frames.max() >= ep.length):
+            raise IndexError(f"episode {episode} has {ep.length} frames; asked for frames {frames.tolist()}")
+        height, width = self.features[key]["shape"][:2]
+        if frames.size == 0:
+            return np.zeros((0, height, width, 3), np.uint8)
+        if self.features[key]["dtype"] == "video":
+            segment = ep.videos[key]
+            path = self.root / self.info["video_path"].format(
+                video_key=key, chunk_index=segment.chunk_index, file_index=segment.file_index
+            )
+            times = segment.from_timestamp + frames / self.fps
+            try:
+                out = self._decoder.decode(path, times, tolerance_s=0.5 / self.fps)
+            except DatasetError as exc:
+                raise DatasetError(path, f"episode {episode}, {key}: {exc.message}") from exc
+        else:
+            path, start, _ = self._episode_rows(episode)
+            column = self._file_columns(path, [key])[key]
+            images = []
+            for f in frames:
+                try:
+                    images.append(decode_image(column[start + int(f)].as_py()))
+                except DatasetError as exc:
+                    raise DatasetError(
+                        path, f"episode {episode}, frame {int(f)}, {key}: {exc.message}"
+                    ) from exc
+            out = np.stack(images)
+        if out.shape[1:3] != (height, width):
+            raise DatasetError(
+                path,
+                f"episode {episode}, {key}: frames are {out.shape[1:3]} (H, W), "
+                f"meta/info.json says {(height, width)}",
+            )
+        return out
