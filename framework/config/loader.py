@@ -1,0 +1,616 @@
+"""Loading experiment files into validated runs, and the files that make a run directory reproducible.
+
+Pipeline (:func:`load_experiment`): :func:`load_raw` (YAML, one optional ``base:``) ->
+:func:`apply_overrides` (``--set dotted.key=value``) -> ``grid:`` expansion
+(:func:`framework.config.grid.expand_grid`) -> :func:`resolve` (typed validation) for every grid point ->
+a list of :class:`Run`.
+
+Conventions:
+
+* **Base files.** ``base: path`` (relative to the file that names it) is deep-merged under the file: mappings
+  merge key by key, lists and scalars of the file replace the base's. A base may not have a ``base:`` itself.
+* **Partial bases.** Files whose name starts with ``_`` (``_common.yaml``) and files in a folder whose name
+  starts with ``_`` (``_base/``) are bases, not experiments: :func:`validate_paths` only checks that they
+  parse, and does not validate them standalone.
+* **Dataset paths.** ``data.dataset`` and ``data.demo_dataset`` starting with ``./`` or ``../`` are relative
+  to the directory of the file that sets them (a base's paths stay relative to the base); :func:`resolve`
+  makes them absolute. Any other relative path is relative to the current working directory at run time.
+"""
+
+from __future__ import annotations
+
+import copy
+import datetime as dt
+import importlib.metadata
+import json
+import os
+import shlex
+import subprocess
+import tempfile
+import types
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated, Any, Literal, Union, get_args, get_origin
+
+from pydantic import BaseModel, ValidationError
+
+from framework.config.base import RegisteredConfig
+from framework.config.grid import expand_grid, overlaps, parse_grid
+from framework.config.overrides import (
+    apply_overrides,
+    deep_merge,
+    describe,
+    parse_override,
+    set_dotted,
+    yaml_dump,
+    yaml_load,
+)
+from framework.config.schema import ExperimentConfig
+from framework.errors import ConfigError, DcvlaError, did_you_mean
+from framework.registry import BACKBONES, METHODS, Registry, RegistryError
+
+__all__ = [
+    "ConfigValidationError",
+    "Run",
+    "apply_overrides",
+    "dump_config",
+    "is_partial_base",
+    "load_experiment",
+    "load_raw",
+    "rerun_command",
+    "resolve",
+    "validate_paths",
+    "write_run_files",
+]
+
+PATH_KEYS = ("dataset", "demo_dataset")  # keys of `data:` holding paths (see the module docstring)
+_LOADER_KEYS = ("base", "grid")  # top-level keys consumed before validation
+_UNKNOWN = object()  # annotation of a location outside the schema
+_PLACEHOLDER = RegisteredConfig.model_construct(type="?")  # stands in for a section that failed validation
+
+
+class ConfigValidationError(ConfigError):
+    """One or more validation errors of one experiment file (or grid run), reported together.
+
+    Args:
+        source: The experiment file.
+        errors: ``(dotted.key.path, message)`` pairs; the path is ``""`` for the whole file.
+        context: Appended to the summary, e.g. which grid run failed.
+    """
+
+    def __init__(self, source: str, errors: Sequence[tuple[str, str]], context: str = "") -> None:
+        self.errors = tuple(errors)
+        self.context = context
+        if len(self.errors) == 1:
+            key_path, message = self.errors[0]
+            super().__init__(source, key_path, message + context)
+            return
+        lines = "\n".join(
+            f"  {source}: {path}: {msg}" if path else f"  {source}: {msg}" for path, msg in errors
+        )
+        super().__init__(source, "", f"{len(self.errors)} errors{context}:\n{lines}")
+
+
+@dataclass(frozen=True)
+class Run:
+    """One validated run of an experiment file.
+
+    Attributes:
+        name: Run name: the file's ``name``, plus ``/axis=label,...`` for a grid point.
+        config: The fully resolved config.
+        point: The dotted keys this grid point sets (empty without a grid).
+        source: The experiment file it came from.
+    """
+
+    name: str
+    config: ExperimentConfig
+    point: dict[str, Any]
+    source: str
+
+
+# ----------------------------------------------------------------------------------------------- raw files
+
+
+def _read_mapping(path: Path) -> dict[str, Any]:
+    source = str(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(source, "", "file not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(source, "", f"cannot read the file: {exc}") from None
+    data = yaml_load(text, source)
+    if data is None:
+        raise ConfigError(source, "", "empty file: expected a mapping of top-level keys (name, method, ...)")
+    if not isinstance(data, dict):
+        raise ConfigError(source, "", f"the top level must be a mapping of keys, got {describe(data)}")
+    return data
+
+
+def _is_file_relative(value: Any) -> bool:
+    return isinstance(value, str) and value.startswith(("./", "../"))
+
+
+def _rebase_paths(raw: dict[str, Any], from_dir: Path, to_dir: Path) -> None:
+    """Rewrite ``./``/``../`` dataset paths of ``raw`` (relative to ``from_dir``) relative to ``to_dir``."""
+    data = raw.get("data")
+    if not isinstance(data, dict):
+        return
+    for key in PATH_KEYS:
+        if _is_file_relative(data.get(key)):
+            target = os.path.abspath(from_dir / data[key])
+            try:
+                relative = os.path.relpath(target, os.path.abspath(to_dir))
+            except ValueError:  # another drive (Windows)
+                data[key] = target
+                continue
+            data[key] = relative if relative.startswith("..") else f"./{relative}"
+
+
+def load_raw(path: str | Path) -> dict[str, Any]:
+    """Read an experiment file into a plain dict, merged over its ``base:`` file if it names one.
+
+    Args:
+        path: The experiment file.
+
+    Returns:
+        The merged dict without the ``base`` key (``grid`` is kept; see :func:`load_experiment`).
+
+    Raises:
+        ConfigError: Unreadable file, YAML syntax error (with line and column), a top level that is not a
+            mapping, a missing base file, or a base that has a ``base:`` itself (naming both files).
+    """
+    path = Path(path)
+    raw = _read_mapping(path)
+    base = raw.pop("base", None)
+    if base is None:
+        return raw
+    if not isinstance(base, str) or not base.strip():
+        raise ConfigError(str(path), "base", f"expected a file path (str), got {describe(base)}")
+    base_path = Path(os.path.normpath(path.parent / base))
+    if not base_path.is_file():
+        raise ConfigError(str(path), "base", f"base file {str(base_path)!r} not found")
+    base_raw = _read_mapping(base_path)
+    if base_raw.pop("base", None) is not None:
+        raise ConfigError(
+            str(base_path),
+            "base",
+            f"a base file may not have a base itself (it is the base of {str(path)!r}; one level only)",
+        )
+    _rebase_paths(base_raw, base_path.parent, path.parent)
+    return deep_merge(base_raw, raw)
+
+
+# ------------------------------------------------------------------------------------ validation messages
+
+
+def _is_union(annotation: Any) -> bool:
+    return get_origin(annotation) in (Union, types.UnionType)
+
+
+def _model_of(annotation: Any) -> type[BaseModel] | None:
+    """The pydantic model of an annotation (itself, or the model member of an Optional/Union)."""
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return annotation
+    if _is_union(annotation) or get_origin(annotation) is Annotated:
+        return next(filter(None, (_model_of(arg) for arg in get_args(annotation))), None)
+    return None
+
+
+def _item_type(annotation: Any) -> Any:
+    if _is_union(annotation):
+        members = [arg for arg in get_args(annotation) if get_origin(arg) in (list, tuple, set)]
+        annotation = members[0] if members else annotation
+    args = get_args(annotation)
+    return args[0] if get_origin(annotation) in (list, tuple, set) and args else _UNKNOWN
+
+
+def _walk(model: type[BaseModel], loc: Sequence[str | int]) -> tuple[list[str], Any]:
+    """Map a pydantic error location to dotted-path parts and the annotation found there."""
+    annotation: Any = model
+    parts: list[str] = []
+    for part in loc:
+        owner = _model_of(annotation)
+        if isinstance(part, str) and owner is not None and part in owner.model_fields:
+            annotation = owner.model_fields[part].annotation
+            parts.append(part)
+        elif isinstance(part, int):
+            annotation = _item_type(annotation)
+            if parts:
+                parts[-1] += f"[{part}]"
+            else:
+                parts.append(f"[{part}]")
+        elif _is_union(annotation):
+            continue  # the tag of the union member that failed; the path stays at the field
+        elif get_origin(annotation) is dict:
+            annotation = get_args(annotation)[1] if get_args(annotation) else _UNKNOWN
+            parts.append(str(part))
+        else:
+            annotation = _UNKNOWN
+            parts.append(str(part))
+    return parts, annotation
+
+
+def _type_name(annotation: Any) -> str:
+    origin, args = get_origin(annotation), get_args(annotation)
+    if annotation is None or annotation is type(None):
+        return "null"
+    if origin is Literal:
+        return " or ".join(repr(arg) for arg in args)
+    if _is_union(annotation):
+        return " or ".join(_type_name(arg) for arg in args)
+    if origin is Annotated:
+        return _type_name(args[0])
+    if origin in (list, tuple, set):
+        return f"list of {_type_name(args[0])}" if args else "list"
+    if origin is dict or _model_of(annotation) is not None:
+        return "mapping"
+    names = {bool: "bool (true/false)", int: "int", float: "float", str: "str"}
+    return names.get(annotation, getattr(annotation, "__name__", str(annotation)))
+
+
+def _is_type_error(error_type: str) -> bool:
+    return error_type.endswith(("_type", "_parsing")) or error_type in {
+        "int_from_float",
+        "none_required",
+        "is_instance_of",
+    }
+
+
+def _message(error: dict[str, Any], annotation: Any) -> str:
+    error_type, message, value = error["type"], error["msg"], error.get("input")
+    expected = None if annotation is _UNKNOWN else _type_name(annotation)
+    if error_type == "missing":
+        return "required key missing" + (f" (expected {expected})" if expected else "")
+    if error_type in ("literal_error", "enum"):
+        expected = error.get("ctx", {}).get("expected", expected)
+        return f"invalid value (expected {expected}, got {describe(value)})"
+    if _is_type_error(error_type):
+        return f"wrong type (expected {expected or message}, got {describe(value)})"
+    if error_type in ("value_error", "assertion_error"):
+        return message.split(", ", 1)[-1]
+    if message.startswith("Input "):
+        message = "value " + message[len("Input ") :]
+    return f"{message} (got {describe(value)})"
+
+
+def _unknown_key_message(model: type[BaseModel], loc: Sequence[str | int]) -> tuple[list[str], str]:
+    parts, annotation = _walk(model, loc[:-1])
+    owner = _model_of(annotation)
+    names = list(owner.model_fields) if owner is not None else []
+    if not parts and model is ExperimentConfig:
+        names += _LOADER_KEYS
+    key = str(loc[-1])
+    hint = did_you_mean(key, names)
+    valid = "" if hint or not names else f"; valid keys: {', '.join(names)}"
+    return [*parts, key], f"unknown key {key!r}{hint}{valid}"
+
+
+def translate_validation_error(
+    exc: ValidationError, model: type[BaseModel], prefix: str = ""
+) -> list[tuple[str, str]]:
+    """Turn a pydantic error into ``(dotted.key.path, message)`` pairs, with "did you mean" for unknown keys.
+
+    Args:
+        exc: The error raised by ``model.model_validate``.
+        model: The model that was validated (paths are walked through its fields for expected types).
+        prefix: Dotted path of ``model`` inside the experiment (e.g. ``"method"``).
+    """
+    errors: list[tuple[str, str]] = []
+    for error in exc.errors(include_url=False):
+        if error["type"] == "extra_forbidden" and error["loc"]:
+            parts, message = _unknown_key_message(model, error["loc"])
+        else:
+            parts, annotation = _walk(model, error["loc"])
+            message = _message(error, annotation)
+        path = ".".join([prefix, *parts] if prefix else parts)
+        if (path, message) not in errors:
+            errors.append((path, message))
+    return errors
+
+
+# -------------------------------------------------------------------------------------------- resolution
+
+
+def _resolve_section(
+    raw: dict[str, Any], section: str, registry: Registry[type], errors: list[tuple[str, str]]
+) -> RegisteredConfig:
+    """Validate ``raw[section]`` with the class its ``type:`` selects; errors are recorded, not raised."""
+    value = raw.get(section)
+    if not isinstance(value, dict):
+        expected = f"a mapping with `type:` naming a registered {registry.kind}"
+        got = "required key missing" if section not in raw else f"got {describe(value)}"
+        errors.append((section, f"{got} (expected {expected}; available: {_available(registry)})"))
+        return _PLACEHOLDER
+    name = value.get("type")
+    if not isinstance(name, str):
+        got = "required key missing" if "type" not in value else f"wrong type (got {describe(name)})"
+        expected = f"expected a {registry.kind} name; available: {_available(registry)}"
+        errors.append((f"{section}.type", f"{got}: {expected}"))
+        return _PLACEHOLDER
+    try:
+        cls = registry.get(name)
+    except RegistryError as exc:
+        errors.append((f"{section}.type", str(exc)))
+        return _PLACEHOLDER
+    if not (isinstance(cls, type) and issubclass(cls, RegisteredConfig)):
+        origin = registry.origin(name)
+        raise DcvlaError(f"{registry.kind} {name!r} ({origin}) is not a RegisteredConfig subclass")
+    try:
+        return cls.model_validate(value)
+    except ValidationError as exc:
+        errors.extend(translate_validation_error(exc, cls, section))
+        return _PLACEHOLDER
+
+
+def _available(registry: Registry[type]) -> str:
+    return ", ".join(registry.names()) or "(none registered)"
+
+
+def _resolve_paths(data: Any, base_dir: Path) -> Any:
+    if not isinstance(data, dict):
+        return data
+    data = dict(data)
+    for key in PATH_KEYS:
+        if _is_file_relative(data.get(key)):
+            data[key] = os.path.abspath(base_dir / data[key])
+    return data
+
+
+def resolve(
+    raw: dict[str, Any],
+    source: str,
+    *,
+    methods: Registry[type] = METHODS,
+    backbones: Registry[type] = BACKBONES,
+) -> ExperimentConfig:
+    """Validate one run's raw dict into an :class:`ExperimentConfig`.
+
+    ``backbone.type`` and ``method.type`` pick config classes from the registries; those sections are
+    validated by their classes, the rest by :class:`ExperimentConfig` (strict: unknown keys and wrong types
+    are errors). ``data.dataset`` and ``data.demo_dataset`` that start with ``./`` or ``../`` are made
+    absolute relative to the directory of ``source``; other relative paths are left as they are (relative
+    to the current working directory).
+
+    Args:
+        raw: Dict without ``base`` and ``grid`` (as :func:`load_raw` + grid expansion leave it).
+        source: The experiment file (names the errors; its directory anchors ``./`` paths).
+        methods: Method registry (tests inject their own).
+        backbones: Backbone registry.
+
+    Raises:
+        ConfigValidationError: Every error of the file at once, each as ``file: key.path: message``.
+    """
+    for key in _LOADER_KEYS:
+        if raw.get(key) is not None:
+            raise ConfigError(source, key, f"'{key}' must be handled before resolve() (use load_experiment)")
+    data = {key: value for key, value in raw.items() if key not in _LOADER_KEYS}
+    errors: list[tuple[str, str]] = []
+    data["backbone"] = _resolve_section(raw, "backbone", backbones, errors)
+    data["method"] = _resolve_section(raw, "method", methods, errors)
+    if "data" in data:
+        data["data"] = _resolve_paths(data["data"], Path(source).parent)
+    try:
+        config = ExperimentConfig.model_validate(data)
+    except ValidationError as exc:
+        errors.extend(translate_validation_error(exc, ExperimentConfig))
+    if errors:
+        order = {str(key): i for i, key in enumerate(raw)}
+        errors.sort(key=lambda error: order.get(error[0].split(".")[0].split("[")[0], len(order)))
+        raise ConfigValidationError(source, errors)
+    return config
+
+
+def _grid_context(name: str, point: dict[str, Any], errors: Sequence[tuple[str, str]]) -> str:
+    """Name the grid run in an error message when an error is at (or around) a key the grid sets."""
+    if not any(overlaps(path.split("[")[0], key) or not path for path, _ in errors for key in point):
+        return ""
+    values = ", ".join(f"{key}={value!r}" for key, value in point.items())
+    return f" (grid run {name!r}: {values})"
+
+
+def _check_override_conflicts(grid: Any, overrides: Iterable[str], source: str) -> None:
+    """Refuse a ``--set`` key that a grid axis would replace in every run."""
+    axes = parse_grid(grid, source)
+    for text in overrides:
+        key = parse_override(text)[0]
+        for axis in axes:
+            for grid_key in axis.keys:
+                if key == grid_key or key.startswith(grid_key + "."):
+                    raise ConfigError(
+                        "--set",
+                        key,
+                        f"grid axis {axis.name!r} of {source} sets {grid_key!r} in every run, which would "
+                        f"replace this override; drop the axis with --set grid.{axis.name}=null",
+                    )
+
+
+def load_experiment(
+    path: str | Path,
+    overrides: Sequence[str] = (),
+    *,
+    methods: Registry[type] = METHODS,
+    backbones: Registry[type] = BACKBONES,
+) -> list[Run]:
+    """Load an experiment file into its runs: base merge, ``--set`` overrides, grid expansion, validation.
+
+    Args:
+        path: The experiment file.
+        overrides: ``"dotted.key=value"`` strings, applied before the grid (a grid key may not be overridden,
+            but ``grid.<axis>=null`` drops an axis and ``grid=null`` the whole grid).
+        methods: Method registry (tests inject their own).
+        backbones: Backbone registry.
+
+    Returns:
+        One :class:`Run` per grid point (one run without a grid), in grid order.
+
+    Raises:
+        ConfigError: The first invalid step; a grid run's validation errors name the run and its point.
+    """
+    source = str(path)
+    raw = apply_overrides(load_raw(path), overrides)
+    grid = raw.pop("grid", None)
+    _check_override_conflicts(grid, overrides, source)
+    runs = []
+    for name, point in expand_grid(raw, grid, source):
+        point_raw = copy.deepcopy(raw)
+        for key, value in point.items():
+            set_dotted(point_raw, key, value, source)
+        try:
+            config = resolve(point_raw, source, methods=methods, backbones=backbones)
+        except ConfigValidationError as exc:
+            context = _grid_context(name, point, exc.errors)
+            if not context:
+                raise
+            raise ConfigValidationError(source, exc.errors, context) from None
+        runs.append(Run(name=name, config=config, point=point, source=source))
+    return runs
+
+
+# --------------------------------------------------------------------------------------- files and runs
+
+
+def is_partial_base(path: str | Path, root: str | Path | None = None) -> bool:
+    """Whether a file is a partial base: its name, or a folder name under ``root``, starts with ``_``.
+
+    Args:
+        path: The YAML file.
+        root: The directory being searched; without it only the file's own folder name is checked.
+    """
+    path = Path(path)
+    folders = path.relative_to(root).parts[:-1] if root is not None else (path.parent.name,)
+    return path.name.startswith("_") or any(folder.startswith("_") for folder in folders)
+
+
+def _experiment_files(root: Path) -> list[Path]:
+    files = []
+    for dirpath, dirnames, filenames in os.walk(root):
+        dirnames[:] = sorted(d for d in dirnames if not d.startswith("."))
+        files += [Path(dirpath) / f for f in sorted(filenames) if f.endswith((".yaml", ".yml"))]
+    return files
+
+
+def _validate_file(path: Path, root: Path | None, **registries: Registry[type]) -> list[Run]:
+    if not is_partial_base(path, root):
+        return load_experiment(path, **registries)
+    if _read_mapping(path).get("base") is not None:
+        raise ConfigError(str(path), "base", "a partial base may not have a base itself (one level only)")
+    return []
+
+
+def validate_paths(
+    paths: Iterable[str | Path],
+    *,
+    methods: Registry[type] = METHODS,
+    backbones: Registry[type] = BACKBONES,
+) -> list[tuple[str, list[Run] | ConfigError]]:
+    """Validate experiment files and directories (searched recursively for ``*.yaml``/``*.yml``).
+
+    Hidden folders are skipped. Partial bases (see :func:`is_partial_base`) are only parsed and yield an
+    empty run list. An empty directory yields nothing; a missing path yields an error.
+
+    Returns:
+        ``(file, runs)`` for each valid file and ``(file, error)`` for each invalid one, in path order.
+    """
+    results: list[tuple[str, list[Run] | ConfigError]] = []
+    for given in paths:
+        given = Path(given)
+        if given.is_dir():
+            files, root = _experiment_files(given), given
+        elif given.exists():
+            files, root = [given], None
+        else:
+            results.append((str(given), ConfigError(str(given), "", "no such file or directory")))
+            continue
+        for path in files:
+            try:
+                results.append((str(path), _validate_file(path, root, methods=methods, backbones=backbones)))
+            except ConfigError as exc:
+                results.append((str(path), exc))
+    return results
+
+
+def dump_config(config: ExperimentConfig) -> str:
+    """Resolved config as YAML (field order, ``type`` first in backbone/method) that :func:`resolve` reads."""
+    data = config.model_dump(mode="json")
+    data["backbone"] = config.backbone.dump()
+    data["method"] = config.method.dump()
+    return yaml_dump(data)
+
+
+def _git(args: list[str], cwd: Path) -> str | None:
+    try:
+        done = subprocess.run(
+            ["git", *args], cwd=cwd, capture_output=True, text=True, timeout=30, check=False
+        )
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return done.stdout.strip() if done.returncode == 0 else None
+
+
+def _git_state(source: str) -> tuple[str | None, bool | None]:
+    """HEAD commit and dirtiness (tracked files only) of the repository holding ``source`` (or the cwd)."""
+    folder = Path(source).parent
+    cwd = folder if folder.is_dir() else Path.cwd()
+    commit = _git(["rev-parse", "HEAD"], cwd)
+    if commit is None:
+        return None, None
+    status = _git(["status", "--porcelain", "--untracked-files=no"], cwd)
+    return commit, None if status is None else bool(status)
+
+
+def _version() -> str | None:
+    try:
+        return importlib.metadata.version("dcvla")
+    except importlib.metadata.PackageNotFoundError:
+        return None
+
+
+def _atomic_write(path: Path, text: str) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as handle:
+            handle.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def write_run_files(run_dir: str | Path, run: Run, command: str) -> None:
+    """Write ``config.yaml`` (the resolved config) and ``run.json`` (provenance) into ``run_dir``, atomically.
+
+    ``config.yaml`` is exactly :func:`dump_config` of the run's config (no header), so a resumed run can
+    compare texts.
+
+    ``run.json`` holds ``name``, ``source``, ``grid_point``, ``git_commit`` and ``git_dirty`` (of the
+    repository holding the experiment file, else of the current directory; null outside git; dirty counts
+    tracked files only), ``command`` (reruns the run), ``created`` (UTC, ISO 8601) and ``dcvla_version``.
+
+    Args:
+        run_dir: The run directory (created if missing).
+        run: The run.
+        command: One-line shell command that reruns it (usually :func:`rerun_command`).
+    """
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    _atomic_write(run_dir / "config.yaml", dump_config(run.config))
+    commit, dirty = _git_state(run.source)
+    info = {
+        "name": run.name,
+        "source": run.source,
+        "grid_point": run.point,
+        "git_commit": commit,
+        "git_dirty": dirty,
+        "command": " ".join(command.splitlines()),
+        "created": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
+        "dcvla_version": _version(),
+    }
+    _atomic_write(run_dir / "run.json", json.dumps(info, indent=2, default=str) + "\n")
+
+
+def rerun_command(run_dir: str | Path) -> str:
+    """The shell command rerunning a run from its directory: ``dcvla train <dir>/config.yaml --out <dir>``."""
+    run_dir = Path(run_dir)
+    return shlex.join(["dcvla", "train", str(run_dir / "config.yaml"), "--out", str(run_dir)])
