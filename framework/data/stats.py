@@ -38,28 +38,14 @@ _EDGE_PAD = 1e-10  # the histogram spans [min - pad, max + pad]
 Stats = dict[str, np.ndarray]  # one feature: stat name -> array
 
 
-def histogram_quantiles(values: np.ndarray, quantiles: Sequence[float] = QUANTILES) -> np.ndarray:
-    """Quantiles of each column from a 5000-bin histogram (lerobot's estimator).
-
-    Args:
-        values: float array (N, D).
-        quantiles: Probabilities in [0, 1], length Q.
-
-    Returns:
-        float64 array (Q, D).
-    """
-    values = np.asarray(values, dtype=np.float64)
-    n, d = values.shape
-    lo = values.min(axis=0) - _EDGE_PAD
-    hi = values.max(axis=0) + _EDGE_PAD
+def _quantiles_from_histogram(hist: np.ndarray, lo: np.ndarray, hi: np.ndarray, n: int) -> np.ndarray:
+    """Interpolated quantiles (Q, D) from per-dimension histograms (D, NUM_BINS) over [lo, hi]."""
+    d = hist.shape[0]
     width = (hi - lo) / NUM_BINS
-    bins = np.clip(np.floor((values - lo) / width).astype(np.int64), 0, NUM_BINS - 1)
-    flat = (bins + np.arange(d) * NUM_BINS).reshape(-1)
-    hist = np.bincount(flat, minlength=d * NUM_BINS).reshape(d, NUM_BINS)
     cumsum = np.cumsum(hist, axis=1)
-    out = np.empty((len(quantiles), d))
+    out = np.empty((len(QUANTILES), d))
     cols = np.arange(d)
-    for qi, q in enumerate(quantiles):
+    for qi, q in enumerate(QUANTILES):
         target = q * n
         k = (cumsum < target).sum(axis=1)  # first bin whose cumulative count reaches the target
         inner = np.clip(k, 1, NUM_BINS - 1)
@@ -70,6 +56,29 @@ def histogram_quantiles(values: np.ndarray, quantiles: Sequence[float] = QUANTIL
         value = np.where(k == 0, lo, value)
         out[qi] = np.where(k >= NUM_BINS, hi, value)
     return out
+
+
+def _bin_index(values: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    width = (hi - lo) / NUM_BINS
+    return np.clip(np.floor((values - lo) / width).astype(np.int64), 0, NUM_BINS - 1)
+
+
+def histogram_quantiles(values: np.ndarray) -> np.ndarray:
+    """Quantiles ``QUANTILES`` of each column from a 5000-bin histogram (lerobot's estimator).
+
+    Args:
+        values: float array (N, D).
+
+    Returns:
+        float64 array (len(QUANTILES), D).
+    """
+    values = np.asarray(values, dtype=np.float64)
+    n, d = values.shape
+    lo = values.min(axis=0) - _EDGE_PAD
+    hi = values.max(axis=0) + _EDGE_PAD
+    flat = (_bin_index(values, lo, hi) + np.arange(d) * NUM_BINS).reshape(-1)
+    hist = np.bincount(flat, minlength=d * NUM_BINS).reshape(d, NUM_BINS)
+    return _quantiles_from_histogram(hist, lo, hi, n)
 
 
 def _stats_of_columns(columns: np.ndarray, count: int) -> Stats:
@@ -125,6 +134,9 @@ def sample_frame_indices(num_frames: int) -> np.ndarray:
 def image_stats(frames: np.ndarray, subsample: bool = True) -> Stats:
     """Per-channel statistics of RGB frames, on values scaled to [0, 1].
 
+    Computed exactly from per-channel counts of the 256 pixel values (fast for uint8 frames); the
+    quantiles follow the same 5000-bin histogram rule as :func:`histogram_quantiles`.
+
     Args:
         frames: uint8 array (N, H, W, 3).
         subsample: Pick frames with :func:`sample_frame_indices` first (False: ``frames`` are already
@@ -134,19 +146,33 @@ def image_stats(frames: np.ndarray, subsample: bool = True) -> Stats:
         Stats with arrays of shape (3, 1, 1); ``count`` is the number of frames used.
     """
     frames = np.asarray(frames)
-    if frames.ndim != 4 or frames.shape[-1] != 3 or len(frames) == 0:
-        raise ValueError(f"expected non-empty frames (N, H, W, 3), got shape {frames.shape}")
+    if frames.dtype != np.uint8 or frames.ndim != 4 or frames.shape[-1] != 3 or len(frames) == 0:
+        raise ValueError(f"expected non-empty uint8 frames (N, H, W, 3), got {frames.dtype} {frames.shape}")
     if subsample:
         frames = frames[sample_frame_indices(len(frames))]
     height, width = frames.shape[1:3]
     if max(height, width) >= 300:
         step = int(max(height, width) / 150)
         frames = frames[:, ::step, ::step]
-    pixels = frames.reshape(-1, 3).astype(np.float64) / 255.0
-    stats = _stats_of_columns(pixels, len(frames))
-    return {
-        k: v if k == "count" else np.asarray(v, dtype=np.float64).reshape(3, 1, 1) for k, v in stats.items()
-    }
+    pixels = frames.reshape(-1, 3)
+    counts = np.stack([np.bincount(pixels[:, c], minlength=256) for c in range(3)]).astype(np.float64)
+    levels = np.arange(256) / 255.0
+    n = pixels.shape[0]
+    present = counts > 0
+    lo_v = np.array([levels[np.flatnonzero(p)[0]] for p in present])
+    hi_v = np.array([levels[np.flatnonzero(p)[-1]] for p in present])
+    mean = counts @ levels / n
+    std = np.sqrt(np.maximum(counts @ levels**2 / n - mean**2, 0.0))
+    lo, hi = lo_v - _EDGE_PAD, hi_v + _EDGE_PAD
+    bins = _bin_index(np.broadcast_to(levels, (3, 256)).T, lo, hi).T  # (3, 256): bin of each level
+    hist = np.zeros((3, NUM_BINS))
+    for c in range(3):
+        np.add.at(hist[c], bins[c], counts[c])
+    quantiles = _quantiles_from_histogram(hist, lo, hi, n)
+    stats: Stats = {"min": lo_v, "max": hi_v, "mean": mean, "std": std, "count": np.array([len(frames)])}
+    for key, value in zip(QUANTILE_KEYS, quantiles, strict=True):
+        stats[key] = value
+    return {k: v if k == "count" else v.reshape(3, 1, 1) for k, v in stats.items()}
 
 
 def aggregate_stats(per_episode: Sequence[Mapping[str, Stats]]) -> dict[str, Stats]:

@@ -1,0 +1,88 @@
+"""Batching of training samples: ``collate`` and ``make_dataloader``."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import torch
+from torch.utils.data import DataLoader, Dataset, Sampler
+
+
+def collate(samples: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Stack a list of sample dicts into a batch.
+
+    Tensors are stacked along a new first dimension (B, ...); strings become a list of B strings; Python
+    numbers become a tensor (B,). Every sample must have the same keys.
+
+    Args:
+        samples: B sample dicts (see :mod:`framework.data.samples`).
+
+    Returns:
+        The batch dict.
+    """
+    if not samples:
+        raise ValueError("cannot collate an empty list of samples")
+    keys = list(samples[0])
+    for i, sample in enumerate(samples[1:], start=1):
+        if list(sample) != keys:
+            raise ValueError(f"sample {i} has keys {sorted(sample)}, sample 0 has {sorted(keys)}")
+    batch: dict[str, Any] = {}
+    for key in keys:
+        values = [s[key] for s in samples]
+        first = values[0]
+        if isinstance(first, torch.Tensor):
+            batch[key] = torch.stack(values)
+        elif isinstance(first, str):
+            batch[key] = list(values)
+        elif isinstance(first, bool | int | float):
+            batch[key] = torch.tensor(values)
+        else:
+            raise TypeError(f"cannot collate {key!r} of type {type(first).__name__}")
+    return batch
+
+
+def _worker_init(_: int) -> None:
+    torch.set_num_threads(1)  # workers decode and index; one thread each avoids oversubscribing the cores
+
+
+def make_dataloader(
+    samples: Dataset,
+    batch_size: int,
+    sampler: Sampler[int] | None = None,
+    num_workers: int = 0,
+    prefetch_factor: int = 2,
+    seed: int | None = None,
+    drop_last: bool = False,
+) -> DataLoader:
+    """A DataLoader over training samples.
+
+    Args:
+        samples: The dataset (e.g. :class:`~framework.data.samples.TrainingSamples`).
+        batch_size: Samples per batch.
+        sampler: Order of the sample indices (the training loop passes its resumable sampler);
+            None: sequential order.
+        num_workers: Worker processes (0: load in the main process). Workers are persistent.
+        prefetch_factor: Batches prefetched per worker (used when num_workers > 0).
+        seed: Seeds the workers' base seed (None: torch's default).
+        drop_last: Drop a last incomplete batch.
+
+    Returns:
+        A DataLoader yielding :func:`collate` batches; memory is pinned only when CUDA is available.
+    """
+    kwargs: dict[str, Any] = {}
+    if num_workers > 0:
+        kwargs.update(persistent_workers=True, prefetch_factor=prefetch_factor, worker_init_fn=_worker_init)
+    if seed is not None:
+        kwargs["generator"] = torch.Generator().manual_seed(seed)
+    return DataLoader(
+        samples,
+        batch_size=batch_size,
+        sampler=sampler,
+        shuffle=False,
+        num_workers=num_workers,
+        collate_fn=collate,
+        pin_memory=torch.cuda.is_available(),
+        drop_last=drop_last,
+        **kwargs,
+    )

@@ -1,0 +1,287 @@
+"""Training samples: one per frame of the chosen episodes, as a picklable torch Dataset.
+
+Sample ``i`` is frame ``t`` of episode ``e`` (frames of the chosen episodes, in order). Its dict has exactly:
+
+- ``"images"``: uint8 (V, 3, H, W), the cameras at ``t`` in the order given; ``"image_mask"``: bool (V,),
+  all True (the views exist; a batch of mixed embodiments may mask some);
+- ``"state"``: float32 (S,), normalized; ``"actions"``: float32 (H, A), normalized, actions ``t .. t+H-1``;
+  ``"action_is_pad"``: bool (H,);
+- ``"instruction"``: str (the task of frame ``t``); ``"embodiment_id"``, ``"episode_index"``,
+  ``"frame_index"``: int64 scalar tensors;
+- per :class:`ExtraKey`: ``name`` (K, D) float32 (K, 3, H, W uint8 for a camera feature) and
+  ``{name}_is_pad`` bool (K,), raw values (not normalized);
+- with a :class:`DemoRequest`: ``"demo_frames"`` uint8 (num_frames, 3, h, w).
+
+**Past-the-end rule.** An index outside the episode (``t + k >= length``, or ``< 0`` for a negative extra
+offset) is clamped to the nearest frame of the episode (the last one past the end) and flagged True in
+the ``*_is_pad`` mask: padded action rows repeat the last action and losses should mask them.
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch.utils.data import Dataset
+
+from framework.data.lerobot_v3 import LeRobotV3Dataset
+from framework.data.normalize import Normalizer
+from framework.errors import DatasetError, did_you_mean
+
+PAIRING_FILE = "pairing.json"  # meta/ file of a demo dataset: {"paired_with", "pairs": [[demo, robot]]}
+
+
+@dataclass(frozen=True)
+class ExtraKey:
+    """An extra per-method input: a feature read at frame offsets from ``t``."""
+
+    feature: str  # dataset feature (numeric or camera) to read
+    offsets: Sequence[int]  # frame offsets from t, e.g. range(0, 16, 2); negative ones look back
+    name: str  # sample key of the values (the mask is f"{name}_is_pad")
+
+
+@dataclass(frozen=True)
+class DemoRequest:
+    """Which demonstration video each sample carries."""
+
+    num_frames: int  # frames sampled uniformly over the demo episode (np.linspace, rounded)
+    camera: str | None = None  # demo camera feature (None: the demo dataset's first camera)
+    image_size: int | None = None  # resize frames to (image_size, image_size) (None: native size)
+    demo_dataset: LeRobotV3Dataset | None = field(default=None, compare=False)  # None: same dataset
+
+
+def _resize(frames: np.ndarray, size: int | None) -> torch.Tensor:
+    """uint8 (T, H, W, 3) -> uint8 (T, 3, size, size) (bilinear with antialiasing; None keeps H, W)."""
+    tensor = torch.from_numpy(np.ascontiguousarray(frames)).permute(0, 3, 1, 2)
+    if size is None or tuple(tensor.shape[2:]) == (size, size):
+        return tensor.contiguous()
+    scaled = F.interpolate(
+        tensor.float(), size=(size, size), mode="bilinear", antialias=True, align_corners=False
+    )
+    return scaled.round().clamp(0, 255).to(torch.uint8)
+
+
+def load_pairing(demo: LeRobotV3Dataset, robot: LeRobotV3Dataset) -> dict[int, int]:
+    """Read a demo dataset's ``meta/pairing.json``.
+
+    Args:
+        demo: The demonstration dataset.
+        robot: The robot dataset it pairs with (for range checks).
+
+    Returns:
+        ``{robot_episode: demo_episode}`` (the first listed demo when a robot episode has several).
+    """
+    path = demo.root / "meta" / PAIRING_FILE
+    data = demo.read_meta_json(PAIRING_FILE)
+    if data is None:
+        raise DatasetError(path, "missing: a demo dataset of another embodiment needs meta/pairing.json")
+    pairs = data.get("pairs") if isinstance(data, dict) else None
+    if not isinstance(pairs, list) or not all(
+        isinstance(p, list) and len(p) == 2 and all(isinstance(i, int) for i in p) for p in pairs
+    ):
+        raise DatasetError(
+            path, "expected {'paired_with': str, 'pairs': [[demo_episode, robot_episode], ...]}"
+        )
+    mapping: dict[int, int] = {}
+    for demo_ep, robot_ep in pairs:
+        if not 0 <= demo_ep < demo.num_episodes:
+            raise DatasetError(path, f"pair {[demo_ep, robot_ep]}: demo episode {demo_ep} does not exist")
+        if not 0 <= robot_ep < robot.num_episodes:
+            raise DatasetError(path, f"pair {[demo_ep, robot_ep]}: robot episode {robot_ep} does not exist")
+        mapping.setdefault(robot_ep, demo_ep)
+    return mapping
+
+
+class TrainingSamples(Dataset):
+    """Frames of a LeRobot v3.0 dataset as normalized training samples.
+
+    Args:
+        dataset: The robot dataset.
+        cameras: Camera features fed as ``images``, in order (all of the same size).
+        state_key: Proprioceptive state feature.
+        action_key: Action feature.
+        action_horizon: H, actions per chunk.
+        normalizer: Normalizes ``state_key`` and ``action_key``.
+        embodiment_id: Value of ``embodiment_id`` in every sample.
+        episodes: Episode indices to use (None: all).
+        extra: Extra features at offsets (see :class:`ExtraKey`).
+        demo: Demo video request (None: no ``demo_frames``).
+        cache_episodes: Episodes whose numeric columns stay cached per process.
+    """
+
+    def __init__(
+        self,
+        dataset: LeRobotV3Dataset,
+        cameras: Sequence[str],
+        state_key: str,
+        action_key: str,
+        action_horizon: int,
+        normalizer: Normalizer,
+        embodiment_id: int,
+        episodes: Sequence[int] | None = None,
+        extra: Sequence[ExtraKey] = (),
+        demo: DemoRequest | None = None,
+        cache_episodes: int = 256,
+    ) -> None:
+        self.dataset = dataset
+        self.cameras = list(cameras)
+        self.state_key, self.action_key = state_key, action_key
+        self.action_horizon = int(action_horizon)
+        self.normalizer = normalizer
+        self.embodiment_id = int(embodiment_id)
+        self.extra = list(extra)
+        self.demo = demo
+        self.cache_episodes = cache_episodes
+        self._check_keys()
+        self.episode_indices = (
+            list(range(dataset.num_episodes)) if episodes is None else [int(e) for e in episodes]
+        )
+        for e in self.episode_indices:
+            if not 0 <= e < dataset.num_episodes:
+                raise ValueError(
+                    f"episode {e} does not exist in {dataset.root} ({dataset.num_episodes} episodes)"
+                )
+        lengths = np.array([dataset.episode(e).length for e in self.episode_indices], dtype=np.int64)
+        self._starts = np.concatenate([[0], np.cumsum(lengths)])
+        self._demo_of: dict[int, tuple[LeRobotV3Dataset, int]] = {}
+        if demo is not None:
+            self._setup_demo(demo)
+        self._cache: OrderedDict[int, dict[str, np.ndarray]] = OrderedDict()
+        self._demo_cache: OrderedDict[int, torch.Tensor] = OrderedDict()
+
+    def _check_keys(self) -> None:
+        ds = self.dataset
+        if not self.cameras:
+            raise ValueError("at least one camera is needed")
+        for key in self.cameras:
+            if key not in ds.camera_keys:
+                raise KeyError(f"{ds.root}: no camera {key!r}{did_you_mean(key, ds.camera_keys)}")
+        shapes = {tuple(ds.features[k]["shape"]) for k in self.cameras}
+        if len(shapes) > 1:
+            raise ValueError(f"cameras {self.cameras} have different sizes {sorted(shapes)}; they must match")
+        for key in (self.state_key, self.action_key, *(x.feature for x in self.extra)):
+            if key not in ds.features:
+                raise KeyError(f"{ds.root}: no feature {key!r}{did_you_mean(key, ds.features)}")
+        for key in (self.state_key, self.action_key):
+            if key not in self.normalizer:
+                raise ValueError(f"the normalizer does not handle {key!r}")
+        if self.action_horizon < 1:
+            raise ValueError(f"action_horizon must be >= 1, got {self.action_horizon}")
+
+    def _setup_demo(self, demo: DemoRequest) -> None:
+        if demo.num_frames < 1:
+            raise ValueError(f"DemoRequest.num_frames must be >= 1, got {demo.num_frames}")
+        source = demo.demo_dataset or self.dataset
+        camera = demo.camera if demo.camera is not None else next(iter(source.camera_keys), None)
+        if camera not in source.camera_keys:
+            raise KeyError(
+                f"{source.root}: no demo camera {camera!r}{did_you_mean(str(camera), source.camera_keys)}"
+            )
+        self._demo_camera = camera
+        if demo.demo_dataset is None:
+            self._demo_of = {e: (self.dataset, e) for e in self.episode_indices}
+            return
+        pairing = load_pairing(demo.demo_dataset, self.dataset)
+        for e in self.episode_indices:
+            if e not in pairing:
+                raise DatasetError(
+                    demo.demo_dataset.root / "meta" / PAIRING_FILE,
+                    f"robot episode {e} has no paired demo episode",
+                )
+            self._demo_of[e] = (demo.demo_dataset, pairing[e])
+
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        state["_cache"], state["_demo_cache"] = OrderedDict(), OrderedDict()
+        return state
+
+    def __len__(self) -> int:
+        return int(self._starts[-1])
+
+    @property
+    def state_dim(self) -> int:
+        """S, the state size."""
+        return int(self.dataset.features[self.state_key]["shape"][0])
+
+    @property
+    def action_dim(self) -> int:
+        """A, the action size."""
+        return int(self.dataset.features[self.action_key]["shape"][0])
+
+    def locate(self, index: int) -> tuple[int, int]:
+        """``(episode_index, frame_index)`` of sample ``index``."""
+        if not 0 <= index < len(self):
+            raise IndexError(f"sample {index} out of range ({len(self)} samples)")
+        pos = int(np.searchsorted(self._starts, index, side="right")) - 1
+        return self.episode_indices[pos], int(index - self._starts[pos])
+
+    def _episode(self, episode: int) -> dict[str, np.ndarray]:
+        cached = self._cache.get(episode)
+        if cached is not None:
+            self._cache.move_to_end(episode)
+            return cached
+        numeric = [x.feature for x in self.extra if x.feature not in self.dataset.camera_keys]
+        keys = list(dict.fromkeys([self.state_key, self.action_key, "task_index", *numeric]))
+        cols = self.dataset.read_columns(episode, keys)
+        cached = {k: v.astype(np.float32) if k not in ("task_index",) else v for k, v in cols.items()}
+        cached["__state"] = self.normalizer.normalize(self.state_key, cols[self.state_key].astype(np.float32))
+        cached["__actions"] = self.normalizer.normalize(
+            self.action_key, cols[self.action_key].astype(np.float32)
+        )
+        self._cache[episode] = cached
+        while len(self._cache) > self.cache_episodes:
+            self._cache.popitem(last=False)
+        return cached
+
+    def _demo_frames(self, episode: int) -> torch.Tensor:
+        cached = self._demo_cache.get(episode)
+        if cached is None:
+            source, demo_ep = self._demo_of[episode]
+            length = source.episode(demo_ep).length
+            idx = np.round(np.linspace(0, length - 1, self.demo.num_frames)).astype(np.int64)
+            unique, inverse = np.unique(idx, return_inverse=True)
+            frames = source.read_frames(self._demo_camera, demo_ep, unique)[inverse]
+            cached = self._demo_cache[episode] = _resize(frames, self.demo.image_size)
+            while len(self._demo_cache) > 32:
+                self._demo_cache.popitem(last=False)
+        return cached
+
+    @staticmethod
+    def _window(t: int, offsets: np.ndarray, length: int) -> tuple[np.ndarray, np.ndarray]:
+        idx = t + offsets
+        return np.clip(idx, 0, length - 1), (idx < 0) | (idx >= length)
+
+    def __getitem__(self, index: int) -> dict[str, Any]:
+        episode, t = self.locate(int(index))
+        data = self._episode(episode)
+        length = len(data["__state"])
+        images = np.concatenate([self.dataset.read_frames(key, episode, [t]) for key in self.cameras])
+        rows, pad = self._window(t, np.arange(self.action_horizon), length)
+        sample: dict[str, Any] = {
+            "images": torch.from_numpy(images).permute(0, 3, 1, 2).contiguous(),
+            "image_mask": torch.ones(len(self.cameras), dtype=torch.bool),
+            "state": torch.from_numpy(np.ascontiguousarray(data["__state"][t], dtype=np.float32)),
+            "actions": torch.from_numpy(np.ascontiguousarray(data["__actions"][rows], dtype=np.float32)),
+            "action_is_pad": torch.from_numpy(pad),
+            "instruction": self.dataset.tasks[int(data["task_index"][t])],
+            "embodiment_id": torch.tensor(self.embodiment_id, dtype=torch.int64),
+            "episode_index": torch.tensor(episode, dtype=torch.int64),
+            "frame_index": torch.tensor(t, dtype=torch.int64),
+        }
+        for x in self.extra:
+            rows, pad = self._window(t, np.asarray(x.offsets, dtype=np.int64), length)
+            if x.feature in self.dataset.camera_keys:
+                unique, inverse = np.unique(rows, return_inverse=True)
+                frames = self.dataset.read_frames(x.feature, episode, unique)[inverse]
+                sample[x.name] = torch.from_numpy(frames).permute(0, 3, 1, 2).contiguous()
+            else:
+                sample[x.name] = torch.from_numpy(np.ascontiguousarray(data[x.feature][rows]))
+            sample[f"{x.name}_is_pad"] = torch.from_numpy(pad)
+        if self.demo is not None:
+            sample["demo_frames"] = self._demo_frames(episode)
+        return sample
