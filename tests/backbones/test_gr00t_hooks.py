@@ -213,3 +213,16 @@ def test_hook_token_width_is_checked(build_tiny, make_batch):
             batch.instructions,
             HookInputs(query_tokens=torch.zeros(2, 3, D), query_mask=torch.ones(2, 4, dtype=torch.bool)),
         )
+
+
+def test_eager_attention_matches_sdpa(build_tiny, make_batch):
+    batch = make_batch()
+    hooks = HookInputs(
+        video_tokens=_tokens(2, 3, 1),
+        video_mask=torch.tensor([[True, False, True]] * 2),
+        query_tokens=_tokens(2, 2, 2),
+    )
+    instructions = [batch.instructions[0], "a much longer instruction for left padding"]
+    sdpa = _actions(build_tiny(), batch, hooks, instructions=instructions)
+    eager = _actions(build_tiny(attn_implementation="eager"), batch, hooks, instructions=instructions)
+    torch.testing.assert_close(eager, sdpa, atol=1e-5, rtol=0)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import inspect
+import math
 import re
 
 import pytest
@@ -12,8 +13,10 @@ from pydantic import ValidationError
 
 import backbones
 from backbones.gr00t_n15 import config as config_module
+from backbones.gr00t_n15.action_head import sinusoidal_encoding
 from backbones.gr00t_n15.config import Gr00tN15Config
 from backbones.gr00t_n15.dims import PRESETS, Gr00tN15Dims, resolve_dims
+from backbones.gr00t_n15.dit import timestep_embedding
 from backbones.gr00t_n15.prompt import PromptBuilder
 from backbones.gr00t_n15.tokenizer import IMAGE_CONTEXT, build_offline_tokenizer
 from backbones.gr00t_n15.vlm import pixel_shuffle
@@ -205,3 +208,14 @@ def test_prompt_layout_and_left_padding():
     # An instruction spelling the placeholder does not create image slots.
     odd = PromptBuilder(tokenizer)([f"look {IMAGE_CONTEXT}"], num_views=1, tokens_per_image=3)
     assert odd.image_positions.sum() == 3
+
+
+def test_timestep_features_follow_the_official_formulas():
+    t = torch.tensor([0, 500])
+    features = timestep_embedding(t, 256)  # diffusers Timesteps(256, flip_sin_to_cos=True, shift=1)
+    assert torch.equal(features[0], torch.cat([torch.ones(128), torch.zeros(128)]))  # [cos, sin]
+    torch.testing.assert_close(features[1, 127], torch.tensor(math.cos(500 * 1e-4)))  # exp(-ln 1e4 * 127/127)
+    torch.testing.assert_close(features[1, 128], torch.tensor(math.sin(500.0)))
+    enc = sinusoidal_encoding(torch.tensor([[0.0, 250.0]]), 8)  # action encoder: [sin, cos], freq /half
+    assert torch.equal(enc[0, 0], torch.tensor([0.0] * 4 + [1.0] * 4))
+    torch.testing.assert_close(enc[0, 1, 1], torch.tensor(math.sin(250 * math.exp(-math.log(1e4) / 4))))
