@@ -190,25 +190,44 @@ def probe_video(path: str | Path) -> dict:
         raise DatasetError(path, f"cannot read video stream information: {exc}") from exc
 
 
+SVTAV1_MIN_WIDTH = 26  # narrower frames make SVT-AV1 (PyAV 15 wheel) kill the process with SIGFPE
+
+
+def check_encodable(width: int, height: int, codec: str) -> None:
+    """Raise ValueError unless frames of this size can be encoded with ``codec``.
+
+    Args:
+        width: Frame width in pixels.
+        height: Frame height in pixels.
+        codec: A codec name accepted by :class:`VideoEncoder`.
+    """
+    if codec not in _CODECS:
+        raise ValueError(f"unknown video codec {codec!r}; expected one of {sorted(_CODECS)}")
+    if width % 2 or height % 2:
+        raise ValueError(
+            f"yuv420p video needs even frame sizes, got width {width} and height {height}; "
+            "use even image sizes or store images in parquet (use_videos=False)"
+        )
+    if _CODECS[codec][0] == "libsvtav1" and width < SVTAV1_MIN_WIDTH:
+        raise ValueError(
+            f"libsvtav1 cannot encode frames narrower than {SVTAV1_MIN_WIDTH} px (got width {width}); "
+            "use vcodec 'h264', larger images, or use_videos=False"
+        )
+
+
 class VideoEncoder:
     """Encodes RGB frames into one mp4, one call per episode, frames back to back at ``1 / fps``.
 
     Args:
         path: The mp4 file to write (its directory must exist).
         fps: Frames per second.
-        width: Frame width in pixels (even, as yuv420p needs).
+        width: Frame width in pixels (even, as yuv420p needs; at least 26 for libsvtav1).
         height: Frame height in pixels (even).
         codec: ``"libsvtav1"`` (lerobot's default, AV1) or ``"h264"`` (libx264, faster).
     """
 
     def __init__(self, path: str | Path, fps: int, width: int, height: int, codec: str = "libsvtav1") -> None:
-        if codec not in _CODECS:
-            raise ValueError(f"unknown video codec {codec!r}; expected one of {sorted(_CODECS)}")
-        if width % 2 or height % 2:
-            raise ValueError(
-                f"yuv420p video needs even frame sizes, got width {width} and height {height}; "
-                "use even image sizes or store images in parquet (use_videos=False)"
-            )
+        check_encodable(width, height, codec)
         encoder, options = _CODECS[codec]
         if encoder == "libsvtav1":
             os.environ.setdefault("SVT_LOG", "1")  # SVT-AV1 prints its configuration at info level

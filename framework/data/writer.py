@@ -39,7 +39,7 @@ from framework.data.meta import (
     write_tasks,
 )
 from framework.data.stats import Stats, aggregate_stats, feature_stats, image_stats, stats_to_json
-from framework.data.video import VideoEncoder, probe_video
+from framework.data.video import VideoEncoder, check_encodable, probe_video
 
 DATA_PATH = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"  # data file template
 VIDEO_PATH = "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4"  # video file template
@@ -133,8 +133,11 @@ class LeRobotV3Writer:
             if dtype in CAMERA_DTYPES:
                 if len(shape) != 3 or shape[2] != 3:
                     raise ValueError(f"camera feature {key!r}: shape must be [H, W, 3], got {shape}")
-                if self.use_videos and (shape[0] % 2 or shape[1] % 2):
-                    raise ValueError(f"camera feature {key!r}: yuv420p video needs even H and W, got {shape}")
+                if self.use_videos:
+                    try:
+                        check_encodable(shape[1], shape[0], self.vcodec)
+                    except ValueError as exc:
+                        raise ValueError(f"camera feature {key!r} (shape {shape}): {exc}") from exc
                 names = spec.get("names") or ["height", "width", "channels"]
                 out[key] = {"dtype": "video" if self.use_videos else "image", "shape": shape, "names": names}
             elif dtype in _NUMERIC:
