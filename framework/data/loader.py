@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
+import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset, Sampler
 
@@ -32,7 +33,11 @@ def collate(samples: Sequence[dict[str, Any]]) -> dict[str, Any]:
         values = [s[key] for s in samples]
         first = values[0]
         if isinstance(first, torch.Tensor):
-            batch[key] = torch.stack(values)
+            if all(v.device.type == "cpu" and not v.requires_grad for v in values):
+                # numpy copies on one thread: torch's intra-op threads stall on busy cores for small copies
+                batch[key] = torch.from_numpy(np.stack([v.numpy() for v in values]))
+            else:
+                batch[key] = torch.stack(values)
         elif isinstance(first, str):
             batch[key] = list(values)
         elif isinstance(first, bool | int | float):

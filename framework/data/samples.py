@@ -57,9 +57,9 @@ class DemoRequest:
 
 def _resize(frames: np.ndarray, size: int | None) -> torch.Tensor:
     """uint8 (T, H, W, 3) -> uint8 (T, 3, size, size) (bilinear with antialiasing; None keeps H, W)."""
+    if size is None or frames.shape[1:3] == (size, size):
+        return torch.from_numpy(np.ascontiguousarray(frames.transpose(0, 3, 1, 2)))
     tensor = torch.from_numpy(np.ascontiguousarray(frames)).permute(0, 3, 1, 2)
-    if size is None or tuple(tensor.shape[2:]) == (size, size):
-        return tensor.contiguous()
     scaled = F.interpolate(
         tensor.float(), size=(size, size), mode="bilinear", antialias=True, align_corners=False
     )
@@ -261,9 +261,10 @@ class TrainingSamples(Dataset):
         data = self._episode(episode)
         length = len(data["__state"])
         images = np.concatenate([self.dataset.read_frames(key, episode, [t]) for key in self.cameras])
+        # layout changes happen in numpy: torch's intra-op threads stall on busy cores for such small copies
         rows, pad = self._window(t, np.arange(self.action_horizon), length)
         sample: dict[str, Any] = {
-            "images": torch.from_numpy(images).permute(0, 3, 1, 2).contiguous(),
+            "images": torch.from_numpy(np.ascontiguousarray(images.transpose(0, 3, 1, 2))),
             "image_mask": torch.ones(len(self.cameras), dtype=torch.bool),
             "state": torch.from_numpy(np.ascontiguousarray(data["__state"][t], dtype=np.float32)),
             "actions": torch.from_numpy(np.ascontiguousarray(data["__actions"][rows], dtype=np.float32)),
@@ -278,7 +279,7 @@ class TrainingSamples(Dataset):
             if x.feature in self.dataset.camera_keys:
                 unique, inverse = np.unique(rows, return_inverse=True)
                 frames = self.dataset.read_frames(x.feature, episode, unique)[inverse]
-                sample[x.name] = torch.from_numpy(frames).permute(0, 3, 1, 2).contiguous()
+                sample[x.name] = torch.from_numpy(np.ascontiguousarray(frames.transpose(0, 3, 1, 2)))
             else:
                 sample[x.name] = torch.from_numpy(np.ascontiguousarray(data[x.feature][rows]))
             sample[f"{x.name}_is_pad"] = torch.from_numpy(pad)

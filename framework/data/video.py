@@ -156,7 +156,7 @@ class VideoDecoder:
                 for i in np.flatnonzero(better):
                     frames[i] = rgb
                 best_dist[better] = dist[better]
-            if t > last + tolerance_s:
+            if t >= last:  # frames come in presentation order: a later one is farther from every wanted time
                 break
         return frames
 
