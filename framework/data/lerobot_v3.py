@@ -76,12 +76,14 @@ class LeRobotV3Dataset:
 
     def _init_caches(self) -> None:
         self._files: OrderedDict[Path, dict[str, Any]] = OrderedDict()
+        self._images: OrderedDict[tuple[str, int], pa.Array] = OrderedDict()  # (key, episode) -> PNG bytes
+        self._row_groups: dict[Path, np.ndarray] = {}  # data file -> row-group start rows
         self._episode_stats: dict[int, dict[str, Stats]] = {}
         self._decoder = VideoDecoder()
 
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
-        for key in ("_files", "_episode_stats", "_decoder"):
+        for key in ("_files", "_images", "_row_groups", "_episode_stats", "_decoder"):
             state.pop(key)
         return state
 
@@ -222,12 +224,34 @@ class LeRobotV3Dataset:
                 raise DatasetError(path, f"column(s) {absent} declared in meta/info.json are missing")
             table = read_parquet(path, missing)
             for key in missing:
-                column = table.column(key)
-                if pa.types.is_struct(column.type):  # image: keep the PNG bytes, decode on request
-                    cached[key] = column.combine_chunks().field("bytes")
-                else:
-                    cached[key] = column_to_numpy(column)
+                cached[key] = column_to_numpy(table.column(key))
         return {k: cached[k] for k in keys}
+
+    def _image_bytes(self, key: str, episode: int) -> pa.Array:
+        """The PNG bytes of one episode's frames, read from the row groups that hold them only."""
+        cached = self._images.get((key, episode))
+        if cached is not None:
+            self._images.move_to_end((key, episode))
+            return cached
+        path, start, stop = self._episode_rows(episode)
+        try:
+            parquet = pq.ParquetFile(path)
+            if path not in self._row_groups:
+                sizes = [parquet.metadata.row_group(g).num_rows for g in range(parquet.num_row_groups)]
+                self._row_groups[path] = np.concatenate([[0], np.cumsum(sizes)])
+            bounds = self._row_groups[path]
+            groups = [g for g in range(len(bounds) - 1) if bounds[g] < stop and bounds[g + 1] > start]
+            table = parquet.read_row_groups(groups, columns=[key])
+        except (pa.ArrowException, OSError, KeyError) as exc:
+            raise DatasetError(path, f"episode {episode}: cannot read column {key!r}: {exc}") from exc
+        column = table.column(key).combine_chunks()
+        if not pa.types.is_struct(column.type) or column.type.get_field_index("bytes") < 0:
+            raise DatasetError(path, f"column {key!r}: expected struct {{bytes, path}}, got {column.type}")
+        cells = column.field("bytes").slice(start - int(bounds[groups[0]]), stop - start)
+        self._images[(key, episode)] = cells
+        while len(self._images) > 8:
+            self._images.popitem(last=False)
+        return cells
 
     def _episode_rows(self, episode: int) -> tuple[Path, int, int]:
         ep = self.episode(episode)
@@ -286,12 +310,12 @@ class LeRobotV3Dataset:
             except DatasetError as exc:
                 raise DatasetError(path, f"episode {episode}, {key}: {exc.message}") from exc
         else:
-            path, start, _ = self._episode_rows(episode)
-            column = self._file_columns(path, [key])[key]
+            path = self.data_file(episode)
+            column = self._image_bytes(key, episode)
             images = []
             for f in frames:
                 try:
-                    images.append(decode_image(column[start + int(f)].as_py()))
+                    images.append(decode_image(column[int(f)].as_py()))
                 except DatasetError as exc:
                     raise DatasetError(
                         path, f"episode {episode}, frame {int(f)}, {key}: {exc.message}"

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pyarrow.parquet as pq
 import pytest
 from data_helpers import LENGTHS, TASKS, expected_action, expected_frame, expected_state
 
@@ -148,3 +149,17 @@ def test_our_stats_reproduce_lerobot(fixture_path):
     q50 = sum(LENGTHS[e] * np.asarray(ds.episode_stats(e)["action"]["q50"]) for e in range(3)) / 39
     np.testing.assert_allclose(reference["action"]["q50"], q50, rtol=1e-9)
     assert set(QUANTILE_KEYS) <= set(aggregated["action"])
+
+
+def test_image_rows_across_unaligned_row_groups(fixture_copy):
+    """Images are read from the row groups holding an episode, wherever the group boundaries fall."""
+    root = fixture_copy("image")
+    path = root / "data/chunk-000/file-000.parquet"
+    table = pq.read_table(path)
+    pq.write_table(table, path, row_group_size=5)
+    assert pq.ParquetFile(path).num_row_groups == 8
+    ds = LeRobotV3Dataset(root)
+    for ep, length in enumerate(LENGTHS):
+        frames = ds.read_frames(CAMERAS[1], ep, [length - 1, 0])
+        np.testing.assert_array_equal(frames[0], expected_frame(CAMERAS[1], ep, length - 1))
+        np.testing.assert_array_equal(frames[1], expected_frame(CAMERAS[1], ep, 0))
