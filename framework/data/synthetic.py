@@ -28,6 +28,7 @@ import numpy as np
 
 from framework.config.schema import SyntheticDataConfig
 from framework.data.tabletop import COLORS, Embodiment, Renderer, SceneObject, make_cameras
+from framework.data.video import SVTAV1_MIN_WIDTH
 from framework.data.writer import LeRobotV3Writer
 
 PANDA = Embodiment("panda", 0.022, (45, 45, 52), (200, 200, 210), (225, 225, 230), 0.03, (-0.55, 0.0, 0.35))
@@ -369,9 +370,12 @@ def write_synthetic_dataset(
         root: Directory of the robot dataset (must not exist).
         config: Sizes, lengths, fps, storage and seed.
         demo_root: Directory of the paired humanoid demonstrations (None: no demos).
-        vcodec: Video codec when ``config.use_videos`` (``"libsvtav1"`` or ``"h264"``).
+        vcodec: Video codec when ``config.use_videos`` (``"libsvtav1"`` or ``"h264"``); images narrower
+            than 26 px are always encoded with h264 (SVT-AV1 cannot encode them).
     """
     root = Path(root)
+    if config.use_videos and vcodec in ("libsvtav1", "av1") and config.image_size < SVTAV1_MIN_WIDTH:
+        vcodec = "h264"  # SVT-AV1 cannot encode such narrow frames
     robot, demos = plan_episodes(config)
     _write(root, config, robot, demo=False, vcodec=vcodec, extra={})
     if demo_root is not None:

@@ -156,3 +156,11 @@ def test_deterministic_from_seed(tmp_path, synthetic_images):
 def test_refuses_existing_root(synthetic_images):
     with pytest.raises(FileExistsError):
         write_synthetic_dataset(synthetic_images[0], SyntheticDataConfig(**SMALL, use_videos=False))
+
+
+def test_narrow_images_fall_back_to_h264(tmp_path):
+    config = SyntheticDataConfig(num_tasks=1, episodes_per_task=1, min_length=8, max_length=8, image_size=16)
+    write_synthetic_dataset(tmp_path / "tiny", config)  # libsvtav1 would kill the process at this size
+    ds = LeRobotV3Dataset(tmp_path / "tiny")
+    assert ds.features["observation.images.front"]["info"]["video.codec"] == "h264"
+    assert ds.read_frames("observation.images.wrist", 0, [7]).shape == (1, 16, 16, 3)
