@@ -145,7 +145,9 @@ def latest_checkpoint(run_dir: Path) -> Path | None:
         candidate = root / pointer.read_text().strip()
         if (candidate / MODEL_FILE).is_file() and (candidate / META_FILE).is_file():
             return candidate
-    complete = sorted(p for p in root.glob("step_*") if (p / META_FILE).is_file() and (p / MODEL_FILE).is_file())
+    complete = sorted(
+        p for p in root.glob("step_*") if (p / META_FILE).is_file() and (p / MODEL_FILE).is_file()
+    )
     return complete[-1] if complete else None
 
 
@@ -156,7 +158,9 @@ def resolve_checkpoint(path: Path) -> Path:
         return path
     found = latest_checkpoint(path)
     if found is None:
-        raise InvalidInputError(f"{path}: no checkpoint found (expected {MODEL_FILE} or checkpoints/{LATEST})")
+        raise InvalidInputError(
+            f"{path}: no checkpoint found (expected {MODEL_FILE} or checkpoints/{LATEST})"
+        )
     return found
 
 

@@ -71,7 +71,9 @@ def _select_runs(runs: list, wanted: str | None, source: str) -> list:
     if not chosen:
         from framework.errors import did_you_mean
 
-        raise InvalidInputError(f"{source}: no run named {wanted!r}{did_you_mean(wanted, [r.name for r in runs])}")
+        raise InvalidInputError(
+            f"{source}: no run named {wanted!r}{did_you_mean(wanted, [r.name for r in runs])}"
+        )
     return chosen
 
 
@@ -84,8 +86,9 @@ def _cmd_train(args: argparse.Namespace) -> int:
     run_dir = Path(args.out) if args.out else Path(run.config.output_dir) / run.name
     command = rerun_command(run_dir)
     result = train(run, run_dir, resume=args.resume, command=command, progress=not args.no_progress)
+    loss = "n/a" if result.final_loss is None else f"{result.final_loss:.4f}"
     print(
-        f"finished {run.name}: {result.step} steps, final loss {result.final_loss:.4f}\n"
+        f"finished {run.name}: {result.step} steps, final loss {loss}\n"
         f"  run directory: {result.run_dir}\n  checkpoint:    {result.checkpoint}"
     )
     return 0
@@ -134,10 +137,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("train", help="train one run of an experiment file")
     p.add_argument("file", help="experiment file (YAML)")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override, e.g. train.lr=3e-4")
+    p.add_argument(
+        "--set", action="append", default=[], metavar="KEY=VALUE", help="override, e.g. train.lr=3e-4"
+    )
     p.add_argument("--out", help="run directory (default: OUTPUT_DIR/RUN_NAME)")
     p.add_argument("--run", help="which run of a grid file to train (see `dcvla validate FILE`)")
-    p.add_argument("--resume", action="store_true", help="continue from the run directory's latest checkpoint")
+    p.add_argument(
+        "--resume", action="store_true", help="continue from the run directory's latest checkpoint"
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_train)
 
@@ -162,7 +169,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return args.func(args)
     except TrainingInterrupted as exc:
-        print(f"{exc}\n  resume with: {shlex.join(['dcvla', *argv, *([] if '--resume' in argv else ['--resume'])])}", file=sys.stderr)
+        resume = shlex.join(["dcvla", *argv, *([] if "--resume" in argv else ["--resume"])])
+        print(f"{exc}\n  resume with: {resume}", file=sys.stderr)
         return exc.exit_code
     except DcvlaError as exc:
         print(f"error: {exc}", file=sys.stderr)

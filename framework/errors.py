@@ -58,7 +58,7 @@ class NonFiniteLossError(DcvlaError):
     """Training produced a NaN/inf loss; the run stops and the last good checkpoint is kept."""
 
 
-class TrainingInterrupted(DcvlaError):  # noqa: N818 - a control-flow signal, not a failure
+class TrainingInterrupted(DcvlaError):
     """SIGTERM/SIGINT arrived and a checkpoint was written; ``exit_code`` is 128 + the signal number.
 
     Args:
@@ -74,7 +74,9 @@ class TrainingInterrupted(DcvlaError):  # noqa: N818 - a control-flow signal, no
         self.step = step
         self.checkpoint = checkpoint
         self.exit_code = 128 + signum
-        super().__init__(f"interrupted by {signal.Signals(signum).name} at step {step}; checkpoint {checkpoint}")
+        super().__init__(
+            f"interrupted by {signal.Signals(signum).name} at step {step}; checkpoint {checkpoint}"
+        )
 
 
 def did_you_mean(name: str, candidates: Iterable[str]) -> str:

@@ -51,9 +51,9 @@ class Policy(nn.Module):
         """Training loss for one batch.
 
         Args:
-            batch: ``images`` (B, V, 3, H, W) uint8, ``image_mask`` (B, V) bool, ``instruction`` list of B str,
-                ``state`` (B, S), ``actions`` (B, H, A), ``action_is_pad`` (B, H) bool, ``embodiment_id`` (B,),
-                plus the method's extra keys.
+            batch: ``images`` (B, V, 3, H, W) uint8, ``image_mask`` (B, V) bool, ``instruction`` (B str),
+                ``state`` (B, S), ``actions`` (B, H, A), ``action_is_pad`` (B, H) bool,
+                ``embodiment_id`` (B,), plus the method's extra keys.
             generator: Source of the flow-matching noise and times (None: the global RNG).
 
         Returns:
@@ -94,7 +94,12 @@ class Policy(nn.Module):
         hooks = self.method.hook_inputs(batch, training=False)
         vl = self.backbone.encode(batch["images"], batch["instruction"], hooks, batch.get("image_mask"))
         return self.backbone.sample_actions(
-            vl, batch["state"], batch["embodiment_id"], self.action_dim, num_steps=num_steps, generator=generator
+            vl,
+            batch["state"],
+            batch["embodiment_id"],
+            self.action_dim,
+            num_steps=num_steps,
+            generator=generator,
         )
 
 

@@ -8,6 +8,7 @@ entry point in the group ``dcvla.methods`` whose target module registers on impo
 
 from __future__ import annotations
 
+import contextlib
 import fnmatch
 import importlib
 import importlib.metadata
@@ -72,10 +73,8 @@ class Registry(Generic[T]):
             )
         # Let the config know its own key (used as the `type:` value when a config is dumped).
         if hasattr(cls, "registry_name"):
-            try:
+            with contextlib.suppress(AttributeError, TypeError):
                 cls.registry_name = name  # type: ignore[attr-defined]
-            except (AttributeError, TypeError):
-                pass
         self._entries[name] = cls
         self._origins[name] = origin
 

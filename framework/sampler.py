@@ -23,7 +23,9 @@ class ResumableSampler(Sampler[int]):
         start: Indices of this shard already consumed (restored from a checkpoint).
     """
 
-    def __init__(self, num_samples: int, seed: int, rank: int = 0, world_size: int = 1, start: int = 0) -> None:
+    def __init__(
+        self, num_samples: int, seed: int, rank: int = 0, world_size: int = 1, start: int = 0
+    ) -> None:
         if num_samples <= 0:
             raise ValueError(f"cannot sample from an empty dataset (num_samples={num_samples})")
         if not 0 <= rank < world_size:

@@ -60,7 +60,12 @@ class TrainResult:
 
 def write_status(run_dir: Path, state: str, step: int, message: str = "") -> None:
     """Record the run state (running / finished / interrupted / failed) in ``status.json`` atomically."""
-    payload = {"state": state, "step": step, "message": message, "updated": time.strftime("%Y-%m-%dT%H:%M:%S")}
+    payload = {
+        "state": state,
+        "step": step,
+        "message": message,
+        "updated": time.strftime("%Y-%m-%dT%H:%M:%S"),
+    }
     atomic_write_text(run_dir / STATUS_FILE, json.dumps(payload, indent=2) + "\n")
 
 
@@ -80,7 +85,9 @@ class _StopFlag:
         if self.signum is not None and signum == signal.SIGINT:
             raise KeyboardInterrupt  # a second Ctrl-C aborts without waiting for the step to end
         self.signum = signum
-        log.warning("received %s: finishing this step, then writing a checkpoint", signal.Signals(signum).name)
+        log.warning(
+            "received %s: finishing this step, then writing a checkpoint", signal.Signals(signum).name
+        )
 
 
 @contextmanager
@@ -111,7 +118,9 @@ def _trim_metrics(run_dir: Path, last_step: int) -> None:
 
 
 def _to_device(batch: dict[str, Any], device: torch.device) -> dict[str, Any]:
-    return {k: v.to(device, non_blocking=True) if isinstance(v, torch.Tensor) else v for k, v in batch.items()}
+    return {
+        k: v.to(device, non_blocking=True) if isinstance(v, torch.Tensor) else v for k, v in batch.items()
+    }
 
 
 def _make_optimizer(policy: Policy, config: Any) -> torch.optim.Optimizer:
@@ -125,20 +134,37 @@ def _make_optimizer(policy: Policy, config: Any) -> torch.optim.Optimizer:
         return torch.optim.AdamW(params, **kwargs)
 
 
+def _same_config(run: Run, run_dir: Path) -> bool:
+    saved = run_dir / "config.yaml"
+    return not saved.is_file() or saved.read_text() == dump_config(run.config)
+
+
+def _finished_result(run: Run, run_dir: Path) -> TrainResult | None:
+    """The result of an already finished run with the same config, or None."""
+    status = read_status(run_dir) if run_dir.exists() else None
+    checkpoint = latest_checkpoint(run_dir) if status else None
+    if not status or status["state"] != "finished" or checkpoint is None or not _same_config(run, run_dir):
+        return None
+    lines = (run_dir / METRICS_FILE).read_text().splitlines() if (run_dir / METRICS_FILE).is_file() else []
+    final_loss = json.loads(lines[-1])["loss"] if lines else None
+    return TrainResult(
+        run_dir=run_dir, step=int(status["step"]), checkpoint=checkpoint, final_loss=final_loss
+    )
+
+
 def _prepare_run_dir(run: Run, run_dir: Path, resume: bool, command: str) -> Path | None:
     """Create or check the run directory; return the checkpoint to resume from, if any."""
     existing = latest_checkpoint(run_dir) if run_dir.exists() else None
     if existing is not None and not resume:
         raise InvalidInputError(
-            f"{run_dir}: this run directory already has checkpoints; pass --resume to continue it "
-            "or --out to start a new run elsewhere"
+            f"{run_dir}: this run directory already has checkpoints of an unfinished or different run; "
+            "pass --resume to continue it or --out to start a new run elsewhere"
         )
     if existing is not None:
-        saved = (run_dir / "config.yaml").read_text() if (run_dir / "config.yaml").is_file() else None
-        if saved is not None and saved != dump_config(run.config):
+        if not _same_config(run, run_dir):
             raise InvalidInputError(
-                f"{run_dir / 'config.yaml'}: the resolved config differs from the one this run was started with; "
-                "resume with the same file and --set values, or start a new run with --out"
+                f"{run_dir / 'config.yaml'}: the resolved config differs from the one this run was started "
+                "with; resume with the same file and --set values, or start a new run with --out"
             )
         return existing
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -146,7 +172,9 @@ def _prepare_run_dir(run: Run, run_dir: Path, resume: bool, command: str) -> Pat
     return None
 
 
-def train(run: Run, run_dir: Path, resume: bool = False, command: str = "", progress: bool = True) -> TrainResult:
+def train(
+    run: Run, run_dir: Path, resume: bool = False, command: str = "", progress: bool = True
+) -> TrainResult:
     """Train one run to ``train.steps`` optimizer steps (or continue it with ``resume``).
 
     Args:
@@ -169,6 +197,12 @@ def train(run: Run, run_dir: Path, resume: bool = False, command: str = "", prog
     cfg = run.config
     tcfg = cfg.train
     run_dir = Path(run_dir)
+    finished = _finished_result(run, run_dir)
+    if finished is not None:
+        log.info(
+            "%s already finished (%d steps); use --out to train it again elsewhere", run_dir, finished.step
+        )
+        return finished
     resume_from = _prepare_run_dir(run, run_dir, resume, command)
 
     accelerator = Accelerator(
@@ -205,8 +239,11 @@ def train(run: Run, run_dir: Path, resume: bool = False, command: str = "", prog
         atomic_write_text(run_dir / NORMALIZER_FILE, json.dumps(data.normalizer.to_dict(), indent=2))
 
     sampler = ResumableSampler(
-        len(data.samples), seed=tcfg.seed, rank=accelerator.process_index,
-        world_size=accelerator.num_processes, start=step * per_process_batch,
+        len(data.samples),
+        seed=tcfg.seed,
+        rank=accelerator.process_index,
+        world_size=accelerator.num_processes,
+        start=step * per_process_batch,
     )
     loader = data.dataloader(per_process_batch, sampler, seed=tcfg.seed)
     policy, optimizer = accelerator.prepare(policy, optimizer)
@@ -224,15 +261,24 @@ def train(run: Run, run_dir: Path, resume: bool = False, command: str = "", prog
         meta = {"run": run.name, "normalizer": data.normalizer.to_dict(), **data.describe()}
         path = run_dir / "checkpoints" / f"step_{step:08d}"
         if accelerator.is_main_process:
-            path = save_checkpoint(run_dir, step, unwrapped.state_dict(), state, meta, keep=tcfg.keep_checkpoints)
+            path = save_checkpoint(
+                run_dir, step, unwrapped.state_dict(), state, meta, keep=tcfg.keep_checkpoints
+            )
         accelerator.wait_for_everyone()
         return path
 
     if accelerator.is_main_process:
         write_status(run_dir, "running", step)
     metrics = (run_dir / METRICS_FILE).open("a") if accelerator.is_main_process else None
-    bar = tqdm(total=tcfg.steps, initial=step, disable=not progress or not accelerator.is_main_process,
-               desc=run.name, unit="step", dynamic_ncols=True, mininterval=1.0)
+    bar = tqdm(
+        total=tcfg.steps,
+        initial=step,
+        disable=not progress or not accelerator.is_main_process,
+        desc=run.name,
+        unit="step",
+        dynamic_ncols=True,
+        mininterval=1.0,
+    )
     last_loss: float | None = None
     window_start, window_samples = time.perf_counter(), 0
     ckpt_path = latest_checkpoint(run_dir)
@@ -280,10 +326,12 @@ def train(run: Run, run_dir: Path, resume: bool = False, command: str = "", prog
                         metrics.flush()
                     bar.set_postfix(loss=f"{last_loss:.4f}", lr=f"{record['lr']:.2e}")
                     window_start, window_samples = time.perf_counter(), 0
-                if step % tcfg.checkpoint_every == 0 or step == tcfg.steps:
+                saved_now = step % tcfg.checkpoint_every == 0 or step == tcfg.steps
+                if saved_now:
                     ckpt_path = checkpoint_now()
                 if stop.signum is not None and step < tcfg.steps:
-                    ckpt_path = checkpoint_now()
+                    if not saved_now:
+                        ckpt_path = checkpoint_now()
                     if accelerator.is_main_process:
                         write_status(run_dir, "interrupted", step, f"{signal.Signals(stop.signum).name}")
                     raise TrainingInterrupted(stop.signum, step, ckpt_path)

@@ -1,4 +1,4 @@
-"""Built-in method plugins, registered by explicit import (third-party ones use the ``dcvla.methods`` entry points)."""
+"""Built-in method plugins, imported explicitly (third-party ones: ``dcvla.methods`` entry points)."""
 
 from methods import no_demo
 

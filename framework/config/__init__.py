@@ -1,1 +1,1 @@
-"""Experiment files: typed schema, YAML loading with ``base:``, ``--set`` overrides and ``grid:`` expansion."""
+"""Experiment files: typed schema, YAML loading with ``base:``, ``--set`` overrides, ``grid:`` expansion."""

@@ -1,0 +1,1 @@
+"""Example dcvla method plugin: ``goal_image`` (see README.md)."""

@@ -1,0 +1,35 @@
+"""Config of ``goal_image``; importing this module registers it (the entry point names this module)."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Literal
+
+from pydantic import Field
+
+from framework.method import MethodConfig
+from framework.registry import METHODS
+
+if TYPE_CHECKING:
+    from backbones.gr00t_n15.model import Gr00tN15
+    from dcvla_goal_image.method import GoalImageMethod
+
+
+@METHODS.register("goal_image")
+class GoalImageConfig(MethodConfig):
+    """Condition on the demo's last frame as patch tokens, plus learnable query tokens."""
+
+    type: Literal["goal_image"] = "goal_image"  # registry key
+    image_size: int = Field(32, ge=8)  # goal frame resized to this square size, pixels
+    patch_size: int = Field(8, ge=2)  # square patch size; image_size must be a multiple
+    num_query_tokens: int = Field(2, ge=0)  # learnable query tokens (hook 2)
+    chunk_mean_weight: float = Field(0.1, ge=0)  # weight of the auxiliary `chunk_mean` loss (0: off)
+
+    def build(self, backbone: Gr00tN15) -> GoalImageMethod:
+        """Create the method (the heavy import stays here)."""
+        from dcvla_goal_image.method import GoalImageMethod
+
+        if self.image_size % self.patch_size:
+            raise ValueError(
+                f"image_size ({self.image_size}) must be a multiple of patch_size ({self.patch_size})"
+            )
+        return GoalImageMethod(self, backbone)
