@@ -67,9 +67,12 @@ class LeRobotV3Dataset:
         check_totals(self.root, self.info, self._episodes)
         self._stats = load_stats(self.root)
         self._rows: dict[int, tuple[int, int]] = {}  # episode -> (first row, stop row) in its data file
+        self._by_file: dict[tuple[int, int], list[EpisodeInfo]] = {}  # (chunk, file) -> its episodes
+        for ep in self._episodes:
+            self._by_file.setdefault((ep.data_chunk_index, ep.data_file_index), []).append(ep)
         self._init_caches()
         if validate:
-            for chunk, file in sorted({(e.data_chunk_index, e.data_file_index) for e in self._episodes}):
+            for chunk, file in sorted(self._by_file):
                 self._check_data_file(chunk, file)
 
     # ----------------------------------------------------------------------------------- metadata
@@ -192,7 +195,7 @@ class LeRobotV3Dataset:
 
     def _check_data_file(self, chunk: int, file: int) -> None:
         path = self._data_path(chunk, file)
-        in_file = [e for e in self._episodes if (e.data_chunk_index, e.data_file_index) == (chunk, file)]
+        in_file = self._by_file[(chunk, file)]
         table = read_parquet(path, ["episode_index", "index"])
         episode_col = column_to_numpy(table.column("episode_index"))
         index_col = column_to_numpy(table.column("index"))

@@ -33,6 +33,18 @@ from framework.data.lerobot_v3 import LeRobotV3Dataset
 from framework.data.normalize import Normalizer
 from framework.errors import DatasetError, did_you_mean
 
+SAMPLE_KEYS = (  # the keys of every sample, besides extras
+    "images",
+    "image_mask",
+    "state",
+    "actions",
+    "action_is_pad",
+    "instruction",
+    "embodiment_id",
+    "episode_index",
+    "frame_index",
+    "demo_frames",
+)
 PAIRING_FILE = "pairing.json"  # meta/ file of a demo dataset: {"paired_with", "pairs": [[demo, robot]]}
 
 
@@ -172,11 +184,15 @@ class TrainingSamples(Dataset):
                 raise ValueError(f"the normalizer does not handle {key!r}")
         if self.action_horizon < 1:
             raise ValueError(f"action_horizon must be >= 1, got {self.action_horizon}")
+        names = [n for x in self.extra for n in (x.name, f"{x.name}_is_pad")]
+        clash = sorted({n for n in names if n in SAMPLE_KEYS or names.count(n) > 1})
+        if clash:
+            raise ValueError(f"extra sample keys {clash} collide with other sample keys")
 
     def _setup_demo(self, demo: DemoRequest) -> None:
         if demo.num_frames < 1:
             raise ValueError(f"DemoRequest.num_frames must be >= 1, got {demo.num_frames}")
-        source = demo.demo_dataset or self.dataset
+        source = demo.demo_dataset if demo.demo_dataset is not None else self.dataset
         camera = demo.camera if demo.camera is not None else next(iter(source.camera_keys), None)
         if camera not in source.camera_keys:
             raise KeyError(

@@ -87,6 +87,8 @@ def test_extras_at_offsets(fixture_path):
     assert s["future_state_is_pad"].tolist() == [False, True, False, True]
     assert s["future_wrist"].shape == (2, 3, 64, 64)
     assert s["future_wrist_is_pad"].tolist() == [False, True]
+    with pytest.raises(ValueError, match="collide"):
+        _samples(ds, extra=[ExtraKey("action", [0], "state")])
     first = samples[7]  # episode 0, frame 0: offset -1 is before the start
     assert (int(first["episode_index"]), int(first["frame_index"])) == (0, 0)
     assert first["future_state_is_pad"].tolist() == [False, False, True, False]
