@@ -123,6 +123,7 @@ class LeRobotV3Writer:
         self._data_writer: pq.ParquetWriter | None = None
         self._videos: dict[str, dict[str, Any]] = {}  # key -> {"file": (chunk, file), "encoder", "time"}
         self._done = False
+        self._broken = False  # a write failed half-way
 
     def _declare(self, features: Mapping[str, Mapping[str, Any]]) -> dict[str, dict]:
         out: dict[str, dict] = {}
@@ -158,7 +159,7 @@ class LeRobotV3Writer:
         return self
 
     def __exit__(self, exc_type: object, exc: object, tb: object) -> None:
-        if exc_type is not None:
+        if exc_type is not None or self._broken:
             self.abort()
         elif not self._done:
             self.finalize()
@@ -175,9 +176,13 @@ class LeRobotV3Writer:
 
         Returns:
             The new episode's index.
+
+        Raises:
+            ValueError: The frames do not match the declared features (nothing was written). Any other
+                error leaves the writer broken: only :meth:`abort` remains.
         """
-        if self._done:
-            raise RuntimeError("the writer is finalized or aborted")
+        if self._done or self._broken:
+            raise RuntimeError("the writer is finalized, aborted or broken by an earlier error")
         missing = [k for k in self.user_keys if k not in frames]
         extra = [k for k in frames if k not in self.user_keys]
         if missing or extra:
@@ -188,7 +193,7 @@ class LeRobotV3Writer:
         if length == 0:
             raise ValueError("an episode needs at least one frame")
         index = self.num_episodes
-        task_index = self._tasks.setdefault(task, len(self._tasks))
+        task_index = self._tasks.get(task, len(self._tasks))
         columns: dict[str, Any] = {}
         stats: dict[str, Stats] = {}
         for key in self.user_keys:
@@ -205,10 +210,15 @@ class LeRobotV3Writer:
             columns[key] = values
             stats[key] = feature_stats(values)
         row: dict[str, Any] = {"episode_index": index, "tasks": [task], "length": length}
-        row.update(self._write_data(columns, length))
-        for key in self.camera_keys:
-            if self.use_videos:
-                row.update(self._write_video(key, np.asarray(frames[key]), length))
+        try:  # a failure from here on leaves partial files: the writer can only be aborted
+            row.update(self._write_data(columns, length))
+            for key in self.camera_keys:
+                if self.use_videos:
+                    row.update(self._write_video(key, np.asarray(frames[key]), length))
+        except BaseException:
+            self._broken = True
+            raise
+        self._tasks.setdefault(task, task_index)
         for key, feature_stat in stats.items():
             for name, value in feature_stat.items():
                 row[f"stats/{key}/{name}"] = np.asarray(value).tolist()
@@ -348,8 +358,8 @@ class LeRobotV3Writer:
         Returns:
             The dataset root.
         """
-        if self._done:
-            raise RuntimeError("the writer is already finalized or aborted")
+        if self._done or self._broken:
+            raise RuntimeError("the writer is finalized, aborted or broken by an earlier error; abort() it")
         if not self._episode_rows:
             self.abort()
             raise ValueError(f"{self.root}: no episodes were added; nothing was written")

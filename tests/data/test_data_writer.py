@@ -149,13 +149,14 @@ def test_bad_input_is_rejected(tmp_path):
         bad = _episode(4)
         del bad["reward"]
         with pytest.raises(ValueError, match="missing \\['reward'\\]"):
-            writer.add_episode(bad, task="t")
+            writer.add_episode(bad, task="never stored")
         bad = _episode(4)
         bad["observation.state"] = bad["observation.state"][:3]
         with pytest.raises(ValueError, match=r"observation\.state"):
             writer.add_episode(bad, task="t")
         writer.add_episode(_episode(4), task="t")
     assert LeRobotV3Dataset(root).num_episodes == 1
+    assert LeRobotV3Dataset(root).tasks == ["t"]  # a rejected episode registers no task
     with pytest.raises(FileExistsError):
         LeRobotV3Writer(root, 10, _features(), "test")
     empty = LeRobotV3Writer(tmp_path / "empty", 10, _features(), "test")
