@@ -4,7 +4,7 @@ import shutil
 from pathlib import Path
 
 import pytest
-from data_helpers import fixture_root
+from data_helpers import SMALL, fixture_root
 
 from framework.config.schema import SyntheticDataConfig
 from framework.data.synthetic import write_synthetic_dataset
@@ -30,16 +30,6 @@ def fixture_copy(tmp_path: Path) -> callable:
         return dst
 
     return make
-
-
-SMALL = {
-    "num_tasks": 2,
-    "episodes_per_task": 2,
-    "min_length": 10,
-    "max_length": 14,
-    "image_size": 32,
-    "seed": 3,
-}
 
 
 @pytest.fixture(scope="session")

@@ -37,3 +37,14 @@ def expected_frame(key: str, ep: int, f: int) -> np.ndarray:
         x, y, rgb = 40, 2 * f, WRIST_RGB[ep]
     img[y : y + 16, x : x + 16] = rgb
     return img
+
+
+# the small synthetic config of the session fixtures
+SMALL = {
+    "num_tasks": 2,
+    "episodes_per_task": 2,
+    "min_length": 10,
+    "max_length": 14,
+    "image_size": 32,
+    "seed": 3,
+}

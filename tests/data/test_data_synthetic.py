@@ -6,7 +6,7 @@ import json
 
 import numpy as np
 import pytest
-from conftest import SMALL
+from data_helpers import SMALL
 
 from framework.config.schema import SyntheticDataConfig
 from framework.data.lerobot_v3 import LeRobotV3Dataset
