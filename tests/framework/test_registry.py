@@ -7,7 +7,9 @@ from framework.registry import METHODS, Registry, RegistryError
 
 
 def _config(name: str) -> type[RegisteredConfig]:
-    return type(f"Cfg_{name}", (RegisteredConfig,), {"__annotations__": {"type": Literal[name]}, "type": name})
+    return type(
+        f"Cfg_{name}", (RegisteredConfig,), {"__annotations__": {"type": Literal[name]}, "type": name}
+    )
 
 
 def test_register_and_get() -> None:

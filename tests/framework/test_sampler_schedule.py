@@ -26,7 +26,7 @@ def test_resume_continues_the_same_stream() -> None:
 
 def test_shards_cover_each_epoch_without_overlap() -> None:
     shards = [take(ResumableSampler(9, seed=0, rank=r, world_size=3), 3) for r in range(3)]
-    assert sorted(sum(shards, [])) == list(range(9))
+    assert sorted(i for shard in shards for i in shard) == list(range(9))
 
 
 def test_invalid_arguments() -> None:

@@ -1,0 +1,21 @@
+"""Fixtures shared by every test folder: a tiny synthetic dataset with paired demos."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from framework.config.schema import SyntheticDataConfig
+from framework.data.synthetic import write_synthetic_dataset
+
+
+@pytest.fixture(scope="session")
+def tiny_datasets(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    """A 2-task robot dataset (PNG images, 32x32) and its paired demo dataset."""
+    root = tmp_path_factory.mktemp("data")
+    config = SyntheticDataConfig(
+        num_tasks=2, episodes_per_task=2, min_length=16, max_length=20, image_size=32, use_videos=False
+    )
+    write_synthetic_dataset(root / "robot", config, demo_root=root / "demo")
+    return root / "robot", root / "demo"

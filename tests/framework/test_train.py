@@ -1,0 +1,143 @@
+"""Training loop: run directory contents, resume equality, SIGTERM checkpointing, non-finite loss."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+from safetensors.torch import load_file
+
+from framework.checkpoint import latest_checkpoint
+from framework.config.loader import load_experiment
+from framework.errors import InvalidInputError, NonFiniteLossError
+from framework.policy import Policy
+from framework.train import read_status, train
+from tests.helpers import REPO, write_experiment
+
+
+def _weights(run_dir: Path) -> dict[str, torch.Tensor]:
+    return load_file(str(latest_checkpoint(run_dir) / "model.safetensors"))
+
+
+def test_run_directory_contents(tmp_path, tiny_datasets) -> None:
+    exp = write_experiment(tmp_path / "exp.yaml", tiny_datasets)
+    (run,) = load_experiment(exp)
+    result = train(run, tmp_path / "run", command="dcvla train x", progress=False)
+    run_dir = tmp_path / "run"
+    assert result.step == 12 and result.checkpoint == run_dir / "checkpoints" / "step_00000012"
+    assert {"config.yaml", "run.json", "normalizer.json", "status.json", "metrics.jsonl"} <= {
+        p.name for p in run_dir.iterdir()
+    }
+    info = json.loads((run_dir / "run.json").read_text())
+    assert info["command"] == "dcvla train x" and "git_commit" in info
+    lines = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+    assert [r["step"] for r in lines] == list(range(1, 13))
+    assert {"loss", "loss/action", "lr", "grad_norm", "samples_per_s"} <= set(lines[0])
+    assert read_status(run_dir)["state"] == "finished"
+    ckpt = sorted(p.name for p in (run_dir / "checkpoints").glob("step_*"))
+    assert ckpt == ["step_00000008", "step_00000012"]  # keep_checkpoints=2
+    meta = json.loads((result.checkpoint / "meta.json").read_text())
+    assert meta["action_dim"] == 7 and set(meta["normalizer"]["features"]) == {"observation.state", "action"}
+
+    # The same run again is recognised as finished and not retrained.
+    before = (run_dir / "metrics.jsonl").read_text()
+    again = train(run, run_dir, progress=False)
+    assert again.step == 12 and (run_dir / "metrics.jsonl").read_text() == before
+
+    # A different config in the same directory is refused without --resume.
+    (other,) = load_experiment(exp, ["train.steps=20"])
+    with pytest.raises(InvalidInputError, match="--resume"):
+        train(other, run_dir, progress=False)
+    with pytest.raises(InvalidInputError, match="config differs"):
+        train(other, run_dir, resume=True, progress=False)
+
+
+def _wait_for_step(metrics: Path, step: int, proc: subprocess.Popen, timeout: float = 120.0) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            raise AssertionError(f"training exited early with {proc.returncode}: {proc.stderr.read()}")
+        if metrics.is_file() and any(json.loads(x)["step"] >= step for x in metrics.read_text().splitlines()):
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"step {step} not reached in {timeout} s")
+
+
+def test_sigterm_checkpoints_and_resume_matches_uninterrupted(tmp_path, tiny_datasets) -> None:
+    exp = write_experiment(tmp_path / "exp.yaml", tiny_datasets, steps=150, checkpoint_every=1000)
+    (run,) = load_experiment(exp)
+
+    interrupted = tmp_path / "interrupted"
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "framework.cli",
+            "train",
+            str(exp),
+            "--out",
+            str(interrupted),
+            "--no-progress",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+        cwd=tmp_path,
+    )
+    try:
+        _wait_for_step(interrupted / "metrics.jsonl", 3, proc)
+        proc.send_signal(signal.SIGTERM)
+        _, stderr = proc.communicate(timeout=120)
+    finally:
+        proc.kill()
+    assert proc.returncode == 128 + signal.SIGTERM, stderr
+    assert "resume with" in stderr and "Traceback" not in stderr
+    status = read_status(interrupted)
+    stopped_at = status["step"]
+    assert status["state"] == "interrupted" and 3 <= stopped_at < 150
+    assert latest_checkpoint(interrupted).name == f"step_{stopped_at:08d}"
+
+    resumed = train(run, interrupted, resume=True, progress=False)
+    assert resumed.step == 150
+    steps = [json.loads(x)["step"] for x in (interrupted / "metrics.jsonl").read_text().splitlines()]
+    assert steps == list(range(1, 151)), "metrics lost or duplicated across the resume"
+
+    straight = tmp_path / "straight"
+    train(run, straight, progress=False)
+    a, b = _weights(interrupted), _weights(straight)
+    assert a.keys() == b.keys()
+    different = [k for k in a if not torch.equal(a[k], b[k])]
+    assert not different, f"resumed weights differ from the uninterrupted run in {different[:5]}"
+
+
+def test_non_finite_loss_stops_and_keeps_last_checkpoint(tmp_path, tiny_datasets, monkeypatch) -> None:
+    exp = write_experiment(tmp_path / "exp.yaml", tiny_datasets, checkpoint_every=3)
+    (run,) = load_experiment(exp)
+    original = Policy.forward
+    calls = {"n": 0}
+
+    def poisoned(self, batch, generator=None):
+        out = original(self, batch, generator)
+        calls["n"] += 1
+        if calls["n"] == 5:
+            out.total = out.total * float("nan")
+        return out
+
+    monkeypatch.setattr(Policy, "forward", poisoned)
+    run_dir = tmp_path / "run"
+    with pytest.raises(NonFiniteLossError, match="non-finite loss at step 5"):
+        train(run, run_dir, progress=False)
+    assert read_status(run_dir)["state"] == "failed"
+    ckpt = latest_checkpoint(run_dir)
+    assert ckpt.name == "step_00000003"
+    weights = load_file(str(ckpt / "model.safetensors"))
+    assert all(torch.isfinite(v).all() for v in weights.values())

@@ -1,0 +1,78 @@
+"""Contract tests run over every registered method (built-in and installed plugins)."""
+
+from __future__ import annotations
+
+import io
+
+import pytest
+import torch
+from safetensors.torch import load, save
+
+from framework.config.loader import resolve
+from framework.data.loader import collate
+from framework.data_pipeline import build_training_data
+from framework.method import Method, MethodConfig
+from framework.policy import ACTION_LOSS, build_policy
+from framework.registry import METHODS
+
+
+def _batch(method_name: str, datasets) -> tuple:
+    robot, demo = datasets
+    raw = {
+        "name": f"contract_{method_name}",
+        "backbone": {"type": "gr00t_n15", "size": "tiny", "tune_llm": True},
+        "method": {"type": method_name},
+        "data": {"dataset": str(robot), "demo_dataset": str(demo), "num_workers": 0},
+        "train": {"steps": 1, "batch_size": 2, "warmup_steps": 0},
+    }
+    config = resolve(raw, source=f"<contract {method_name}>")
+    torch.manual_seed(0)
+    data = build_training_data(config)
+    policy = build_policy(config, action_dim=data.action_dim)
+    samples = data.attach_method(policy.method)
+    return policy, collate([samples[0], samples[len(samples) - 1]]), data
+
+
+@pytest.mark.parametrize("name", METHODS.names())
+def test_method_contract(name: str, tiny_datasets) -> None:
+    config_class = METHODS.get(name)
+    assert issubclass(config_class, MethodConfig)
+    assert config_class.__doc__, f"{name}: the config class needs a docstring (shown by `dcvla methods`)"
+    policy, batch, data = _batch(name, tiny_datasets)
+    method = policy.method
+    assert isinstance(method, Method) and type(method).config_class is config_class
+
+    # Training: finite loss with the action term, gradients reach every trainable method parameter.
+    policy.train()
+    out = policy(batch, generator=torch.Generator().manual_seed(0))
+    assert ACTION_LOSS in out.terms and torch.isfinite(out.total)
+    assert all(torch.isfinite(v) and v.ndim == 0 for v in out.terms.values())
+    out.total.backward()
+    for pname, param in method.named_parameters():
+        if param.requires_grad:
+            assert param.grad is not None and torch.isfinite(param.grad).all(), f"{name}: no grad for {pname}"
+
+    # Inference: one action chunk, training-only modules never called, training-only keys not needed.
+    called: list[str] = []
+    handles = [
+        getattr(method, m).register_forward_hook(lambda *_, m=m: called.append(m))
+        for m in type(method).training_only_modules
+    ]
+    requirements = method.data_requirements()
+    infer = {
+        k: v for k, v in batch.items() if k not in {"actions", "action_is_pad", *requirements.training_only}
+    }
+    policy.eval()
+    actions = policy.predict_actions(infer, generator=torch.Generator().manual_seed(1))
+    for handle in handles:
+        handle.remove()
+    assert actions.shape == (2, 16, data.action_dim) and torch.isfinite(actions).all()
+    assert not called, f"{name}: training-only modules ran at inference: {called}"
+
+    # Save/load: the state dict round-trips through safetensors and reproduces the actions.
+    blob = save({k: v.contiguous() for k, v in policy.state_dict().items()})
+    fresh, _, _ = _batch(name, tiny_datasets)
+    fresh.load_state_dict(load(io.BytesIO(blob).getvalue()))
+    fresh.eval()
+    again = fresh.predict_actions(infer, generator=torch.Generator().manual_seed(1))
+    torch.testing.assert_close(again, actions)
