@@ -14,6 +14,7 @@ backbone:
   size: small
   tune_llm: true        # random init here (no pretrained weights): train every part
   tune_visual: true
+  attn_implementation: eager   # ~20% faster than sdpa for bf16 training on CPU
 
 method:
   type: no_demo
@@ -30,10 +31,10 @@ data:
   num_workers: 1
 
 train:
-  steps: 200
+  steps: 150
   batch_size: 16
   lr: 3.0e-4
   warmup_steps: 20
   mixed_precision: bf16
   log_every: 10
-  checkpoint_every: 100
+  checkpoint_every: 50
