@@ -36,7 +36,10 @@ def ensure_dataset(config: ExperimentConfig) -> None:
             "remove the demo dataset to regenerate both, or point data.dataset at the right directory"
         )
     log.info("writing the synthetic dataset to %s%s", root, f" (demos: {demo_root})" if demo_root else "")
-    write_synthetic_dataset(root, data.synthetic, demo_root=demo_root)
+    try:
+        write_synthetic_dataset(root, data.synthetic, demo_root=demo_root)
+    except ValueError as exc:  # e.g. a frame size the video encoder cannot take
+        raise InvalidInputError(f"data.synthetic: {exc}") from exc
 
 
 @dataclass

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import signal
 from collections.abc import Sequence
 from typing import Any
 
@@ -49,6 +50,9 @@ def collate(samples: Sequence[dict[str, Any]]) -> dict[str, Any]:
 
 def _worker_init(_: int) -> None:
     torch.set_num_threads(1)  # workers decode and index; one thread each avoids oversubscribing the cores
+    # Ctrl-C reaches the whole process group: the main process turns it into a checkpoint-and-exit, so the
+    # workers must keep serving batches until they are shut down rather than die mid-batch.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def make_dataloader(
