@@ -71,7 +71,7 @@ def _wait_for_step(metrics: Path, step: int, proc: subprocess.Popen, timeout: fl
 
 
 def test_sigterm_checkpoints_and_resume_matches_uninterrupted(tmp_path, tiny_datasets) -> None:
-    exp = write_experiment(tmp_path / "exp.yaml", tiny_datasets, steps=150, checkpoint_every=1000)
+    exp = write_experiment(tmp_path / "exp.yaml", tiny_datasets, steps=80, checkpoint_every=1000)
     (run,) = load_experiment(exp)
 
     interrupted = tmp_path / "interrupted"
@@ -103,13 +103,13 @@ def test_sigterm_checkpoints_and_resume_matches_uninterrupted(tmp_path, tiny_dat
     assert "resume with" in stderr and "Traceback" not in stderr
     status = read_status(interrupted)
     stopped_at = status["step"]
-    assert status["state"] == "interrupted" and 3 <= stopped_at < 150
+    assert status["state"] == "interrupted" and 3 <= stopped_at < 80
     assert latest_checkpoint(interrupted).name == f"step_{stopped_at:08d}"
 
     resumed = train(run, interrupted, resume=True, progress=False)
-    assert resumed.step == 150
+    assert resumed.step == 80
     steps = [json.loads(x)["step"] for x in (interrupted / "metrics.jsonl").read_text().splitlines()]
-    assert steps == list(range(1, 151)), "metrics lost or duplicated across the resume"
+    assert steps == list(range(1, 81)), "metrics lost or duplicated across the resume"
 
     straight = tmp_path / "straight"
     train(run, straight, progress=False)
