@@ -30,11 +30,13 @@ class CategorySpecificLinear(nn.Module):
         num_categories: Embodiment slots ``E``.
         input_dim: Input width.
         output_dim: Output width.
+        init_std: Std of the normal init of ``W``; None: ``1 / sqrt(input_dim)`` (fan-in scaling).
     """
 
-    def __init__(self, num_categories: int, input_dim: int, output_dim: int) -> None:
+    def __init__(self, num_categories: int, input_dim: int, output_dim: int, init_std: float | None) -> None:
         super().__init__()
-        self.W = nn.Parameter(0.02 * torch.randn(num_categories, input_dim, output_dim))
+        std = input_dim**-0.5 if init_std is None else init_std
+        self.W = nn.Parameter(std * torch.randn(num_categories, input_dim, output_dim))
         self.b = nn.Parameter(torch.zeros(num_categories, output_dim))
 
     def forward(self, x: torch.Tensor, category: torch.Tensor) -> torch.Tensor:
@@ -50,10 +52,12 @@ class CategorySpecificLinear(nn.Module):
 class CategorySpecificMLP(nn.Module):
     """``layer2(ReLU(layer1(x)))`` with embodiment-specific layers."""
 
-    def __init__(self, num_categories: int, input_dim: int, hidden_dim: int, output_dim: int) -> None:
+    def __init__(
+        self, num_categories: int, input_dim: int, hidden_dim: int, output_dim: int, init_std: float | None
+    ) -> None:
         super().__init__()
-        self.layer1 = CategorySpecificLinear(num_categories, input_dim, hidden_dim)
-        self.layer2 = CategorySpecificLinear(num_categories, hidden_dim, output_dim)
+        self.layer1 = CategorySpecificLinear(num_categories, input_dim, hidden_dim, init_std)
+        self.layer2 = CategorySpecificLinear(num_categories, hidden_dim, output_dim, init_std)
 
     def forward(self, x: torch.Tensor, category: torch.Tensor) -> torch.Tensor:
         """``(B, T, in), (B,) -> (B, T, out)``."""
@@ -81,12 +85,14 @@ def sinusoidal_encoding(timesteps: torch.Tensor, dim: int) -> torch.Tensor:
 class MultiEmbodimentActionEncoder(nn.Module):
     """Noisy actions + timestep -> action tokens: ``W3(swish(W2([W1(a), enc(t)])))``."""
 
-    def __init__(self, action_dim: int, hidden_size: int, num_embodiments: int) -> None:
+    def __init__(
+        self, action_dim: int, hidden_size: int, num_embodiments: int, init_std: float | None
+    ) -> None:
         super().__init__()
         self.hidden_size = hidden_size
-        self.W1 = CategorySpecificLinear(num_embodiments, action_dim, hidden_size)
-        self.W2 = CategorySpecificLinear(num_embodiments, 2 * hidden_size, hidden_size)
-        self.W3 = CategorySpecificLinear(num_embodiments, hidden_size, hidden_size)
+        self.W1 = CategorySpecificLinear(num_embodiments, action_dim, hidden_size, init_std)
+        self.W2 = CategorySpecificLinear(num_embodiments, 2 * hidden_size, hidden_size, init_std)
+        self.W3 = CategorySpecificLinear(num_embodiments, hidden_size, hidden_size, init_std)
 
     def forward(self, actions: torch.Tensor, timesteps: torch.Tensor, category: torch.Tensor) -> torch.Tensor:
         """``actions`` ``(B, H, A)``, ``timesteps`` ``(B,)`` long, ``category`` ``(B,)`` -> ``(B, H, w)``."""
@@ -138,10 +144,13 @@ class FlowmatchingActionHead(nn.Module):
             cross_attention_dim=dims.llm_hidden,
             dropout=dims.dropout,
         )
-        self.state_encoder = CategorySpecificMLP(embodiments, max_state_dim, dims.action_hidden_size, width)
-        self.action_encoder = MultiEmbodimentActionEncoder(max_action_dim, width, embodiments)
+        init = dims.projector_init_std
+        self.state_encoder = CategorySpecificMLP(
+            embodiments, max_state_dim, dims.action_hidden_size, width, init
+        )
+        self.action_encoder = MultiEmbodimentActionEncoder(max_action_dim, width, embodiments, init)
         self.action_decoder = CategorySpecificMLP(
-            embodiments, dims.action_hidden_size, dims.action_hidden_size, max_action_dim
+            embodiments, dims.action_hidden_size, dims.action_hidden_size, max_action_dim, init
         )
         self.future_tokens = nn.Embedding(dims.num_future_tokens, width)
         nn.init.normal_(self.future_tokens.weight, mean=0.0, std=0.02)

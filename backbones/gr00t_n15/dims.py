@@ -58,6 +58,11 @@ class Gr00tN15Dims:
         max_seq_len: Rows of the action position embedding.
         max_num_embodiments: Embodiment-specific projector slots.
         dropout: Dropout of the DiT and VL self-attention (attention output, FF and final dropout).
+        projector_init_std: Init std of the embodiment-specific projector weights (state encoder, action
+            encoder, action decoder). The official 0.02 suits N1.5's widths (and is overwritten by its
+            weights); at the small widths of ``tiny``/``small`` it shrinks the action path's signal by
+            ~60x, and from-scratch training stalls for ~100 steps, so those use fan-in scaling (None:
+            ``1 / sqrt(fan_in)``).
     """
 
     vision_hidden: int
@@ -91,6 +96,7 @@ class Gr00tN15Dims:
     max_seq_len: int = 1024
     max_num_embodiments: int = 32
     dropout: float = 0.0
+    projector_init_std: float | None = None
 
     def __post_init__(self) -> None:
         problems = []
@@ -234,6 +240,7 @@ PRESETS: dict[str, Gr00tN15Dims] = {
         vl_head_dim=64,
         num_future_tokens=32,
         dropout=0.2,
+        projector_init_std=0.02,
     ),
 }
 

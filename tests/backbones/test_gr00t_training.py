@@ -81,7 +81,7 @@ def test_loss_is_the_mse_over_real_steps_and_real_dims(build_tiny, make_batch, m
 
 
 def test_category_specific_fast_path_matches_the_gather_path():
-    layer = CategorySpecificLinear(32, 5, 3)
+    layer = CategorySpecificLinear(32, 5, 3, init_std=None)
     with torch.no_grad():
         layer.b.normal_()
     x = torch.randn(4, 6, 5)
