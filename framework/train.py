@@ -37,6 +37,7 @@ from framework.checkpoint import (
 from framework.config.loader import Run, dump_config, write_run_files
 from framework.data_pipeline import TrainingData, build_training_data
 from framework.errors import InvalidInputError, NonFiniteLossError, TrainingInterrupted
+from framework.plots import plot_metrics
 from framework.policy import Policy, build_policy
 from framework.sampler import ResumableSampler
 from framework.schedule import make_scheduler
@@ -280,7 +281,8 @@ def train(
         mininterval=1.0,
     )
     last_loss: float | None = None
-    window_start, window_samples = time.perf_counter(), 0
+    window_start, window_steps = time.perf_counter(), 0
+    window_sums: dict[str, torch.Tensor] = {}  # loss terms summed on the device over the logging window
     ckpt_path = latest_checkpoint(run_dir)
     try:
         with _signals_to_flag() as stop:
@@ -304,28 +306,34 @@ def train(
                             f"non-finite gradient norm at step {step + 1}; the run stopped and its last good "
                             f"checkpoint ({ckpt_path or 'none yet'}) is intact"
                         )
+                lr = optimizer.param_groups[0]["lr"]  # the rate this step used
                 optimizer.step()
                 scheduler.step()
                 step += 1
-                window_samples += tcfg.batch_size
-                last_loss = float(out.total.detach())
+                window_steps += 1
+                for name, value in {
+                    "loss": out.total,
+                    **{f"loss/{k}": v for k, v in out.terms.items()},
+                }.items():
+                    window_sums[name] = window_sums.get(name, 0.0) + value.detach().float()
                 bar.update(1)
                 if step % tcfg.log_every == 0 or step == tcfg.steps:
                     elapsed = time.perf_counter() - window_start
+                    means = {k: float(v) / window_steps for k, v in window_sums.items()}
+                    last_loss = means["loss"]
                     record = {
                         "step": step,
-                        "loss": last_loss,
-                        **{f"loss/{k}": float(v.detach()) for k, v in out.terms.items()},
-                        "lr": scheduler.get_last_lr()[0],
+                        **means,  # loss terms averaged over the steps since the previous line
+                        "lr": lr,
                         "grad_norm": grad_norm,
-                        "samples_per_s": window_samples / elapsed if elapsed > 0 else None,
+                        "samples_per_s": window_steps * tcfg.batch_size / elapsed if elapsed > 0 else None,
                         "time": time.time(),
                     }
                     if metrics is not None:
                         metrics.write(json.dumps(record) + "\n")
                         metrics.flush()
-                    bar.set_postfix(loss=f"{last_loss:.4f}", lr=f"{record['lr']:.2e}")
-                    window_start, window_samples = time.perf_counter(), 0
+                    bar.set_postfix(loss=f"{last_loss:.4f}", lr=f"{lr:.2e}")
+                    window_start, window_steps, window_sums = time.perf_counter(), 0, {}
                 saved_now = step % tcfg.checkpoint_every == 0 or step == tcfg.steps
                 if saved_now:
                     ckpt_path = checkpoint_now()
@@ -343,6 +351,10 @@ def train(
         bar.close()
         if metrics is not None:
             metrics.close()
+            try:
+                plot_metrics(run_dir)
+            except Exception as exc:  # a plot must never hide the run's own outcome
+                log.warning("could not plot %s: %s", run_dir / METRICS_FILE, exc)
     if accelerator.is_main_process:
         write_status(run_dir, "finished", step)
     assert ckpt_path is not None

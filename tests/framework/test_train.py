@@ -32,7 +32,7 @@ def test_run_directory_contents(tmp_path, tiny_datasets) -> None:
     result = train(run, tmp_path / "run", command="dcvla train x", progress=False)
     run_dir = tmp_path / "run"
     assert result.step == 12 and result.checkpoint == run_dir / "checkpoints" / "step_00000012"
-    assert {"config.yaml", "run.json", "normalizer.json", "status.json", "metrics.jsonl"} <= {
+    assert {"config.yaml", "run.json", "normalizer.json", "status.json", "metrics.jsonl", "metrics.png"} <= {
         p.name for p in run_dir.iterdir()
     }
     info = json.loads((run_dir / "run.json").read_text())
