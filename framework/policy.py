@@ -14,7 +14,7 @@ if TYPE_CHECKING:
     from backbones.gr00t_n15.model import Gr00tN15
     from framework.config.schema import ExperimentConfig
 
-ACTION_LOSS = "action"
+ACTION_LOSS = "act"  # L_act, the flow-matching action loss (logged as loss/act)
 
 
 @dataclass
@@ -23,7 +23,7 @@ class PolicyLoss:
 
     Attributes:
         total: Scalar ``L_act + sum(w_i * L_i)``.
-        terms: Unweighted scalars by name: ``"action"`` plus each auxiliary loss.
+        terms: Unweighted scalars by name: ``"act"`` (L_act) plus each auxiliary loss.
     """
 
     total: torch.Tensor

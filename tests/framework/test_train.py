@@ -39,7 +39,7 @@ def test_run_directory_contents(tmp_path, tiny_datasets) -> None:
     assert info["command"] == "dcvla train x" and "git_commit" in info
     lines = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
     assert [r["step"] for r in lines] == list(range(1, 13))
-    assert {"loss", "loss/action", "lr", "grad_norm", "samples_per_s"} <= set(lines[0])
+    assert {"loss", "loss/act", "lr", "grad_norm", "samples_per_s"} <= set(lines[0])
     assert read_status(run_dir)["state"] == "finished"
     ckpt = sorted(p.name for p in (run_dir / "checkpoints").glob("step_*"))
     assert ckpt == ["step_00000008", "step_00000012"]  # keep_checkpoints=2
