@@ -3,9 +3,13 @@
 from __future__ import annotations
 
 import logging
+from collections import OrderedDict
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
+
+import torch
+from torch.utils.data import Dataset
 
 from framework.errors import InvalidInputError
 
@@ -64,11 +68,16 @@ class TrainingData:
     normalizer: Normalizer
     state_dim: int
     action_dim: int
-    samples: TrainingSamples | None = field(default=None)
+    samples: Dataset | None = field(default=None)
 
-    def attach_method(self, method: Method) -> TrainingSamples:
-        """Build the samples with the method's extra features and demo video."""
-        self.samples = make_samples(self, method.data_requirements())
+    def attach_method(self, method: Method, device: torch.device | str = "cpu") -> Dataset:
+        """Build the samples with the method's extra features and demo video (or cached demo features).
+
+        Args:
+            method: The run's method (its :meth:`~framework.method.Method.data_requirements`).
+            device: Where a cacheable demo encoder runs while demos are encoded once.
+        """
+        self.samples = make_samples(self, method.data_requirements(), method, device)
         return self.samples
 
     def dataloader(self, batch_size: int, sampler: Sampler[int], seed: int) -> DataLoader:
@@ -164,8 +173,107 @@ def build_training_data(config: ExperimentConfig) -> TrainingData:
     return TrainingData(config, dataset, demo_dataset, cameras, normalizer, state_dim, action_dim)
 
 
-def make_samples(data: TrainingData, requirements: DataRequirements) -> TrainingSamples:
-    """Training samples of ``data`` carrying what ``requirements`` asks for."""
+class MethodSamples(Dataset):
+    """Training samples plus what a method adds: normalized extra features and cached demo features.
+
+    Args:
+        base: The training samples.
+        normalizer: Normalizes the features named in ``normalized``.
+        normalized: ``{sample key: dataset feature}`` of extras to normalize.
+        feature_files: ``{robot episode: cached demo-feature file}``; each sample then carries
+            ``demo_features`` ``(N, C)`` float32 (None: no cached features).
+        max_cached: Demo-feature tensors kept in memory per process.
+    """
+
+    def __init__(
+        self,
+        base: TrainingSamples,
+        normalizer: Normalizer,
+        normalized: dict[str, str],
+        feature_files: dict[int, Path] | None,
+        max_cached: int = 64,
+    ) -> None:
+        self.base = base
+        self.normalizer = normalizer
+        self.normalized = normalized
+        self.feature_files = feature_files
+        self.max_cached = max_cached
+        self._features: OrderedDict[int, torch.Tensor] = OrderedDict()
+
+    def __len__(self) -> int:
+        return len(self.base)
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state["_features"] = OrderedDict()
+        return state
+
+    def demo_features(self, episode: int) -> torch.Tensor:
+        """Cached demo features ``(N, C)`` of robot ``episode`` (LRU in memory, safetensors on disk)."""
+        from safetensors.torch import load_file
+
+        assert self.feature_files is not None
+        cached = self._features.get(episode)
+        if cached is None:
+            cached = load_file(str(self.feature_files[episode]))["features"].float()
+            self._features[episode] = cached
+            while len(self._features) > self.max_cached:
+                self._features.popitem(last=False)
+        else:
+            self._features.move_to_end(episode)
+        return cached
+
+    def __getitem__(self, index: int) -> dict[str, Any]:
+        sample = self.base[index]
+        for name, feature in self.normalized.items():
+            sample[name] = torch.as_tensor(self.normalizer.normalize(feature, sample[name].numpy()))
+        if self.feature_files is not None:
+            sample["demo_features"] = self.demo_features(int(sample["episode_index"]))
+        return sample
+
+
+def _precompute_demo_features(
+    samples: TrainingSamples, encoder: torch.nn.Module, cache_dir: Path, device: torch.device | str
+) -> dict[int, Path]:
+    """Encode every demo paired with ``samples``' episodes once (skipping cached ones)."""
+    from tqdm.auto import tqdm
+
+    from framework.data.demo_cache import DemoFeatureCache
+
+    cache = DemoFeatureCache(cache_dir)
+    key = encoder.cache_key()
+    files: dict[int, Path] = {}
+    todo: dict[tuple[Path, int], list[int]] = {}
+    for episode in samples.episode_indices:
+        source, demo_episode = samples.demo_source(episode)
+        path = cache.path(source.root, demo_episode, key)
+        files[episode] = path
+        if not path.is_file():
+            todo.setdefault((source.root, demo_episode), []).append(episode)
+    if todo:
+        encoder.to(device)
+        log.info("encoding %d demo(s) once; features cached under %s", len(todo), cache.root)
+        for (root, demo_episode), episodes in tqdm(todo.items(), desc="demo features", unit="demo"):
+            frames = samples.demo_frames(episodes[0]).unsqueeze(0).to(device)
+            with torch.no_grad():
+                features = encoder(frames)[0]
+            cache.save(root, demo_episode, key, features.cpu())
+    return files
+
+
+def make_samples(
+    data: TrainingData,
+    requirements: DataRequirements,
+    method: Method | None = None,
+    device: torch.device | str = "cpu",
+) -> Dataset:
+    """Training samples of ``data`` carrying what ``requirements`` asks for.
+
+    When the method has a cacheable (frozen) demo encoder and ``data.cache_demo_features`` is on, every
+    demo is encoded once before training, its features are cached on disk and the samples carry
+    ``demo_features`` instead of ``demo_frames``.
+    """
+    from framework.data.normalize import Normalizer
     from framework.data.samples import DemoRequest, ExtraKey, TrainingSamples
 
     cfg = data.config
@@ -178,19 +286,43 @@ def make_samples(data: TrainingData, requirements: DataRequirements) -> Training
             demo_dataset=data.demo_dataset,
         )
     extra = [ExtraKey(feature=x.feature, offsets=list(x.offsets), name=x.name) for x in requirements.extra]
-    try:
-        return TrainingSamples(
-            data.dataset,
-            data.cameras,
-            cfg.data.state_key,
-            cfg.data.action_key,
-            action_horizon=getattr(cfg.backbone, "action_horizon", 16),
-            normalizer=data.normalizer,
-            embodiment_id=cfg.data.embodiment_id,
-            episodes=cfg.data.episodes,
-            extra=extra,
-            demo=demo,
-        )
-    except (KeyError, ValueError) as exc:
-        message = exc.args[0] if exc.args else str(exc)
-        raise InvalidInputError(f"data: {message}") from exc
+    normalized = {x.name: x.feature for x in requirements.extra if x.normalize}
+    if normalized:
+        modes = {**data.normalizer.modes, **{f: cfg.data.normalization for f in normalized.values()}}
+        try:
+            data.normalizer = Normalizer(data.dataset.stats, modes)
+        except KeyError as exc:
+            raise InvalidInputError(f"{data.dataset.root / 'meta' / 'stats.json'}: {exc.args[0]}") from exc
+    encoder = method.cacheable_demo_encoder() if method is not None else None
+    use_cache = demo is not None and encoder is not None and cfg.data.cache_demo_features
+
+    def build(demo_request: DemoRequest | None) -> TrainingSamples:
+        try:
+            return TrainingSamples(
+                data.dataset,
+                data.cameras,
+                cfg.data.state_key,
+                cfg.data.action_key,
+                action_horizon=getattr(cfg.backbone, "action_horizon", 16),
+                normalizer=data.normalizer,
+                embodiment_id=cfg.data.embodiment_id,
+                episodes=cfg.data.episodes,
+                extra=extra,
+                demo=demo_request,
+            )
+        except (KeyError, ValueError) as exc:
+            message = exc.args[0] if exc.args else str(exc)
+            raise InvalidInputError(f"data: {message}") from exc
+
+    feature_files = None
+    if use_cache:
+        from framework.data.demo_cache import default_cache_dir
+
+        cache_dir = Path(cfg.data.demo_cache_dir) if cfg.data.demo_cache_dir else default_cache_dir()
+        feature_files = _precompute_demo_features(build(demo), encoder, cache_dir, device)
+        base = build(None)
+    else:
+        base = build(demo)
+    if not normalized and feature_files is None:
+        return base
+    return MethodSamples(base, data.normalizer, normalized, feature_files)

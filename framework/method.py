@@ -45,6 +45,9 @@ class ExtraFeature:
     feature: str  # dataset feature key, e.g. "observation.eef_pos"
     offsets: tuple[int, ...]  # frame offsets from t, e.g. (5, 10, 15, 20, 25)
     name: str  # key of the values in the batch
+    normalize: bool = (
+        False  # normalize with the dataset statistics (min-max / mean-std as data.normalization)
+    )
 
 
 @dataclass(frozen=True)
@@ -118,6 +121,32 @@ class Method(nn.Module, ABC):
         Returns:
             Tokens of width ``self.hidden_size``; empty :class:`HookInputs` for none.
         """
+
+    def cacheable_demo_encoder(self) -> nn.Module | None:
+        """A frozen demo encoder whose outputs may be cached on disk, or None (default).
+
+        When a method returns one (an ``nn.Module`` mapping ``demo_frames`` ``(B, T, 3, H, W)`` uint8 to
+        features ``(B, N, C)``, with a ``cache_key()`` method), the data pipeline encodes every demo once,
+        stores the features in the demo-feature cache and gives batches ``demo_features`` ``(B, N, C)``
+        instead of ``demo_frames``. :meth:`hook_inputs` must accept either key.
+        """
+        return None
+
+    def prepare_demo(self, demo_frames: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Batch entries derived once per demonstration and reused at every control step of an episode.
+
+        Args:
+            demo_frames: ``(B, T, 3, H, W)`` uint8 demo video.
+
+        Returns:
+            Entries merged into each step's batch; by default the frames themselves (``demo_frames``), or
+            ``demo_features`` when the method has a :meth:`cacheable_demo_encoder`.
+        """
+        encoder = self.cacheable_demo_encoder()
+        if encoder is None:
+            return {"demo_frames": demo_frames}
+        with torch.no_grad():
+            return {"demo_features": encoder(demo_frames)}
 
     def auxiliary_losses(self, batch: dict[str, Any], vl: BackboneOutput) -> dict[str, torch.Tensor]:
         """Named scalar auxiliary losses (unweighted) computed from the VLM pass (default: none)."""

@@ -217,10 +217,11 @@ def train(
     per_process_batch = tcfg.batch_size // accelerator.num_processes
     seed_everything(tcfg.seed)
 
-    data: TrainingData = build_training_data(cfg)
-    seed_everything(tcfg.seed)  # model init does not depend on how much randomness data loading used
-    policy = build_policy(cfg, action_dim=data.action_dim)
-    data.attach_method(policy.method)
+    with accelerator.main_process_first():  # the main process writes synthetic data / demo features first
+        data: TrainingData = build_training_data(cfg)
+        seed_everything(tcfg.seed)  # model init does not depend on how much randomness data loading used
+        policy = build_policy(cfg, action_dim=data.action_dim)
+        data.attach_method(policy.method, device=accelerator.device)
     optimizer = _make_optimizer(policy, tcfg)
     scheduler = make_scheduler(optimizer, tcfg.warmup_steps, tcfg.steps, tcfg.scheduler)
     noise = torch.Generator(device=accelerator.device).manual_seed(tcfg.seed + 1)

@@ -51,6 +51,8 @@ class DataConfig(StrictModel):
     episodes: list[int] | None = None  # restrict training to these episode indices (None: all)
     embodiment_id: int = Field(31, ge=0, lt=32)  # action-expert projector slot (GR00T: new_embodiment=31)
     normalization: Literal["min_max", "mean_std", "identity"] = "min_max"  # state/action normalization
+    cache_demo_features: bool = True  # encode each demo once with a frozen encoder and cache the features
+    demo_cache_dir: str | None = None  # feature cache root (None: $DCVLA_CACHE_DIR or ~/.cache/dcvla/...)
     num_workers: int = Field(2, ge=0)  # DataLoader worker processes (0: load in the main process)
     prefetch_factor: int = Field(2, ge=1)  # batches prefetched per worker
 

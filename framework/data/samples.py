@@ -254,6 +254,18 @@ class TrainingSamples(Dataset):
             self._cache.popitem(last=False)
         return cached
 
+    def demo_source(self, episode: int) -> tuple[LeRobotV3Dataset, int]:
+        """The dataset and episode index of the demo paired with robot ``episode`` (needs a demo request)."""
+        if self.demo is None:
+            raise RuntimeError("these samples were built without a DemoRequest")
+        return self._demo_of[episode]
+
+    def demo_frames(self, episode: int) -> torch.Tensor:
+        """uint8 ``(num_frames, 3, h, w)``: the demo paired with robot ``episode``, sampled as requested."""
+        if self.demo is None:
+            raise RuntimeError("these samples were built without a DemoRequest")
+        return self._demo_frames(episode)
+
     def _demo_frames(self, episode: int) -> torch.Tensor:
         cached = self._demo_cache.get(episode)
         if cached is None:
