@@ -1,0 +1,113 @@
+"""Step-by-step inference for rollouts: the demo is prepared once per episode, the VLM runs once per chunk."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from framework.data.normalize import Normalizer
+from framework.policy import Policy
+
+
+class PolicyRunner:
+    """Drives a trained policy through an episode.
+
+    ``reset`` takes the instruction and the demonstration and derives the demo's batch entries once
+    (:meth:`framework.method.Method.prepare_demo`: e.g. frozen-encoder features); each
+    ``predict_chunk`` then normalizes the state, runs one VLM pass and ``K`` action-expert steps, and
+    returns an unnormalized action chunk.
+
+    Args:
+        policy: The trained policy (put in eval mode here).
+        normalizer: The run's state/action normalizer.
+        state_key: Dataset key of the state (its normalizer entry).
+        action_key: Dataset key of the actions.
+        embodiment_id: Action-expert projector slot.
+        device: Where the policy runs.
+        seed: Seed of the initial noise of the action expert (one generator per runner).
+    """
+
+    def __init__(
+        self,
+        policy: Policy,
+        normalizer: Normalizer,
+        state_key: str,
+        action_key: str,
+        embodiment_id: int,
+        device: torch.device | str = "cpu",
+        seed: int = 0,
+    ) -> None:
+        self.policy = policy.to(device).eval()
+        self.normalizer = normalizer
+        self.state_key, self.action_key = state_key, action_key
+        self.embodiment_id = embodiment_id
+        self.device = torch.device(device)
+        self.generator = torch.Generator(device=self.device).manual_seed(seed)
+        self._instruction: str | None = None
+        self._demo: dict[str, torch.Tensor] = {}
+
+    @classmethod
+    def from_run(cls, run_dir: Path, device: torch.device | str = "cpu", seed: int = 0) -> PolicyRunner:
+        """Load the latest checkpoint of a run directory (its ``config.yaml`` and checkpoint metadata)."""
+        from framework.checkpoint import load_checkpoint
+        from framework.config.loader import load_experiment
+        from framework.policy import build_policy
+
+        run_dir = Path(run_dir)
+        (run,) = load_experiment(run_dir / "config.yaml")
+        ckpt = load_checkpoint(run_dir, with_training_state=False)
+        policy = build_policy(run.config, action_dim=int(ckpt.meta["action_dim"]))
+        policy.load_state_dict(ckpt.model)
+        meta = ckpt.meta
+        return cls(
+            policy,
+            Normalizer.from_dict(meta["normalizer"]),
+            meta["state_key"],
+            meta["action_key"],
+            int(meta["embodiment_id"]),
+            device=device,
+            seed=seed,
+        )
+
+    @torch.no_grad()
+    def reset(self, instruction: str, demo_frames: torch.Tensor | np.ndarray | None = None) -> None:
+        """Start an episode.
+
+        Args:
+            instruction: The language instruction.
+            demo_frames: ``(T, 3, H, W)`` uint8 demonstration (None for methods that use none).
+        """
+        self._instruction = instruction
+        self._demo = {}
+        if demo_frames is not None:
+            frames = torch.as_tensor(demo_frames).unsqueeze(0).to(self.device)
+            self._demo = self.policy.method.prepare_demo(frames)
+
+    @torch.no_grad()
+    def predict_chunk(
+        self, images: torch.Tensor | np.ndarray, state: torch.Tensor | np.ndarray
+    ) -> np.ndarray:
+        """One action chunk for the current observation.
+
+        Args:
+            images: ``(V, 3, H, W)`` uint8 camera views, in the training camera order.
+            state: ``(S,)`` raw (unnormalized) state.
+
+        Returns:
+            ``(H, A)`` float32 actions in the dataset's units.
+        """
+        if self._instruction is None:
+            raise RuntimeError("call reset(instruction, demo_frames) before predict_chunk")
+        state_n = self.normalizer.normalize(self.state_key, np.asarray(state, dtype=np.float32))
+        batch: dict[str, Any] = {
+            "images": torch.as_tensor(images).unsqueeze(0).to(self.device),
+            "instruction": [self._instruction],
+            "state": torch.as_tensor(state_n, dtype=torch.float32).unsqueeze(0).to(self.device),
+            "embodiment_id": torch.tensor([self.embodiment_id], device=self.device),
+            **self._demo,
+        }
+        actions = self.policy.predict_actions(batch, generator=self.generator)[0].float().cpu().numpy()
+        return self.normalizer.unnormalize(self.action_key, actions).astype(np.float32)

@@ -1,0 +1,41 @@
+"""PolicyRunner: a trained run drives an episode from its directory."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from framework.config.loader import load_experiment
+from framework.data.lerobot_v3 import LeRobotV3Dataset
+from framework.inference import PolicyRunner
+from framework.train import train
+from tests.helpers import write_experiment
+
+
+def test_runner_from_run_directory_gives_unnormalized_chunks(tmp_path, tiny_datasets) -> None:
+    exp = write_experiment(tmp_path / "exp.yaml", tiny_datasets, steps=2, checkpoint_every=2)
+    (run,) = load_experiment(exp)
+    train(run, tmp_path / "run", progress=False)
+
+    runner = PolicyRunner.from_run(tmp_path / "run", seed=3)
+    dataset = LeRobotV3Dataset(tiny_datasets[0])
+    cams = sorted(dataset.camera_keys)
+    images = np.concatenate([dataset.read_frames(c, 0, [0]) for c in cams]).transpose(0, 3, 1, 2)
+    state = dataset.read_columns(0, ["observation.state"])["observation.state"][0]
+    runner.reset(dataset.tasks[0])
+    chunk = runner.predict_chunk(images, state)
+    assert chunk.shape == (16, 7) and chunk.dtype == np.float32 and np.isfinite(chunk).all()
+
+    # The chunk is the policy's normalized output mapped back through the stored normalizer.
+    again = PolicyRunner.from_run(tmp_path / "run", seed=3)
+    again.reset(dataset.tasks[0])
+    batch = {
+        "images": torch.as_tensor(images)[None],
+        "instruction": [dataset.tasks[0]],
+        "state": torch.as_tensor(again.normalizer.normalize("observation.state", state))[None].float(),
+        "embodiment_id": torch.tensor([31]),
+    }
+    normalized = again.policy.predict_actions(batch, generator=torch.Generator().manual_seed(3))[0].numpy()
+    np.testing.assert_allclose(
+        chunk, again.normalizer.unnormalize("action", normalized), rtol=1e-5, atol=1e-6
+    )
