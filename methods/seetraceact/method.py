@@ -1,0 +1,161 @@
+"""SeeTraceAct: See (demo video tokens), Trace (visibility-aware trace decoder), Act (action expert)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+from torch import nn
+
+from framework.hooks import BackboneOutput, HookInputs
+from framework.method import DataRequirements, DemoVideo, ExtraFeature, Method
+from methods.seetraceact.config import SeeTraceActConfig
+from methods.seetraceact.decoder import TraceDecoder
+from methods.seetraceact.losses import masked_l1_loss, trace_losses_2d
+
+EEF_POS_KEY = "observation.eef_pos"  # world-frame end-effector position (3-D trace ablation)
+
+
+def trace_column(camera: str) -> str:
+    """Dataset column of the projected trace of a static camera (``observation.trace.<camera>``)."""
+    return f"observation.trace.{camera.rsplit('.', 1)[-1]}"
+
+
+def trace_valid_column(camera: str) -> str:
+    """Dataset column of the trace validity of a static camera (``observation.trace_valid.<camera>``)."""
+    return f"observation.trace_valid.{camera.rsplit('.', 1)[-1]}"
+
+
+class SeeTraceActMethod(Method):
+    """The paper's method as one plugin; every Table 4 ablation is a field of :class:`SeeTraceActConfig`.
+
+    Hooks: 32 video tokens (frozen V-JEPA 2 or SigLIP features -> Perceiver Resampler -> VLM width), then
+    N = 5 learnable query tokens whose final states z are the visual latent plan; auxiliary losses from the
+    trace decoder (training only) on z.
+
+    Batch keys read: ``demo_features`` ``(B, Ntok, C)`` (cached) or ``demo_frames`` ``(B, T, 3, H, W)``
+    uint8; in training ``trace_<cam>`` ``(B, N, 2)`` and ``trace_valid_<cam>`` ``(B, N, 1)`` per trace
+    camera (2-D) or ``trace_eef`` ``(B, N, 3)`` normalized (3-D).
+    """
+
+    config_class = SeeTraceActConfig
+    training_only_modules = ("trace_decoder",)
+
+    def __init__(self, config: SeeTraceActConfig, backbone: Any) -> None:
+        super().__init__(config, backbone)
+        from backbones.video.config import VideoEncoderConfig
+        from backbones.video.encoders import build_demo_encoder
+        from backbones.video.perceiver import PerceiverResampler
+
+        self.config: SeeTraceActConfig = config
+        encoder_config = VideoEncoderConfig(
+            kind=config.video_encoder,
+            size=config.encoder_size,
+            pretrained=config.encoder_pretrained,
+            num_frames=config.num_frames,
+            image_size=config.encoder_image_size,
+            frozen=True,
+        )
+        self.demo_encoder = build_demo_encoder(encoder_config, backbone)
+        self.resampler = PerceiverResampler(
+            in_dim=self.demo_encoder.out_dim,
+            out_dim=self.hidden_size,
+            num_latents=config.num_video_tokens,
+            depth=config.perceiver_depth,
+            heads=config.perceiver_heads,
+            head_dim=config.perceiver_head_dim,
+            max_tokens=self.demo_encoder.num_tokens,
+        )
+        self.queries = nn.Parameter(0.02 * torch.randn(config.num_trace_points, self.hidden_size))
+        self.trace_decoder: TraceDecoder | None = None
+        if config.trace != "none":
+            self.trace_decoder = TraceDecoder(
+                width=self.hidden_size,
+                hidden=config.decoder_hidden or self.hidden_size,
+                num_views=len(config.trace_cameras),
+                mode=config.trace,
+                validity_head=config.validity_head,
+            )
+
+    # ----------------------------------------------------------------------------------------------------
+    # data
+    # ----------------------------------------------------------------------------------------------------
+    def data_requirements(self) -> DataRequirements:
+        """The demo video, and the trace targets at ``t + n * Delta`` for n = 1..N."""
+        cfg = self.config
+        offsets = cfg.trace_offsets
+        extra: list[ExtraFeature] = []
+        if cfg.trace == "2d":
+            for cam in cfg.trace_cameras:
+                extra.append(ExtraFeature(trace_column(cam), offsets, f"trace_{cam}"))
+                extra.append(ExtraFeature(trace_valid_column(cam), offsets, f"trace_valid_{cam}"))
+        elif cfg.trace == "3d":
+            extra.append(ExtraFeature(EEF_POS_KEY, offsets, "trace_eef", normalize=True))
+        names = [x.name for x in extra]
+        return DataRequirements(
+            extra=tuple(extra),
+            demo=DemoVideo(num_frames=cfg.num_frames),
+            training_only=(*names, *(f"{n}_is_pad" for n in names)),
+        )
+
+    def cacheable_demo_encoder(self) -> nn.Module:
+        """The frozen demo encoder: its features are computed once per demo and cached on disk."""
+        return self.demo_encoder
+
+    # ----------------------------------------------------------------------------------------------------
+    # hooks
+    # ----------------------------------------------------------------------------------------------------
+    def encode_demo(self, demo_frames: torch.Tensor) -> torch.Tensor:
+        """``(B, T, 3, H, W)`` uint8 -> frozen encoder features ``(B, Ntok, C)`` (no gradient)."""
+        with torch.no_grad():
+            return self.demo_encoder(demo_frames)
+
+    def hook_inputs(self, batch: dict[str, Any], training: bool) -> HookInputs:
+        """Video tokens ``(B, 32, D)`` from the demo and the query tokens ``(B, N, D)``."""
+        features = batch.get("demo_features")
+        if features is None:
+            features = self.encode_demo(batch["demo_frames"])
+        video = self.resampler(features.float())
+        queries = self.queries.unsqueeze(0).expand(video.shape[0], -1, -1)
+        return HookInputs(video_tokens=video, query_tokens=queries)
+
+    # ----------------------------------------------------------------------------------------------------
+    # trace supervision (training only)
+    # ----------------------------------------------------------------------------------------------------
+    def predict_traces(self, vl: BackboneOutput) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """Decoded traces, for opt-in visualization only (inference never calls this).
+
+        Returns:
+            2-D: ``(B, N, V, 2)`` coordinates in ``[0, 1]`` and ``(B, N, V)`` validity probabilities (None
+            without a validity head); 3-D: ``(B, N, 3)`` normalized points and None.
+        """
+        if self.trace_decoder is None:
+            raise RuntimeError("this SeeTraceAct config has no trace decoder (trace: none)")
+        points, logits = self.trace_decoder(vl.z)
+        return points, None if logits is None else torch.sigmoid(logits)
+
+    def auxiliary_losses(self, batch: dict[str, Any], vl: BackboneOutput) -> dict[str, torch.Tensor]:
+        """``trace_reg`` and ``trace_valid`` (2-D), or ``trace_3d``; none for ``trace: none``."""
+        if self.trace_decoder is None:
+            return {}
+        points, logits = self.trace_decoder(vl.z)
+        if self.config.trace == "3d":
+            target = batch["trace_eef"].float()
+            return {
+                "trace_3d": masked_l1_loss(points, target, torch.ones(target.shape[:2], device=target.device))
+            }
+        cams = self.config.trace_cameras
+        target = torch.stack([batch[f"trace_{c}"].float() for c in cams], dim=2)  # (B, N, V, 2)
+        valid = torch.stack(
+            [batch[f"trace_valid_{c}"].float().reshape(target.shape[:2]) for c in cams], dim=2
+        )
+        return trace_losses_2d(points, target, valid, logits)
+
+    def loss_weights(self) -> dict[str, float]:
+        """``L_total = L_act + lambda_trace (L_reg + lambda_valid L_valid)`` (or ``lambda_trace L_3d``)."""
+        cfg = self.config
+        return {
+            "trace_reg": cfg.lambda_trace,
+            "trace_valid": cfg.lambda_trace * cfg.lambda_valid,
+            "trace_3d": cfg.lambda_trace,
+        }
