@@ -136,12 +136,9 @@ class DemoVideoEncoder(nn.Module, ABC):
         self._fingerprint = None  # .to(dtype) changes the bytes; recompute lazily
         return super()._apply(fn, recurse)
 
-    def load_state_dict(
-        self, state_dict: Mapping[str, Any], strict: bool = True, assign: bool = False
-    ) -> Any:
-        """``nn.Module.load_state_dict``, forgetting the memoized weight fingerprint."""
-        self._fingerprint = None
-        return super().load_state_dict(state_dict, strict=strict, assign=assign)
+    def _load_from_state_dict(self, *args: Any, **kwargs: Any) -> None:
+        self._fingerprint = None  # also runs when a parent module loads a state dict
+        super()._load_from_state_dict(*args, **kwargs)
 
     def forward(self, frames: torch.Tensor) -> torch.Tensor:
         """Encode demos.
@@ -171,7 +168,7 @@ class DemoVideoEncoder(nn.Module, ABC):
 
     # -- cache key -----------------------------------------------------------------------------------------
     def weights_fingerprint(self) -> str:
-        """sha256 of the encoder weights (memoized; reset by ``.to()`` and ``load_state_dict``)."""
+        """sha256 of the encoder weights (memoized; reset by ``.to()`` and any ``load_state_dict``)."""
         if self._fingerprint is None:
             self._fingerprint = weights_fingerprint(self.encoder_module().state_dict())
         return self._fingerprint

@@ -162,6 +162,10 @@ def test_cache_key_changes_with_the_weights_and_dtype():
         other.model.encoder.layer[0].mlp.fc1.weight[0, 0] += 1.0
     assert other.cache_key() not in (key, perturbed)
     assert build_demo_encoder(TINY).to(torch.float64).cache_key() != key
+    parent = nn.ModuleDict({"enc": build_demo_encoder(TINY)})
+    assert parent["enc"].cache_key() == key
+    parent.load_state_dict({f"enc.{k}": v for k, v in state.items()})  # e.g. a policy checkpoint restore
+    assert parent["enc"].cache_key() == perturbed
 
 
 def test_pretrained_round_trip(tmp_path):
