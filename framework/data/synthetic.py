@@ -10,7 +10,9 @@
   ``meta/pairing.json`` = ``{"paired_with": root.name, "pairs": [[demo_episode, robot_episode], ...]}``.
 
 Both datasets have cameras ``observation.images.{front,side}`` (static) and ``observation.images.wrist``,
-``observation.eef_pos`` (world frame, metres), ``observation.state`` and ``action``, plus
+``observation.eef_pos`` (world frame, metres), ``observation.state`` and ``action``; the robot dataset also
+has the trace labels ``observation.trace.{front,side}`` and ``observation.trace_valid.{front,side}``
+(:mod:`framework.data.traces`, projected from the stored ``observation.eef_pos``), plus
 ``meta/cameras.json`` (calibration, see :meth:`~framework.data.tabletop.Camera.to_json`) and
 ``meta/scene.json`` (each episode's task kind and objects). The end effector follows a waypoint plan per
 task (approach, descend, close, lift, ...); objects follow it when grasped or pushed. Lift and home
@@ -27,7 +29,8 @@ from pathlib import Path
 import numpy as np
 
 from framework.config.schema import SyntheticDataConfig
-from framework.data.tabletop import COLORS, Embodiment, Renderer, SceneObject, make_cameras
+from framework.data.tabletop import COLORS, Camera, Embodiment, Renderer, SceneObject, make_cameras
+from framework.data.traces import compute_traces, parse_calibration, static_cameras, trace_features
 from framework.data.video import SVTAV1_MIN_WIDTH
 from framework.data.writer import LeRobotV3Writer
 
@@ -271,12 +274,24 @@ def _features(size: int, demo: bool) -> dict[str, dict]:
             + ["gripper_qpos_left", "gripper_qpos_right"]
         )
         action = [f"dpos_{a}" for a in pos] + [f"drot_{a}" for a in pos] + ["gripper"]
+    traces = (
+        {}
+        if demo
+        else trace_features(static_cameras({k: c.to_json() for k, c in make_cameras(size).items()}))
+    )
     return {
         **cams,
         "observation.state": {"dtype": "float32", "shape": [len(state)], "names": state},
         "observation.eef_pos": {"dtype": "float32", "shape": [3], "names": pos},
+        **traces,
         "action": {"dtype": "float32", "shape": [len(action)], "names": action},
     }
+
+
+def _trace_columns(eef: np.ndarray, cameras: dict[str, Camera]) -> dict[str, np.ndarray]:
+    """The trace columns of the static cameras, projected from the stored (float32) eef positions (L, 3)."""
+    calibration = parse_calibration({k: c.to_json() for k, c in cameras.items()}, "synthetic cameras")
+    return compute_traces(eef.astype(np.float32), calibration)
 
 
 @dataclass(frozen=True)
@@ -338,6 +353,8 @@ def _write(
             eef, opening, closed, objs = ep.rollout()
             objects = list(ep.objects)
             frames: dict[str, np.ndarray] = dict(_robot_arrays(eef, opening, closed, demo))
+            if not demo:
+                frames.update(_trace_columns(eef, cameras))
             for key, renderer in renderers.items():
                 frames[key] = np.stack(
                     [renderer.render(eef[t], opening[t], objects, objs[t], body) for t in range(len(eef))]
