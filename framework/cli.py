@@ -101,6 +101,15 @@ def _cmd_data_info(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_data_add_traces(args: argparse.Namespace) -> int:
+    from framework.data.add_traces import add_traces
+
+    calibration = Path(args.cameras) if args.cameras else None
+    added = add_traces(Path(args.dataset), calibration, overwrite=args.overwrite)
+    print(f"added {len(added)} column(s) to {args.dataset}: {', '.join(added)}")
+    return 0
+
+
 def _cmd_data_synth(args: argparse.Namespace) -> int:
     from framework.config.loader import apply_overrides
     from framework.config.schema import SyntheticDataConfig
@@ -152,6 +161,13 @@ def build_parser() -> argparse.ArgumentParser:
     p = data.add_parser("info", help="print a JSON summary of a LeRobot v3.0 dataset")
     p.add_argument("path", help="dataset root (holds meta/info.json)")
     p.set_defaults(func=_cmd_data_info)
+    p = data.add_parser(
+        "add-traces", help="project end-effector positions into each static camera (trace label columns)"
+    )
+    p.add_argument("dataset", help="LeRobot v3.0 dataset root with observation.eef_pos")
+    p.add_argument("--cameras", help="calibration YAML/JSON (default: the dataset's meta/cameras.json)")
+    p.add_argument("--overwrite", action="store_true", help="recompute existing trace columns")
+    p.set_defaults(func=_cmd_data_add_traces)
     p = data.add_parser("synth", help="write the procedural synthetic tabletop dataset (and paired demos)")
     p.add_argument("out", help="new dataset directory")
     p.add_argument("--demo-out", help="also write a paired cross-embodiment demo dataset here")

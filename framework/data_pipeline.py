@@ -210,12 +210,12 @@ class MethodSamples(Dataset):
 
     def demo_features(self, episode: int) -> torch.Tensor:
         """Cached demo features ``(N, C)`` of robot ``episode`` (LRU in memory, safetensors on disk)."""
-        from safetensors.torch import load_file
+        from framework.data.demo_cache import read_feature_file
 
         assert self.feature_files is not None
         cached = self._features.get(episode)
         if cached is None:
-            cached = load_file(str(self.feature_files[episode]))["features"].float()
+            cached = read_feature_file(self.feature_files[episode])
             self._features[episode] = cached
             while len(self._features) > self.max_cached:
                 self._features.popitem(last=False)
@@ -238,17 +238,16 @@ def _precompute_demo_features(
     """Encode every demo paired with ``samples``' episodes once (skipping cached ones)."""
     from tqdm.auto import tqdm
 
-    from framework.data.demo_cache import DemoFeatureCache
+    from framework.data.demo_cache import DemoFeatureCache, feature_key
 
     cache = DemoFeatureCache(cache_dir)
-    key = encoder.cache_key()
+    key = feature_key(encoder.cache_key(), camera=samples.demo_camera)
     files: dict[int, Path] = {}
     todo: dict[tuple[Path, int], list[int]] = {}
     for episode in samples.episode_indices:
         source, demo_episode = samples.demo_source(episode)
-        path = cache.path(source.root, demo_episode, key)
-        files[episode] = path
-        if not path.is_file():
+        files[episode] = cache.path(source.root, demo_episode, key)
+        if (source.root, demo_episode) not in todo and cache.load(source.root, demo_episode, key) is None:
             todo.setdefault((source.root, demo_episode), []).append(episode)
     if todo:
         encoder.to(device)
@@ -258,6 +257,7 @@ def _precompute_demo_features(
             with torch.no_grad():
                 features = encoder(frames)[0]
             cache.save(root, demo_episode, key, features.cpu())
+    # Every consumer reads the stored (fp16-rounded) values, so cached runs are reproducible run to run.
     return files
 
 

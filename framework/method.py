@@ -69,7 +69,14 @@ class DataRequirements:
 
 
 class MethodConfig(RegisteredConfig):
-    """Base of every method config (the registered unit of a method plugin)."""
+    """Base of every method config (the registered unit of a method plugin).
+
+    ``tiny_overrides`` are field values that make the method small enough for the contract tests
+    (``tests/methods/test_method_contract.py``) on a CPU with the ``tiny`` backbone, e.g. a tiny demo
+    encoder instead of a ViT-L; they never apply outside tests.
+    """
+
+    tiny_overrides: ClassVar[dict[str, Any]] = {}
 
     @abstractmethod
     def build(self, backbone: Gr00tN15) -> Method:

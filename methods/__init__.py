@@ -1,5 +1,5 @@
 """Built-in method plugins, imported explicitly (third-party ones: ``dcvla.methods`` entry points)."""
 
-from methods import no_demo
+from methods import no_demo, seetraceact
 
-__all__ = ["no_demo"]
+__all__ = ["no_demo", "seetraceact"]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
@@ -19,3 +20,9 @@ def tiny_datasets(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]
     )
     write_synthetic_dataset(root / "robot", config, demo_root=root / "demo")
     return root / "robot", root / "demo"
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _private_demo_cache(tmp_path_factory: pytest.TempPathFactory) -> None:
+    """Keep the demo-feature cache of every test out of the user's ~/.cache."""
+    os.environ["DCVLA_CACHE_DIR"] = str(tmp_path_factory.mktemp("demo_cache"))

@@ -66,6 +66,15 @@ def _stamp(root: Path, path: Path) -> tuple[str, int, int]:
     return str(path.relative_to(root)), stat.st_size, stat.st_mtime_ns
 
 
+def read_feature_file(path: str | Path) -> torch.Tensor:
+    """float32 features of a file written by :meth:`DemoFeatureCache.save`.
+
+    No key checks: the caller resolved ``path`` through the cache.
+    """
+    with safe_open(str(path), framework="pt") as handle:
+        return handle.get_tensor(_TENSOR).float()
+
+
 class DemoFeatureCache:
     """Per-episode feature files keyed by dataset fingerprint, episode and encoder key.
 

@@ -254,6 +254,13 @@ class TrainingSamples(Dataset):
             self._cache.popitem(last=False)
         return cached
 
+    @property
+    def demo_camera(self) -> str:
+        """The demo dataset's camera the demo frames come from (needs a demo request)."""
+        if self.demo is None:
+            raise RuntimeError("these samples were built without a DemoRequest")
+        return self._demo_camera
+
     def demo_source(self, episode: int) -> tuple[LeRobotV3Dataset, int]:
         """The dataset and episode index of the demo paired with robot ``episode`` (needs a demo request)."""
         if self.demo is None:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Literal
+from typing import TYPE_CHECKING, Any, ClassVar, Literal
 
 from pydantic import Field, model_validator
 
@@ -23,6 +23,13 @@ class SeeTraceActConfig(MethodConfig):
     action-aware video encoder), ``trace: 3d`` (w/ 3D trace supervision); the no-demonstration row is the
     ``no_demo`` method.
     """
+
+    tiny_overrides: ClassVar[dict[str, Any]] = {
+        "encoder_size": "tiny",
+        "num_frames": 4,
+        "perceiver_heads": 2,
+        "perceiver_head_dim": 16,
+    }
 
     type: Literal["seetraceact"] = "seetraceact"  # registry key
     # --- demo video (hook 1) ---

@@ -7,23 +7,12 @@ from typing import Any
 import torch
 from torch import nn
 
+from framework.data.traces import EEF_POS_KEY, trace_key, trace_valid_key
 from framework.hooks import BackboneOutput, HookInputs
 from framework.method import DataRequirements, DemoVideo, ExtraFeature, Method
 from methods.seetraceact.config import SeeTraceActConfig
 from methods.seetraceact.decoder import TraceDecoder
 from methods.seetraceact.losses import masked_l1_loss, trace_losses_2d
-
-EEF_POS_KEY = "observation.eef_pos"  # world-frame end-effector position (3-D trace ablation)
-
-
-def trace_column(camera: str) -> str:
-    """Dataset column of the projected trace of a static camera (``observation.trace.<camera>``)."""
-    return f"observation.trace.{camera.rsplit('.', 1)[-1]}"
-
-
-def trace_valid_column(camera: str) -> str:
-    """Dataset column of the trace validity of a static camera (``observation.trace_valid.<camera>``)."""
-    return f"observation.trace_valid.{camera.rsplit('.', 1)[-1]}"
 
 
 class SeeTraceActMethod(Method):
@@ -87,8 +76,8 @@ class SeeTraceActMethod(Method):
         extra: list[ExtraFeature] = []
         if cfg.trace == "2d":
             for cam in cfg.trace_cameras:
-                extra.append(ExtraFeature(trace_column(cam), offsets, f"trace_{cam}"))
-                extra.append(ExtraFeature(trace_valid_column(cam), offsets, f"trace_valid_{cam}"))
+                extra.append(ExtraFeature(trace_key(cam), offsets, f"trace_{cam}"))
+                extra.append(ExtraFeature(trace_valid_key(cam), offsets, f"trace_valid_{cam}"))
         elif cfg.trace == "3d":
             extra.append(ExtraFeature(EEF_POS_KEY, offsets, "trace_eef", normalize=True))
         names = [x.name for x in extra]

@@ -82,3 +82,15 @@ def test_data_info_on_lerobot_fixture(capsys) -> None:
 def test_data_info_on_missing_path_exits_2(tmp_path, capsys) -> None:
     assert main(["data", "info", str(tmp_path)]) == 2
     assert str(tmp_path) in capsys.readouterr().err
+
+
+def test_data_add_traces_cli(tmp_path, tiny_datasets, capsys) -> None:
+    import shutil
+
+    dataset = tmp_path / "robot"
+    shutil.copytree(tiny_datasets[0], dataset)
+    assert main(["data", "add-traces", str(dataset)]) == 2  # the synthetic data already has them
+    assert "overwrite" in capsys.readouterr().err
+    assert main(["data", "add-traces", str(dataset), "--overwrite"]) == 0
+    out = capsys.readouterr().out
+    assert "observation.trace.front" in out and "observation.trace_valid.side" in out

@@ -21,7 +21,7 @@ def _batch(method_name: str, datasets) -> tuple:
     raw = {
         "name": f"contract_{method_name}",
         "backbone": {"type": "gr00t_n15", "size": "tiny", "tune_llm": True},
-        "method": {"type": method_name},
+        "method": {"type": method_name, **METHODS.get(method_name).tiny_overrides},
         "data": {"dataset": str(robot), "demo_dataset": str(demo), "num_workers": 0},
         "train": {"steps": 1, "batch_size": 2, "warmup_steps": 0},
     }
