@@ -285,6 +285,15 @@ def make_samples(
             image_size=requirements.demo.image_size,
             demo_dataset=data.demo_dataset,
         )
+    missing = [x.feature for x in requirements.extra if x.feature not in data.dataset.features]
+    if missing:
+        hint = ""
+        if any(m.startswith("observation.trace") for m in missing):
+            hint = f"; compute trace labels with `dcvla data add-traces {data.dataset.root}`"
+        raise InvalidInputError(
+            f"{data.dataset.root / 'meta' / 'info.json'}: the method needs feature(s) {missing} that the "
+            f"dataset lacks{hint}"
+        )
     extra = [ExtraKey(feature=x.feature, offsets=list(x.offsets), name=x.name) for x in requirements.extra]
     normalized = {x.name: x.feature for x in requirements.extra if x.normalize}
     if normalized:
