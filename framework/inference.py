@@ -28,6 +28,7 @@ class PolicyRunner:
         embodiment_id: Action-expert projector slot.
         device: Where the policy runs.
         seed: Seed of the initial noise of the action expert (one generator per runner).
+        demo_cache_dir: Demo-feature cache shared with training (None: encode every demo at reset).
     """
 
     def __init__(
@@ -39,8 +40,10 @@ class PolicyRunner:
         embodiment_id: int,
         device: torch.device | str = "cpu",
         seed: int = 0,
+        demo_cache_dir: Path | None = None,
     ) -> None:
         self.policy = policy.to(device).eval()
+        self.demo_cache_dir = demo_cache_dir
         self.normalizer = normalizer
         self.state_key, self.action_key = state_key, action_key
         self.embodiment_id = embodiment_id
@@ -50,7 +53,13 @@ class PolicyRunner:
         self._demo: dict[str, torch.Tensor] = {}
 
     @classmethod
-    def from_run(cls, run_dir: Path, device: torch.device | str = "cpu", seed: int = 0) -> PolicyRunner:
+    def from_run(
+        cls,
+        run_dir: Path,
+        device: torch.device | str = "cpu",
+        seed: int = 0,
+        demo_cache_dir: Path | None = None,
+    ) -> PolicyRunner:
         """Load the latest checkpoint of a run directory (its ``config.yaml`` and checkpoint metadata)."""
         from framework.checkpoint import load_checkpoint
         from framework.config.loader import load_experiment
@@ -70,21 +79,43 @@ class PolicyRunner:
             int(meta["embodiment_id"]),
             device=device,
             seed=seed,
+            demo_cache_dir=demo_cache_dir,
         )
 
     @torch.no_grad()
-    def reset(self, instruction: str, demo_frames: torch.Tensor | np.ndarray | None = None) -> None:
-        """Start an episode.
+    def reset(
+        self,
+        instruction: str,
+        demo_frames: torch.Tensor | np.ndarray | None = None,
+        demo_episode: tuple[Path, int, str] | None = None,
+    ) -> None:
+        """Start an episode; the demo is encoded here, once, and reused by every chunk.
 
         Args:
             instruction: The language instruction.
             demo_frames: ``(T, 3, H, W)`` uint8 demonstration (None for methods that use none).
+            demo_episode: ``(dataset_root, episode, camera)`` the frames come from; with a
+                ``demo_cache_dir`` and a cacheable demo encoder, the features are read from (or written
+                to) the cache that training uses.
         """
         self._instruction = instruction
         self._demo = {}
-        if demo_frames is not None:
-            frames = torch.as_tensor(demo_frames).unsqueeze(0).to(self.device)
-            self._demo = self.policy.method.prepare_demo(frames)
+        if demo_frames is None:
+            return
+        frames = torch.as_tensor(demo_frames).unsqueeze(0).to(self.device)
+        method = self.policy.method
+        encoder = method.cacheable_demo_encoder()
+        if encoder is None or demo_episode is None or self.demo_cache_dir is None:
+            self._demo = method.prepare_demo(frames)
+            return
+        from framework.data.demo_cache import DemoFeatureCache, feature_key
+
+        root, episode, camera = demo_episode
+        key = feature_key(encoder.cache_key(), camera=camera)
+        features = DemoFeatureCache(self.demo_cache_dir).load_or_compute(
+            Path(root), episode, key, lambda: encoder(frames)[0].cpu()
+        )
+        self._demo = {"demo_features": features.unsqueeze(0).to(self.device)}
 
     @torch.no_grad()
     def predict_chunk(

@@ -183,3 +183,33 @@ def test_short_cpu_run_halves_the_trace_loss(tiny_datasets, tmp_path, trace) -> 
     trace_first = first["loss/trace_reg"] + first["loss/trace_valid"]
     trace_last = last["loss/trace_reg"] + last["loss/trace_valid"]
     assert trace_last <= trace_first / 2, f"trace loss {trace_first:.3f} -> {trace_last:.3f}"
+
+
+def test_rollout_reads_the_training_demo_cache(tiny_datasets, tmp_path) -> None:
+    from framework.data.lerobot_v3 import LeRobotV3Dataset
+
+    cache = tmp_path / "cache"
+    exp = write_experiment(tmp_path / "exp.yaml", tiny_datasets, steps=1, warmup_steps=0, checkpoint_every=1)
+    overrides = [f"method.{k}={v}" for k, v in TINY_METHOD.items() if k != "type"]
+    (run,) = load_experiment(exp, [*overrides, "method.type=seetraceact", f"data.demo_cache_dir={cache}"])
+    train(run, tmp_path / "run", progress=False)  # encodes every training demo into the cache
+
+    runner = PolicyRunner.from_run(tmp_path / "run", demo_cache_dir=cache)
+    calls: list[int] = []
+    runner.policy.method.demo_encoder.register_forward_hook(lambda *_: calls.append(1))
+    demo_root = tiny_datasets[1]
+    demo = LeRobotV3Dataset(demo_root)
+    camera = demo.camera_keys[0]  # the training pipeline's default demo camera
+    idx = np.round(np.linspace(0, demo.episode(0).length - 1, 4)).astype(int)  # training's frame sampling
+    frames = demo.read_frames(camera, 0, idx).transpose(0, 3, 1, 2)
+    runner.reset("task", frames, demo_episode=(demo_root, 0, camera))
+    assert calls == [], "a demo encoded for training must come from the cache"
+    cached = runner._demo["demo_features"]
+
+    # A demo the cache has not seen is encoded once, stored, and then read back.
+    fresh_cache = tmp_path / "fresh"
+    runner.demo_cache_dir = fresh_cache
+    runner.reset("task", frames, demo_episode=(demo_root, 0, camera))
+    runner.reset("task", frames, demo_episode=(demo_root, 0, camera))
+    assert calls == [1]
+    torch.testing.assert_close(runner._demo["demo_features"], cached)
