@@ -6,7 +6,6 @@ from __future__ import annotations
 import json
 
 import numpy as np
-import pytest
 import torch
 
 from framework.config.loader import load_experiment, resolve
@@ -15,15 +14,16 @@ from framework.data_pipeline import build_training_data
 from framework.inference import PolicyRunner
 from framework.policy import build_policy
 from framework.train import train
+from methods.seetraceact.config import SeeTraceActConfig
 from tests.helpers import write_experiment
 
-TINY_METHOD = {
-    "type": "seetraceact",
-    "encoder_size": "tiny",
-    "num_frames": 4,
-    "perceiver_heads": 2,
-    "perceiver_head_dim": 16,
-}
+TINY_METHOD = {"type": "seetraceact", **SeeTraceActConfig.tiny_overrides}
+
+
+def _sta_overrides(tmp_path, **fields: object) -> list[str]:
+    """``--set`` values turning a ``write_experiment`` file into a tiny SeeTraceAct run."""
+    method = {**TINY_METHOD, **fields}
+    return [f"method.{k}={v}" for k, v in method.items()] + [f"data.demo_cache_dir={tmp_path / 'cache'}"]
 
 
 def _build(datasets, tmp_path, cache: bool = True, **method):
@@ -81,17 +81,7 @@ def test_cached_and_uncached_demo_features_give_the_same_actions(tiny_datasets, 
 
 def test_demo_encoder_runs_once_per_demonstration_in_a_rollout(tiny_datasets, tmp_path) -> None:
     exp = write_experiment(tmp_path / "exp.yaml", tiny_datasets, steps=1, warmup_steps=0, checkpoint_every=1)
-    (run,) = load_experiment(
-        exp,
-        [
-            "method.type=seetraceact",
-            "method.encoder_size=tiny",
-            "method.num_frames=4",
-            "method.perceiver_heads=2",
-            "method.perceiver_head_dim=16",
-            f"data.demo_cache_dir={tmp_path / 'cache'}",
-        ],
-    )
+    (run,) = load_experiment(exp, _sta_overrides(tmp_path))
     train(run, tmp_path / "run", progress=False)
     runner = PolicyRunner.from_run(tmp_path / "run")
     calls = []
@@ -153,8 +143,7 @@ def test_each_ablation_changes_exactly_what_it_claims(tiny_datasets, tmp_path) -
     }
 
 
-@pytest.mark.parametrize("trace", ["2d"])
-def test_short_cpu_run_halves_the_trace_loss(tiny_datasets, tmp_path, trace) -> None:
+def test_short_cpu_run_halves_the_trace_loss(tiny_datasets, tmp_path) -> None:
     exp = write_experiment(
         tmp_path / "exp.yaml",
         tiny_datasets,
@@ -164,18 +153,7 @@ def test_short_cpu_run_halves_the_trace_loss(tiny_datasets, tmp_path, trace) -> 
         lr=1e-3,
         batch_size=8,
     )
-    (run,) = load_experiment(
-        exp,
-        [
-            "method.type=seetraceact",
-            "method.encoder_size=tiny",
-            "method.num_frames=4",
-            "method.perceiver_heads=2",
-            "method.perceiver_head_dim=16",
-            f"method.trace={trace}",
-            f"data.demo_cache_dir={tmp_path / 'cache'}",
-        ],
-    )
+    (run,) = load_experiment(exp, _sta_overrides(tmp_path))
     train(run, tmp_path / "run", progress=False)
     records = [json.loads(x) for x in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
     first, last = records[0], records[-1]
@@ -190,8 +168,7 @@ def test_rollout_reads_the_training_demo_cache(tiny_datasets, tmp_path) -> None:
 
     cache = tmp_path / "cache"
     exp = write_experiment(tmp_path / "exp.yaml", tiny_datasets, steps=1, warmup_steps=0, checkpoint_every=1)
-    overrides = [f"method.{k}={v}" for k, v in TINY_METHOD.items() if k != "type"]
-    (run,) = load_experiment(exp, [*overrides, "method.type=seetraceact", f"data.demo_cache_dir={cache}"])
+    (run,) = load_experiment(exp, [*_sta_overrides(tmp_path), f"data.demo_cache_dir={cache}"])
     train(run, tmp_path / "run", progress=False)  # encodes every training demo into the cache
 
     runner = PolicyRunner.from_run(tmp_path / "run", demo_cache_dir=cache)
