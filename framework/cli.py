@@ -48,6 +48,9 @@ def _cmd_validate(args: argparse.Namespace) -> int:
             failures += 1
             print(f"INVALID {outcome}", file=sys.stderr)
             continue
+        if not outcome:
+            print(f"ok      {source}: partial base (merged into the files that name it; not a run)")
+            continue
         print(f"ok      {source}: {len(outcome)} run(s)")
         for run in outcome:
             print(f"          {run.name}")
