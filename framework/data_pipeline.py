@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -174,7 +175,7 @@ def build_training_data(config: ExperimentConfig) -> TrainingData:
 
 
 class MethodSamples(Dataset):
-    """Training samples plus what a method adds: normalized extra features and cached demo features.
+    """Training samples plus what a method adds: normalized extra features and cached video features.
 
     Args:
         base: The training samples.
@@ -182,7 +183,9 @@ class MethodSamples(Dataset):
         normalized: ``{sample key: dataset feature}`` of extras to normalize.
         feature_files: ``{robot episode: cached demo-feature file}``; each sample then carries
             ``demo_features`` ``(N, C)`` float32 (None: no cached features).
-        max_cached: Demo-feature tensors kept in memory per process.
+        max_cached: Feature tensors kept in memory per process.
+        robot_feature_files: ``{robot episode: cached feature file of its own video}``; each sample then
+            carries ``robot_features`` ``(N, C)`` float32 (None: no cached robot-video features).
     """
 
     def __init__(
@@ -192,13 +195,15 @@ class MethodSamples(Dataset):
         normalized: dict[str, str],
         feature_files: dict[int, Path] | None,
         max_cached: int = 64,
+        robot_feature_files: dict[int, Path] | None = None,
     ) -> None:
         self.base = base
         self.normalizer = normalizer
         self.normalized = normalized
         self.feature_files = feature_files
+        self.robot_feature_files = robot_feature_files
         self.max_cached = max_cached
-        self._features: OrderedDict[int, torch.Tensor] = OrderedDict()
+        self._features: OrderedDict[Path, torch.Tensor] = OrderedDict()
 
     def __len__(self) -> int:
         return len(self.base)
@@ -208,57 +213,121 @@ class MethodSamples(Dataset):
         state["_features"] = OrderedDict()
         return state
 
-    def demo_features(self, episode: int) -> torch.Tensor:
-        """Cached demo features ``(N, C)`` of robot ``episode`` (LRU in memory, safetensors on disk)."""
+    def _read(self, path: Path) -> torch.Tensor:
+        """Features of one cache file (LRU in memory, safetensors on disk)."""
         from framework.data.demo_cache import read_feature_file
 
-        assert self.feature_files is not None
-        cached = self._features.get(episode)
+        cached = self._features.get(path)
         if cached is None:
-            cached = read_feature_file(self.feature_files[episode])
-            self._features[episode] = cached
+            cached = read_feature_file(path)
+            self._features[path] = cached
             while len(self._features) > self.max_cached:
                 self._features.popitem(last=False)
         else:
-            self._features.move_to_end(episode)
+            self._features.move_to_end(path)
         return cached
+
+    def demo_features(self, episode: int) -> torch.Tensor:
+        """Cached demo features ``(N, C)`` of robot ``episode``."""
+        assert self.feature_files is not None
+        return self._read(self.feature_files[episode])
+
+    def robot_features(self, episode: int) -> torch.Tensor:
+        """Cached features ``(N, C)`` of robot ``episode``'s own video."""
+        assert self.robot_feature_files is not None
+        return self._read(self.robot_feature_files[episode])
 
     def __getitem__(self, index: int) -> dict[str, Any]:
         sample = self.base[index]
         for name, feature in self.normalized.items():
             sample[name] = torch.as_tensor(self.normalizer.normalize(feature, sample[name].numpy()))
+        episode = int(sample["episode_index"])
         if self.feature_files is not None:
-            sample["demo_features"] = self.demo_features(int(sample["episode_index"]))
+            sample["demo_features"] = self.demo_features(episode)
+        if self.robot_feature_files is not None:
+            sample["robot_features"] = self.robot_features(episode)
         return sample
+
+
+def _encode_once(
+    encoder: torch.nn.Module,
+    cache_dir: Path,
+    key: str,
+    sources: dict[int, tuple[Path, int]],
+    frames_of: Callable[[int], torch.Tensor],
+    device: torch.device | str,
+    what: str,
+) -> dict[int, Path]:
+    """Encode every video of ``sources`` once into the feature cache (skipping cached ones).
+
+    Args:
+        encoder: The frozen encoder, ``(1, T, 3, H, W)`` uint8 -> ``(1, N, C)``.
+        cache_dir: The feature cache root.
+        key: The cache key (the encoder's ``cache_key()`` folded with the video's selectors).
+        sources: ``{robot episode: (dataset root, episode of that dataset)}`` of each sample episode's video.
+        frames_of: ``(T, 3, H, W)`` uint8 video of a robot episode.
+        device: Where the encoder runs.
+        what: Name of the videos in logs ("demo", "robot video").
+
+    Returns:
+        ``{robot episode: feature file}``.
+    """
+    from tqdm.auto import tqdm
+
+    from framework.data.demo_cache import DemoFeatureCache
+
+    cache = DemoFeatureCache(cache_dir)
+    files: dict[int, Path] = {}
+    todo: dict[tuple[Path, int], list[int]] = {}
+    for episode, (root, source_episode) in sources.items():
+        files[episode] = cache.path(root, source_episode, key)
+        if (root, source_episode) not in todo and cache.load(root, source_episode, key) is None:
+            todo.setdefault((root, source_episode), []).append(episode)
+    if todo:
+        encoder.to(device)
+        log.info("encoding %d %s(s) once; features cached under %s", len(todo), what, cache.root)
+        for (root, source_episode), episodes in tqdm(todo.items(), desc=f"{what} features", unit=what):
+            frames = frames_of(episodes[0]).unsqueeze(0).to(device)
+            with torch.no_grad():
+                features = encoder(frames)[0]
+            cache.save(root, source_episode, key, features.cpu())
+    # Every consumer reads the stored (fp16-rounded) values, so cached runs are reproducible run to run.
+    return files
 
 
 def _precompute_demo_features(
     samples: TrainingSamples, encoder: torch.nn.Module, cache_dir: Path, device: torch.device | str
 ) -> dict[int, Path]:
     """Encode every demo paired with ``samples``' episodes once (skipping cached ones)."""
-    from tqdm.auto import tqdm
+    from framework.data.demo_cache import feature_key
 
-    from framework.data.demo_cache import DemoFeatureCache, feature_key
-
-    cache = DemoFeatureCache(cache_dir)
     key = feature_key(encoder.cache_key(), camera=samples.demo_camera)
-    files: dict[int, Path] = {}
-    todo: dict[tuple[Path, int], list[int]] = {}
+    sources = {}
     for episode in samples.episode_indices:
         source, demo_episode = samples.demo_source(episode)
-        files[episode] = cache.path(source.root, demo_episode, key)
-        if (source.root, demo_episode) not in todo and cache.load(source.root, demo_episode, key) is None:
-            todo.setdefault((source.root, demo_episode), []).append(episode)
-    if todo:
-        encoder.to(device)
-        log.info("encoding %d demo(s) once; features cached under %s", len(todo), cache.root)
-        for (root, demo_episode), episodes in tqdm(todo.items(), desc="demo features", unit="demo"):
-            frames = samples.demo_frames(episodes[0]).unsqueeze(0).to(device)
-            with torch.no_grad():
-                features = encoder(frames)[0]
-            cache.save(root, demo_episode, key, features.cpu())
-    # Every consumer reads the stored (fp16-rounded) values, so cached runs are reproducible run to run.
-    return files
+        sources[episode] = (source.root, demo_episode)
+    return _encode_once(encoder, cache_dir, key, sources, samples.demo_frames, device, "demo")
+
+
+def _precompute_robot_features(
+    samples: TrainingSamples, encoder: torch.nn.Module, cache_dir: Path, device: torch.device | str
+) -> dict[int, Path]:
+    """Encode the own video of every robot episode of ``samples`` once (skipping cached ones).
+
+    The key folds in the camera, the loader resize and a ``video="robot"`` marker, so these files never
+    alias demo features of the same dataset and episode.
+    """
+    from framework.data.demo_cache import feature_key
+
+    assert samples.robot_video is not None
+    key = feature_key(
+        encoder.cache_key(),
+        camera=samples.robot_camera,
+        image_size=samples.robot_video.image_size,
+        video="robot",
+    )
+    sources = {episode: (samples.dataset.root, episode) for episode in samples.episode_indices}
+    return _encode_once(encoder, cache_dir, key, sources, samples.robot_frames, device, "robot video")
 
 
 def make_samples(
@@ -271,10 +340,11 @@ def make_samples(
 
     When the method has a cacheable (frozen) demo encoder and ``data.cache_demo_features`` is on, every
     demo is encoded once before training, its features are cached on disk and the samples carry
-    ``demo_features`` instead of ``demo_frames``.
+    ``demo_features`` instead of ``demo_frames``; a requested robot video likewise becomes
+    ``robot_features`` instead of ``robot_frames``.
     """
     from framework.data.normalize import Normalizer
-    from framework.data.samples import DemoRequest, ExtraKey, TrainingSamples
+    from framework.data.samples import DemoRequest, ExtraKey, RobotVideoRequest, TrainingSamples
 
     cfg = data.config
     demo = None
@@ -284,6 +354,13 @@ def make_samples(
             camera=requirements.demo.camera,
             image_size=requirements.demo.image_size,
             demo_dataset=data.demo_dataset,
+        )
+    robot = None
+    if requirements.robot_video is not None:
+        robot = RobotVideoRequest(
+            num_frames=requirements.robot_video.num_frames,
+            camera=requirements.robot_video.camera,
+            image_size=requirements.robot_video.image_size,
         )
     missing = [x.feature for x in requirements.extra if x.feature not in data.dataset.features]
     if missing:
@@ -304,8 +381,9 @@ def make_samples(
             raise InvalidInputError(f"{data.dataset.root / 'meta' / 'stats.json'}: {exc.args[0]}") from exc
     encoder = method.cacheable_demo_encoder() if method is not None else None
     use_cache = demo is not None and encoder is not None and cfg.data.cache_demo_features
+    use_robot_cache = robot is not None and encoder is not None and cfg.data.cache_demo_features
 
-    def build(demo_request: DemoRequest | None) -> TrainingSamples:
+    def build(demo_request: DemoRequest | None, robot_request: RobotVideoRequest | None) -> TrainingSamples:
         try:
             return TrainingSamples(
                 data.dataset,
@@ -318,20 +396,25 @@ def make_samples(
                 episodes=cfg.data.episodes,
                 extra=extra,
                 demo=demo_request,
+                robot_video=robot_request,
             )
         except (KeyError, ValueError) as exc:
             message = exc.args[0] if exc.args else str(exc)
             raise InvalidInputError(f"data: {message}") from exc
 
-    feature_files = None
-    if use_cache:
+    feature_files = robot_files = None
+    if use_cache or use_robot_cache:
         from framework.data.demo_cache import default_cache_dir
 
         cache_dir = Path(cfg.data.demo_cache_dir) if cfg.data.demo_cache_dir else default_cache_dir()
-        feature_files = _precompute_demo_features(build(demo), encoder, cache_dir, device)
-        base = build(None)
+        full = build(demo, robot)
+        if use_cache:
+            feature_files = _precompute_demo_features(full, encoder, cache_dir, device)
+        if use_robot_cache:
+            robot_files = _precompute_robot_features(full, encoder, cache_dir, device)
+        base = build(None if use_cache else demo, None if use_robot_cache else robot)
     else:
-        base = build(demo)
-    if not normalized and feature_files is None:
+        base = build(demo, robot)
+    if not normalized and feature_files is None and robot_files is None:
         return base
-    return MethodSamples(base, data.normalizer, normalized, feature_files)
+    return MethodSamples(base, data.normalizer, normalized, feature_files, robot_feature_files=robot_files)

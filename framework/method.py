@@ -65,6 +65,11 @@ class DataRequirements:
 
     extra: tuple[ExtraFeature, ...] = ()  # per-frame features at offsets
     demo: DemoVideo | None = None  # the paired demo video (None: the method uses no demo)
+    # the robot episode's own video, training only: batch key ``robot_frames`` (B, T, 3, h, w) uint8, or
+    # ``robot_features`` (B, N, C) when the method has a cacheable demo encoder (the same encoder and cache
+    # as the demo); ``camera`` None is the first of ``data.cameras``. None: not needed. List the keys in
+    # ``training_only``: inference never has them.
+    robot_video: DemoVideo | None = None
     training_only: tuple[str, ...] = field(default=())  # batch keys used only by auxiliary losses
 
 
@@ -135,7 +140,9 @@ class Method(nn.Module, ABC):
         When a method returns one (an ``nn.Module`` mapping ``demo_frames`` ``(B, T, 3, H, W)`` uint8 to
         features ``(B, N, C)``, with a ``cache_key()`` method), the data pipeline encodes every demo once,
         stores the features in the demo-feature cache and gives batches ``demo_features`` ``(B, N, C)``
-        instead of ``demo_frames``. :meth:`hook_inputs` must accept either key.
+        instead of ``demo_frames``. :meth:`hook_inputs` must accept either key. A requested robot video
+        (``DataRequirements.robot_video``) is encoded and cached the same way: ``robot_features`` instead
+        of ``robot_frames``.
         """
         return None
 

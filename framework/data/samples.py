@@ -10,7 +10,9 @@ Sample ``i`` is frame ``t`` of episode ``e`` (frames of the chosen episodes, in 
   ``"frame_index"``: int64 scalar tensors;
 - per :class:`ExtraKey`: ``name`` (K, D) float32 (K, 3, H, W uint8 for a camera feature) and
   ``{name}_is_pad`` bool (K,), raw values (not normalized);
-- with a :class:`DemoRequest`: ``"demo_frames"`` uint8 (num_frames, 3, h, w).
+- with a :class:`DemoRequest`: ``"demo_frames"`` uint8 (num_frames, 3, h, w);
+- with a :class:`RobotVideoRequest` (training only): ``"robot_frames"`` uint8 (num_frames, 3, h, w), the
+  robot episode's own video from one of its cameras, sampled like the demo.
 
 **Past-the-end rule.** An index outside the episode (``t + k >= length``, or ``< 0`` for a negative extra
 offset) is clamped to the nearest frame of the episode (the last one past the end) and flagged True in
@@ -44,6 +46,7 @@ SAMPLE_KEYS = (  # the keys of every sample, besides extras
     "episode_index",
     "frame_index",
     "demo_frames",
+    "robot_frames",
 )
 PAIRING_FILE = "pairing.json"  # meta/ file of a demo dataset: {"paired_with", "pairs": [[demo, robot]]}
 
@@ -65,6 +68,25 @@ class DemoRequest:
     camera: str | None = None  # demo camera feature (None: the demo dataset's first camera)
     image_size: int | None = None  # resize frames to (image_size, image_size) (None: native size)
     demo_dataset: LeRobotV3Dataset | None = field(default=None, compare=False)  # None: same dataset
+
+
+@dataclass(frozen=True)
+class RobotVideoRequest:
+    """The robot episode's own video each sample carries (e.g. for a prompt-robot video contrastive loss)."""
+
+    num_frames: int  # frames sampled uniformly over the robot episode (np.linspace, rounded)
+    camera: str | None = None  # robot camera feature (None: the first of the sample cameras)
+    image_size: int | None = None  # resize frames to (image_size, image_size) (None: native size)
+
+
+def _uniform_frames(
+    source: LeRobotV3Dataset, camera: str, episode: int, num_frames: int, image_size: int | None
+) -> torch.Tensor:
+    """uint8 ``(num_frames, 3, h, w)``: frames of ``episode`` at uniform steps, first and last included."""
+    length = source.episode(episode).length
+    idx = np.round(np.linspace(0, length - 1, num_frames)).astype(np.int64)
+    unique, inverse = np.unique(idx, return_inverse=True)
+    return _resize(source.read_frames(camera, episode, unique)[inverse], image_size)
 
 
 def _resize(frames: np.ndarray, size: int | None) -> torch.Tensor:
@@ -123,6 +145,7 @@ class TrainingSamples(Dataset):
         episodes: Episode indices to use (None: all).
         extra: Extra features at offsets (see :class:`ExtraKey`).
         demo: Demo video request (None: no ``demo_frames``).
+        robot_video: Request for the robot episode's own video (None: no ``robot_frames``).
         cache_episodes: Episodes whose numeric columns stay cached per process.
     """
 
@@ -138,6 +161,7 @@ class TrainingSamples(Dataset):
         episodes: Sequence[int] | None = None,
         extra: Sequence[ExtraKey] = (),
         demo: DemoRequest | None = None,
+        robot_video: RobotVideoRequest | None = None,
         cache_episodes: int = 256,
     ) -> None:
         self.dataset = dataset
@@ -148,6 +172,7 @@ class TrainingSamples(Dataset):
         self.embodiment_id = int(embodiment_id)
         self.extra = list(extra)
         self.demo = demo
+        self.robot_video = robot_video
         self.cache_episodes = cache_episodes
         self._check_keys()
         self.episode_indices = (
@@ -163,8 +188,11 @@ class TrainingSamples(Dataset):
         self._demo_of: dict[int, tuple[LeRobotV3Dataset, int]] = {}
         if demo is not None:
             self._setup_demo(demo)
+        if robot_video is not None:
+            self._setup_robot_video(robot_video)
         self._cache: OrderedDict[int, dict[str, np.ndarray]] = OrderedDict()
         self._demo_cache: OrderedDict[int, torch.Tensor] = OrderedDict()
+        self._robot_cache: OrderedDict[int, torch.Tensor] = OrderedDict()
 
     def _check_keys(self) -> None:
         ds = self.dataset
@@ -211,9 +239,21 @@ class TrainingSamples(Dataset):
                 )
             self._demo_of[e] = (demo.demo_dataset, pairing[e])
 
+    def _setup_robot_video(self, request: RobotVideoRequest) -> None:
+        if request.num_frames < 1:
+            raise ValueError(f"RobotVideoRequest.num_frames must be >= 1, got {request.num_frames}")
+        camera = request.camera if request.camera is not None else self.cameras[0]
+        if camera not in self.dataset.camera_keys:
+            raise KeyError(
+                f"{self.dataset.root}: no robot-video camera {camera!r}"
+                f"{did_you_mean(camera, self.dataset.camera_keys)}"
+            )
+        self._robot_camera = camera
+
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
-        state["_cache"], state["_demo_cache"] = OrderedDict(), OrderedDict()
+        for name in ("_cache", "_demo_cache", "_robot_cache"):
+            state[name] = OrderedDict()
         return state
 
     def __len__(self) -> int:
@@ -277,13 +317,34 @@ class TrainingSamples(Dataset):
         cached = self._demo_cache.get(episode)
         if cached is None:
             source, demo_ep = self._demo_of[episode]
-            length = source.episode(demo_ep).length
-            idx = np.round(np.linspace(0, length - 1, self.demo.num_frames)).astype(np.int64)
-            unique, inverse = np.unique(idx, return_inverse=True)
-            frames = source.read_frames(self._demo_camera, demo_ep, unique)[inverse]
-            cached = self._demo_cache[episode] = _resize(frames, self.demo.image_size)
+            cached = _uniform_frames(
+                source, self._demo_camera, demo_ep, self.demo.num_frames, self.demo.image_size
+            )
+            self._demo_cache[episode] = cached
             while len(self._demo_cache) > 32:
                 self._demo_cache.popitem(last=False)
+        return cached
+
+    @property
+    def robot_camera(self) -> str:
+        """The robot dataset's camera the robot video comes from (needs a robot-video request)."""
+        if self.robot_video is None:
+            raise RuntimeError("these samples were built without a RobotVideoRequest")
+        return self._robot_camera
+
+    def robot_frames(self, episode: int) -> torch.Tensor:
+        """uint8 ``(num_frames, 3, h, w)``: robot ``episode``'s own video, sampled as requested."""
+        if self.robot_video is None:
+            raise RuntimeError("these samples were built without a RobotVideoRequest")
+        cached = self._robot_cache.get(episode)
+        if cached is None:
+            request = self.robot_video
+            cached = _uniform_frames(
+                self.dataset, self._robot_camera, episode, request.num_frames, request.image_size
+            )
+            self._robot_cache[episode] = cached
+            while len(self._robot_cache) > 32:
+                self._robot_cache.popitem(last=False)
         return cached
 
     @staticmethod
@@ -320,4 +381,6 @@ class TrainingSamples(Dataset):
             sample[f"{x.name}_is_pad"] = torch.from_numpy(pad)
         if self.demo is not None:
             sample["demo_frames"] = self._demo_frames(episode)
+        if self.robot_video is not None:
+            sample["robot_frames"] = self.robot_frames(episode)
         return sample
