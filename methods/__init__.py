@@ -1,5 +1,5 @@
 """Built-in method plugins, imported explicitly (third-party ones: ``dcvla.methods`` entry points)."""
 
-from methods import no_demo, seetraceact
+from methods import no_demo, seetraceact, vid2robot
 
-__all__ = ["no_demo", "seetraceact"]
+__all__ = ["no_demo", "seetraceact", "vid2robot"]

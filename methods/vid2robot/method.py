@@ -1,0 +1,137 @@
+"""Vid2Robot on the shared backbone: SigLIP demo tokens (hook 1), VVCL and VTCL losses (hook 3)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+from torch import nn
+
+from framework.hooks import BackboneOutput, HookInputs
+from framework.method import DataRequirements, DemoVideo, Method
+from methods.vid2robot.config import Vid2RobotConfig
+from methods.vid2robot.heads import Vid2RobotContrastive
+from methods.vid2robot.losses import same_value_positives
+
+ROBOT_KEYS = ("robot_frames", "robot_features")  # batch keys of the robot's own video (training only)
+
+
+class Vid2RobotMethod(Method):
+    """The Vid2Robot baseline (paper App. B) as one plugin.
+
+    Hooks: 32 video tokens (frozen per-frame SigLIP features of the demo -> Perceiver Resampler -> VLM
+    width); no query tokens; auxiliary losses VVCL (prompt video vs the robot's own video of the same
+    training pair, both through the same encoder and resampler) and VTCL (pooled video vs the frozen text
+    embedding of the instruction), training only.
+
+    Batch keys read: ``demo_features`` ``(B, Ntok, C)`` (cached) or ``demo_frames`` ``(B, T, 3, H, W)``
+    uint8; in training ``instruction``, ``episode_index`` and, with VVCL, ``robot_features`` or
+    ``robot_frames`` (the same shapes as the demo's).
+    """
+
+    config_class = Vid2RobotConfig
+    training_only_modules = ("contrastive", "text_encoder")
+
+    def __init__(self, config: Vid2RobotConfig, backbone: Any) -> None:
+        super().__init__(config, backbone)
+        from backbones.text.siglip import FrozenTextEncoder
+        from backbones.video.config import VideoEncoderConfig
+        from backbones.video.encoders import build_demo_encoder
+        from backbones.video.perceiver import PerceiverResampler
+
+        self.config: Vid2RobotConfig = config
+        encoder_config = VideoEncoderConfig(
+            kind="siglip", num_frames=config.num_frames, image_size=config.encoder_image_size, frozen=True
+        )
+        self.demo_encoder = build_demo_encoder(encoder_config, backbone)
+        self.resampler = PerceiverResampler(
+            in_dim=self.demo_encoder.out_dim,
+            out_dim=self.hidden_size,
+            num_latents=config.num_video_tokens,
+            depth=config.perceiver_depth,
+            heads=config.perceiver_heads,
+            head_dim=config.perceiver_head_dim,
+            max_tokens=self.demo_encoder.num_tokens,
+        )
+        self.text_encoder = FrozenTextEncoder(
+            config.text_encoder, config.text_tokenizer, max_length=config.text_max_length
+        )
+        self.contrastive = Vid2RobotContrastive(
+            width=self.hidden_size,
+            text_dim=self.text_encoder.out_dim,
+            embed_dim=config.embed_dim,
+            heads=config.pool_heads,
+            vvcl=config.vvcl,
+            init_logit_scale=config.init_logit_scale,
+            init_bias=config.init_bias,
+        )
+        # the prompt tokens of the last training hook_inputs, keyed by the (held) input tensor itself
+        self._prompt: tuple[torch.Tensor, torch.Tensor] | None = None
+
+    # ----------------------------------------------------------------------------------------------------
+    # data
+    # ----------------------------------------------------------------------------------------------------
+    def data_requirements(self) -> DataRequirements:
+        """The demo video and, with VVCL, the robot episode's own video (training only)."""
+        cfg = self.config
+        video = DemoVideo(num_frames=cfg.num_frames)
+        if not cfg.vvcl:
+            return DataRequirements(demo=video)
+        return DataRequirements(
+            demo=video,
+            robot_video=DemoVideo(num_frames=cfg.num_frames, camera=cfg.robot_camera),
+            training_only=ROBOT_KEYS,
+        )
+
+    def cacheable_demo_encoder(self) -> nn.Module:
+        """The frozen SigLIP copy: demo (and robot-video) features are computed once and cached on disk."""
+        return self.demo_encoder
+
+    # ----------------------------------------------------------------------------------------------------
+    # hooks
+    # ----------------------------------------------------------------------------------------------------
+    def encode_video(
+        self, batch: dict[str, Any], features_key: str, frames_key: str
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Resampled video tokens from cached features or frames (encoded without gradient).
+
+        Returns:
+            The batch tensor read (features or frames) and the tokens ``(B, Nv, D)``.
+        """
+        source = batch.get(features_key)
+        if source is not None:
+            features = source
+        else:
+            source = batch[frames_key]
+            with torch.no_grad():
+                features = self.demo_encoder(source)
+        return source, self.resampler(features.float())
+
+    def hook_inputs(self, batch: dict[str, Any], training: bool) -> HookInputs:
+        """Video tokens ``(B, 32, D)`` from the demo; no query tokens."""
+        source, video = self.encode_video(batch, "demo_features", "demo_frames")
+        self._prompt = (source, video) if training else None
+        return HookInputs(video_tokens=video)
+
+    # ----------------------------------------------------------------------------------------------------
+    # contrastive losses (training only)
+    # ----------------------------------------------------------------------------------------------------
+    def auxiliary_losses(self, batch: dict[str, Any], vl: BackboneOutput) -> dict[str, torch.Tensor]:
+        """``vvcl`` (with VVCL on) and ``vtcl``, from the resampled tokens (before the VLM)."""
+        stash, self._prompt = self._prompt, None
+        current = batch.get("demo_features", batch.get("demo_frames"))
+        if stash is not None and stash[0] is current:
+            prompt = stash[1]
+        else:  # called without this batch's training hook_inputs: resample again
+            prompt = self.encode_video(batch, "demo_features", "demo_frames")[1]
+        text = self.text_encoder(list(batch["instruction"]))
+        text_positives = same_value_positives(list(batch["instruction"])).to(prompt.device)
+        if not self.config.vvcl:
+            return self.contrastive(prompt, text, text_positives)
+        robot = self.encode_video(batch, "robot_features", "robot_frames")[1]
+        pair_positives = same_value_positives(batch["episode_index"]).to(prompt.device)
+        return self.contrastive(prompt, text, text_positives, robot, pair_positives)
+
+    def loss_weights(self) -> dict[str, float]:
+        """``L_total = L_act + lambda_vvcl L_VVCL + lambda_vtcl L_VTCL``."""
+        return {"vvcl": self.config.lambda_vvcl, "vtcl": self.config.lambda_vtcl}
