@@ -299,9 +299,10 @@ def _precompute_demo_features(
     samples: TrainingSamples, encoder: torch.nn.Module, cache_dir: Path, device: torch.device | str
 ) -> dict[int, Path]:
     """Encode every demo paired with ``samples``' episodes once (skipping cached ones)."""
-    from framework.data.demo_cache import feature_key
+    from framework.data.demo_cache import demo_feature_key
 
-    key = feature_key(encoder.cache_key(), camera=samples.demo_camera)
+    assert samples.demo is not None
+    key = demo_feature_key(encoder.cache_key(), samples.demo_camera, samples.demo.image_size)
     sources = {}
     for episode in samples.episode_indices:
         source, demo_episode = samples.demo_source(episode)

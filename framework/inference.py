@@ -108,10 +108,11 @@ class PolicyRunner:
         if encoder is None or demo_episode is None or self.demo_cache_dir is None:
             self._demo = method.prepare_demo(frames)
             return
-        from framework.data.demo_cache import DemoFeatureCache, feature_key
+        from framework.data.demo_cache import DemoFeatureCache, demo_feature_key
 
         root, episode, camera = demo_episode
-        key = feature_key(encoder.cache_key(), camera=camera)
+        request = method.data_requirements().demo
+        key = demo_feature_key(encoder.cache_key(), camera, request.image_size if request else None)
         features = DemoFeatureCache(self.demo_cache_dir).load_or_compute(
             Path(root), episode, key, lambda: encoder(frames)[0].cpu()
         )

@@ -61,6 +61,15 @@ def feature_key(encoder_key: str, **parts: str | int | None) -> str:
     return hashlib.sha256(text.encode()).hexdigest()
 
 
+def demo_feature_key(encoder_key: str, camera: str, image_size: int | None) -> str:
+    """The cache key of a demo's features: the encoder's key, the demo camera and the loader's resize.
+
+    Training (:mod:`framework.data_pipeline`) and rollouts (:class:`framework.inference.PolicyRunner`)
+    both use it, so a demo encoded for one is found by the other.
+    """
+    return feature_key(encoder_key, camera=camera, image_size=image_size)
+
+
 def _stamp(root: Path, path: Path) -> tuple[str, int, int]:
     stat = path.stat()
     return str(path.relative_to(root)), stat.st_size, stat.st_mtime_ns
