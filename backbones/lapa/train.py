@@ -1,0 +1,112 @@
+"""A small LAQ training loop (no CLI wiring): pixel-MSE reconstruction of the next frame.
+
+The official LAQ trains with lr 1e-4, batch 64 and 100k steps on frame pairs 30 frames apart; this loop
+takes any iterable of ``(frame_t, frame_next)`` uint8 batches and re-seeds unused codebook entries on the
+official schedule (:func:`replace_codes_now`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass, field
+
+import torch
+
+from backbones.lapa.laq import LatentActionQuantizer
+from framework.errors import InvalidInputError
+
+REPLACE_NUM_BATCHES = 896  # usage-count normaliser of the official replacement (224 * 4)
+
+
+def replace_codes_now(step: int) -> bool:
+    """The official codebook-replacement schedule, on the official 0-based step counter.
+
+    Args:
+        step: Optimizer steps taken before the current batch (0, 1, 2, ...).
+
+    Returns:
+        True at 1, 101, 201, ..., 901 and 1001, 1501, ..., 4501: in 1-based terms after the 2nd, 102nd, ...
+        batch, never after step 5000.
+    """
+    return (step % 100 == 1 and step < 1000) or (step % 500 == 1 and step < 5000)
+
+
+@dataclass
+class LAQTrainLog:
+    """Per-step history of :func:`train_laq`.
+
+    Attributes:
+        recon_loss: Pixel MSE of each step.
+        perplexity: Codebook perplexity of each step's batch.
+        replaced: ``(1-based step, entries replaced)`` at each codebook replacement.
+    """
+
+    recon_loss: list[float] = field(default_factory=list)
+    perplexity: list[float] = field(default_factory=list)
+    replaced: list[tuple[int, int]] = field(default_factory=list)
+
+
+def _batches(frame_pairs: Iterable[tuple[torch.Tensor, torch.Tensor]]) -> Iterator[tuple[torch.Tensor, ...]]:
+    """Yield the pairs forever: re-iterate a re-iterable (list, DataLoader); an exhausted iterator raises."""
+    while True:
+        seen = False
+        for pair in frame_pairs:
+            seen = True
+            yield pair
+        if not seen:
+            raise InvalidInputError("train_laq: the frame-pair iterable yielded no batch")
+
+
+def train_laq(
+    model: LatentActionQuantizer,
+    frame_pairs: Iterable[tuple[torch.Tensor, torch.Tensor]],
+    steps: int,
+    lr: float = 1e-4,
+    weight_decay: float = 0.0,
+    grad_clip: float | None = 0.5,
+    replace_codes: bool = True,
+    replace_num_batches: int = REPLACE_NUM_BATCHES,
+    on_step: Callable[[int, float], None] | None = None,
+) -> LAQTrainLog:
+    """Train the LAQ with AdamW on pixel reconstruction of the next frame.
+
+    Args:
+        model: A trainable (not frozen) LAQ; left in train mode.
+        frame_pairs: Batches ``(frame_t, frame_next)``, each uint8 ``(B, 3, H, W)``; cycled if re-iterable.
+        steps: Optimizer steps.
+        lr: AdamW learning rate (official: 1e-4).
+        weight_decay: AdamW weight decay.
+        grad_clip: Global gradient-norm clip (None: off; official trainer default: 0.5).
+        replace_codes: Re-seed unused codebook entries on :func:`replace_codes_now`'s schedule.
+        replace_num_batches: Usage-count normaliser passed to ``NSVQ.replace_unused_codes``.
+        on_step: Called as ``on_step(step, recon_loss)`` after each step (1-based).
+
+    Returns:
+        The per-step history.
+
+    Raises:
+        InvalidInputError: The model is frozen, or the iterable is empty.
+    """
+    if model.frozen or not any(p.requires_grad for p in model.parameters()):
+        raise InvalidInputError("train_laq: the LAQ is frozen (frozen: true); nothing to train")
+    model.train()
+    params = [p for p in model.parameters() if p.requires_grad]
+    optim = torch.optim.AdamW(params, lr=lr, weight_decay=weight_decay)
+    log = LAQTrainLog()
+    batches = _batches(frame_pairs)
+    for step in range(1, steps + 1):
+        frame_t, frame_next = next(batches)
+        out = model(frame_t, frame_next)
+        optim.zero_grad(set_to_none=True)
+        out.loss.backward()
+        if grad_clip is not None:
+            torch.nn.utils.clip_grad_norm_(params, grad_clip)
+        optim.step()
+        if replace_codes and replace_codes_now(step - 1):
+            log.replaced.append((step, model.vq.replace_unused_codes(replace_num_batches)))
+        loss = float(out.recon_loss.detach())
+        log.recon_loss.append(loss)
+        log.perplexity.append(float(out.perplexity))
+        if on_step is not None:
+            on_step(step, loss)
+    return log
