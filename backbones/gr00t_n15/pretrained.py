@@ -13,7 +13,6 @@ import json
 import logging
 import re
 from collections import defaultdict
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -21,6 +20,7 @@ import torch
 from safetensors import safe_open
 from safetensors.torch import save_file
 
+from backbones.weights import LoadReport
 from framework.errors import DatasetError, InvalidInputError
 
 if TYPE_CHECKING:
@@ -33,42 +33,6 @@ INDEX_FILE = "model.safetensors.index.json"
 SINGLE_FILE = "model.safetensors"
 EAGLE_PATH = "NVEagle/eagle_er-qwen3_1_7B-Siglip2_400M_stage1_5_128gpu_er_v7_1mlp_nops"
 KEY_PREFIXES_STRIPPED = ("_groot_model.",)  # LeRobot's GrootPolicy wrapper prefix
-
-
-@dataclass
-class LoadReport:
-    """What :func:`load_official_weights` did.
-
-    Attributes:
-        missing: Model keys the checkpoint did not provide (left at their current values).
-        unexpected: Checkpoint keys the model has no parameter for.
-        loaded: Number of tensors copied into the model.
-        ignored: Checkpoint keys known to be unused by GR00T (``lm_head``, LLM layers >= select_layer,
-            SigLIP pooling head), skipped on purpose.
-        mismatched: ``"key: checkpoint (shape) vs model (shape)"`` for tensors whose shapes differ (skipped).
-    """
-
-    missing: list[str]
-    unexpected: list[str]
-    loaded: int
-    ignored: list[str] = field(default_factory=list)
-    mismatched: list[str] = field(default_factory=list)
-
-    @property
-    def ok(self) -> bool:
-        """True when nothing is missing, unexpected or mis-shaped."""
-        return not (self.missing or self.unexpected or self.mismatched)
-
-    def __str__(self) -> str:
-        def head(names: list[str]) -> str:
-            shown = ", ".join(names[:5])
-            return f" [{shown}{', ...' if len(names) > 5 else ''}]" if names else ""
-
-        return (
-            f"loaded {self.loaded} tensors; missing {len(self.missing)}{head(self.missing)}; "
-            f"unexpected {len(self.unexpected)}{head(self.unexpected)}; "
-            f"shape mismatch {len(self.mismatched)}{head(self.mismatched)}; ignored {len(self.ignored)}"
-        )
 
 
 def official_config(model: Gr00tN15) -> dict[str, Any]:

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import logging
 import pickle
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import torch
@@ -22,6 +21,7 @@ from safetensors.torch import load_file
 from torch import nn
 
 from backbones.uniskill.config import ISDConfig
+from backbones.weights import LoadReport
 from framework.errors import InvalidInputError
 
 log = logging.getLogger(__name__)
@@ -284,39 +284,6 @@ class InverseSkillDynamics(nn.Module):
         return self.token_head(skill).unsqueeze(1)
 
 
-@dataclass
-class ISDLoadReport:
-    """What :func:`load_isd_weights` did.
-
-    Attributes:
-        missing: Model keys the file did not provide (left at their current values).
-        unexpected: File keys the model has no tensor for.
-        loaded: Number of tensors copied into the model.
-        mismatched: ``"key: file (shape) vs model (shape)"`` for tensors whose shapes differ (skipped).
-    """
-
-    missing: list[str]
-    unexpected: list[str]
-    loaded: int
-    mismatched: list[str] = field(default_factory=list)
-
-    @property
-    def ok(self) -> bool:
-        """True when nothing is missing, unexpected or mis-shaped."""
-        return not (self.missing or self.unexpected or self.mismatched)
-
-    def __str__(self) -> str:
-        def head(names: list[str]) -> str:
-            shown = ", ".join(names[:5])
-            return f" [{shown}{', ...' if len(names) > 5 else ''}]" if names else ""
-
-        return (
-            f"loaded {self.loaded} tensors; missing {len(self.missing)}{head(self.missing)}; "
-            f"unexpected {len(self.unexpected)}{head(self.unexpected)}; "
-            f"shape mismatch {len(self.mismatched)}{head(self.mismatched)}"
-        )
-
-
 def read_isd_state_dict(path: str | Path) -> dict[str, torch.Tensor]:
     """Read a state dict from a local ``.pt``/``.pth`` (``torch.save``) or ``.safetensors`` file.
 
@@ -364,7 +331,7 @@ def read_isd_state_dict(path: str | Path) -> dict[str, torch.Tensor]:
     return out
 
 
-def load_isd_weights(model: InverseSkillDynamics, path: str | Path) -> ISDLoadReport:
+def load_isd_weights(model: InverseSkillDynamics, path: str | Path) -> LoadReport:
     """Copy the tensors of a local weights file into ``model`` (non-strict) and report what matched.
 
     Keys map by identity onto this module's names (see ``backbones/uniskill/README.md`` for how they relate
@@ -375,7 +342,7 @@ def load_isd_weights(model: InverseSkillDynamics, path: str | Path) -> ISDLoadRe
         path: A ``.pt``/``.pth``/``.safetensors`` file.
 
     Returns:
-        The :class:`ISDLoadReport`.
+        The :class:`LoadReport`.
 
     Raises:
         InvalidInputError: On an unreadable or malformed file (see :func:`read_isd_state_dict`).
@@ -389,7 +356,7 @@ def load_isd_weights(model: InverseSkillDynamics, path: str | Path) -> ISDLoadRe
     ]
     usable = {k: v for k, v in state.items() if k in own and v.shape == own[k].shape}
     model.load_state_dict(usable, strict=False)
-    return ISDLoadReport(
+    return LoadReport(
         missing=sorted(k for k in own if k not in state),
         unexpected=sorted(k for k in state if k not in own),
         loaded=len(usable),
