@@ -8,37 +8,23 @@ import pytest
 import torch
 from safetensors.torch import load, save
 
-from framework.config.loader import resolve
-from framework.data.loader import collate
-from framework.data_pipeline import build_training_data
 from framework.method import Method, MethodConfig
-from framework.policy import ACTION_LOSS, build_policy
+from framework.policy import ACTION_LOSS
 from framework.registry import METHODS
+from tests.helpers import build_tiny_policy
 
 
-def _batch(method_name: str, datasets) -> tuple:
-    robot, demo = datasets
-    raw = {
-        "name": f"contract_{method_name}",
-        "backbone": {"type": "gr00t_n15", "size": "tiny", "tune_llm": True},
-        "method": {"type": method_name, **METHODS.get(method_name).tiny_overrides},
-        "data": {"dataset": str(robot), "demo_dataset": str(demo), "num_workers": 0},
-        "train": {"steps": 1, "batch_size": 2, "warmup_steps": 0},
-    }
-    config = resolve(raw, source=f"<contract {method_name}>")
-    torch.manual_seed(0)
-    data = build_training_data(config)
-    policy = build_policy(config, action_dim=data.action_dim)
-    samples = data.attach_method(policy.method)
-    return policy, collate([samples[0], samples[len(samples) - 1]]), data
+def _batch(method_name: str, datasets, tmp_path) -> tuple:
+    method = {"type": method_name, **METHODS.get(method_name).tiny_overrides}
+    return build_tiny_policy(datasets, tmp_path, method, picks=(0, 1.0))
 
 
 @pytest.mark.parametrize("name", METHODS.names())
-def test_method_contract(name: str, tiny_datasets) -> None:
+def test_method_contract(name: str, tiny_datasets, tmp_path) -> None:
     config_class = METHODS.get(name)
     assert issubclass(config_class, MethodConfig)
     assert config_class.__doc__, f"{name}: the config class needs a docstring (shown by `dcvla methods`)"
-    policy, batch, data = _batch(name, tiny_datasets)
+    policy, batch, data = _batch(name, tiny_datasets, tmp_path)
     method = policy.method
     assert isinstance(method, Method) and type(method).config_class is config_class
 
@@ -71,7 +57,7 @@ def test_method_contract(name: str, tiny_datasets) -> None:
 
     # Save/load: the state dict round-trips through safetensors and reproduces the actions.
     blob = save({k: v.contiguous() for k, v in policy.state_dict().items()})
-    fresh, _, _ = _batch(name, tiny_datasets)
+    fresh, _, _ = _batch(name, tiny_datasets, tmp_path)
     fresh.load_state_dict(load(io.BytesIO(blob).getvalue()))
     fresh.eval()
     again = fresh.predict_actions(infer, generator=torch.Generator().manual_seed(1))

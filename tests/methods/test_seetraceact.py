@@ -8,14 +8,11 @@ import json
 import numpy as np
 import torch
 
-from framework.config.loader import load_experiment, resolve
-from framework.data.loader import collate
-from framework.data_pipeline import build_training_data
+from framework.config.loader import load_experiment
 from framework.inference import PolicyRunner
-from framework.policy import build_policy
 from framework.train import train
 from methods.seetraceact.config import SeeTraceActConfig
-from tests.helpers import write_experiment
+from tests.helpers import build_tiny_policy, write_experiment
 
 TINY_METHOD = {"type": "seetraceact", **SeeTraceActConfig.tiny_overrides}
 
@@ -27,27 +24,7 @@ def _sta_overrides(tmp_path, **fields: object) -> list[str]:
 
 
 def _build(datasets, tmp_path, cache: bool = True, **method):
-    robot, demo = datasets
-    raw = {
-        "name": "sta",
-        "backbone": {"type": "gr00t_n15", "size": "tiny", "tune_llm": True},
-        "method": {**TINY_METHOD, **method},
-        "data": {
-            "dataset": str(robot),
-            "demo_dataset": str(demo),
-            "num_workers": 0,
-            "cache_demo_features": cache,
-            "demo_cache_dir": str(tmp_path / "cache"),
-        },
-        "train": {"steps": 1, "batch_size": 2, "warmup_steps": 0},
-    }
-    config = resolve(raw, source="<test>")
-    torch.manual_seed(0)
-    data = build_training_data(config)
-    policy = build_policy(config, action_dim=data.action_dim)
-    samples = data.attach_method(policy.method)
-    batch = collate([samples[0], samples[len(samples) // 2], samples[len(samples) - 1]])
-    return policy, batch, data
+    return build_tiny_policy(datasets, tmp_path, {**TINY_METHOD, **method}, cache=cache, picks=(0, 0.5, 1.0))
 
 
 def _infer(batch):

@@ -8,43 +8,21 @@ import math
 
 import torch
 
-from framework.config.loader import load_experiment, resolve
-from framework.data.loader import collate
-from framework.data_pipeline import build_training_data
-from framework.policy import build_policy
+from framework.config.loader import load_experiment
 from framework.train import train
 from methods.vid2robot.config import Vid2RobotConfig
 from methods.vid2robot.heads import AttentionPool, ContrastiveHead
 from methods.vid2robot.losses import same_value_positives, sigmoid_contrastive_loss
-from tests.helpers import write_experiment
+from tests.helpers import build_tiny_policy, write_experiment
 
 TINY_METHOD = {"type": "vid2robot", **Vid2RobotConfig.tiny_overrides}
 ROBOT_KEYS = {"robot_frames", "robot_features"}
 
 
 def _build(datasets, tmp_path, cache: bool = True, **method):
-    robot, demo = datasets
-    raw = {
-        "name": "v2r",
-        "backbone": {"type": "gr00t_n15", "size": "tiny", "tune_llm": True},
-        "method": {**TINY_METHOD, **method},
-        "data": {
-            "dataset": str(robot),
-            "demo_dataset": str(demo),
-            "num_workers": 0,
-            "cache_demo_features": cache,
-            "demo_cache_dir": str(tmp_path / "cache"),
-        },
-        "train": {"steps": 1, "batch_size": 2, "warmup_steps": 0},
-    }
-    config = resolve(raw, source="<test>")
-    torch.manual_seed(0)
-    data = build_training_data(config)
-    policy = build_policy(config, action_dim=data.action_dim)
-    samples = data.attach_method(policy.method)
-    n = len(samples)
-    batch = collate([samples[0], samples[1], samples[n // 2], samples[n - 1]])  # two share an episode
-    return policy, batch, data
+    return build_tiny_policy(
+        datasets, tmp_path, {**TINY_METHOD, **method}, cache=cache, picks=(0, 1, 0.5, 1.0)
+    )
 
 
 def _infer(batch):
