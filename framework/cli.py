@@ -11,8 +11,9 @@ import json
 import logging
 import shlex
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
+from typing import Any
 
 from framework.errors import DcvlaError, InvalidInputError, TrainingInterrupted
 
@@ -132,6 +133,86 @@ def _cmd_data_synth(args: argparse.Namespace) -> int:
     return 0
 
 
+def _laq_frame_pairs(
+    dataset: Any, camera: str, offset: int, batch_size: int, seed: int
+) -> Iterator[tuple[Any, Any]]:
+    """Endless random batches of frame pairs ``(o_t, o_{t+K})`` of one camera, uint8 ``(B, 3, H, W)`` each.
+
+    ``t`` is drawn uniformly over every frame of every episode that has a frame ``K`` steps later.
+
+    Args:
+        dataset: The :class:`~framework.data.lerobot_v3.LeRobotV3Dataset`.
+        camera: Its camera feature to read.
+        offset: ``K``, frames between the two frames of a pair.
+        batch_size: Pairs per batch.
+        seed: Sampling seed.
+
+    Yields:
+        ``(frame_t, frame_next)``, uint8 ``(B, 3, H, W)`` each.
+    """
+    import numpy as np
+    import torch
+
+    starts = [(ep.index, ep.length - offset) for ep in dataset.episodes if ep.length > offset]
+    counts = np.array([n for _, n in starts], dtype=np.int64)
+    rng = np.random.default_rng(seed)
+    while True:
+        pairs = []
+        for i in rng.choice(len(starts), size=batch_size, p=counts / counts.sum()):
+            episode, num_starts = starts[i]
+            t = int(rng.integers(0, num_starts))
+            pairs.append(dataset.read_frames(camera, episode, [t, t + offset]))  # (2, H, W, 3)
+        frames = torch.from_numpy(np.stack(pairs)).permute(0, 1, 4, 2, 3).contiguous()  # (B, 2, 3, H, W)
+        yield frames[:, 0], frames[:, 1]
+
+
+def _cmd_pretrain_laq(args: argparse.Namespace) -> int:
+    import os
+
+    import torch
+    from tqdm.auto import tqdm
+
+    from backbones.lapa.config import LAQConfig
+    from backbones.lapa.train import train_laq
+    from framework.data.lerobot_v3 import LeRobotV3Dataset
+    from framework.errors import did_you_mean
+
+    if args.steps < 1 or args.offset < 1 or args.batch_size < 1:
+        raise InvalidInputError("--steps, --offset and --batch-size must be >= 1")
+    dataset = LeRobotV3Dataset(args.dataset)
+    cameras = dataset.camera_keys
+    if not cameras:
+        raise InvalidInputError(f"{args.dataset}: the dataset has no camera feature")
+    camera = args.camera or cameras[0]
+    if camera not in cameras:
+        raise InvalidInputError(f"{args.dataset}: no camera {camera!r}{did_you_mean(camera, cameras)}")
+    if not any(ep.length > args.offset for ep in dataset.episodes):
+        raise InvalidInputError(f"{args.dataset}: no episode is longer than --offset {args.offset} frames")
+    out = Path(args.out) if args.out else Path("outputs") / f"lapa_laq_{args.size}.safetensors"
+    torch.manual_seed(args.seed)
+    model = LAQConfig(size=args.size).build()
+    pairs = _laq_frame_pairs(dataset, camera, args.offset, args.batch_size, args.seed)
+    with tqdm(total=args.steps, desc="LAQ", unit="step", disable=args.no_progress) as bar:
+
+        def on_step(step: int, loss: float) -> None:
+            bar.update(1)
+            bar.set_postfix(recon=f"{loss:.4f}")
+
+        history = train_laq(model, pairs, args.steps, lr=args.lr, on_step=on_step)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".{out.name}.tmp-{os.getpid()}")
+    try:
+        model.save(tmp, size=args.size)
+        os.replace(tmp, out)
+    finally:
+        tmp.unlink(missing_ok=True)
+    print(
+        f"trained LAQ ({args.size}) on {camera} pairs {args.offset} frames apart for {args.steps} steps, "
+        f"final recon loss {history.recon_loss[-1]:.4f}\n  wrote {out}"
+    )
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``dcvla``."""
     parser = argparse.ArgumentParser(prog="dcvla", description=__doc__.splitlines()[0])
@@ -176,6 +257,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--demo-out", help="also write a paired cross-embodiment demo dataset here")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="e.g. num_tasks=2")
     p.set_defaults(func=_cmd_data_synth)
+
+    pretrain = sub.add_parser("pretrain", help="pretrain auxiliary networks").add_subparsers(
+        dest="pretrain_command", required=True
+    )
+    p = pretrain.add_parser(
+        "lapa-laq", help="train the LAPA latent action quantizer on frame pairs (o_t, o_{t+K}) of a dataset"
+    )
+    p.add_argument("dataset", help="LeRobot v3.0 dataset root")
+    p.add_argument("--out", help="weights file (default: outputs/lapa_laq_SIZE.safetensors)")
+    p.add_argument("--steps", type=int, default=1000, help="optimizer steps (official LAQ: 100,000)")
+    p.add_argument("--offset", type=int, default=30, help="frames between o_t and o_{t+K} (official: 30)")
+    p.add_argument("--size", choices=["tiny", "full"], default="full", help="LAQ preset")
+    p.add_argument("--camera", help="camera feature (default: the dataset's first camera)")
+    p.add_argument("--batch-size", type=int, default=64, help="frame pairs per step (official: 64)")
+    p.add_argument("--lr", type=float, default=1e-4, help="AdamW learning rate (official: 1e-4)")
+    p.add_argument("--seed", type=int, default=0, help="initialization and pair-sampling seed")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_pretrain_laq)
     return parser
 
 
