@@ -1,0 +1,156 @@
+"""ViVLA behaviour: the LACT cross-entropy by hand, the demo-segment indices, frozen deterministic LAQ
+labels (cached == computed, never trained), inference without the LACT head or the LAQ, a short training
+run logging every term, and `dcvla pretrain lapa-laq`."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import torch
+
+from backbones.lapa.config import LAQConfig
+from framework.cli import main
+from framework.config.loader import load_experiment
+from framework.train import train
+from methods.vivla.config import ViVLAConfig
+from methods.vivla.method import ROBOT_FRAMES, lact_cross_entropy
+from tests.helpers import build_tiny_policy, write_experiment
+
+TINY_METHOD = {"type": "vivla", **ViVLAConfig.tiny_overrides}
+
+
+def _build(datasets, tmp_path, cache: bool = True):
+    return build_tiny_policy(datasets, tmp_path, TINY_METHOD, cache=cache, picks=(0, 0.5, 1.0))
+
+
+def _infer(batch):
+    return {k: v for k, v in batch.items() if not k.startswith(ROBOT_FRAMES) and not k.startswith("action")}
+
+
+def test_lact_cross_entropy_by_hand() -> None:
+    # position 0: uniform over 3 codes, label 1 -> ln 3; position 1: scores (0, ln 3, 0), label 1 -> ln(5/3)
+    logits = torch.tensor([[[[0.0, 0.0, 0.0], [0.0, math.log(3.0), 0.0]]]])  # (B=1, N=1, L=2, K=3)
+    codes = torch.tensor([[[1, 1]]])
+    expected = 0.5 * (math.log(3.0) + math.log(5.0 / 3.0))  # = ln(5) / 2
+    assert abs(lact_cross_entropy(logits, codes).item() - expected) < 1e-6
+    # a confident right answer costs ~0, a confident wrong one a lot
+    sure = torch.full((1, 1, 2, 3), -20.0)
+    sure[..., 1] = 20.0
+    assert lact_cross_entropy(sure, codes).item() < 1e-6
+    assert lact_cross_entropy(sure, torch.tensor([[[0, 2]]])).item() > 30
+
+
+def test_segment_boundaries() -> None:
+    tiny = ViVLAConfig(num_frames=16)
+    assert tiny.segment_boundaries() == (0, 1, 3, 5, 7, 9, 11, 13, 15)
+    assert ViVLAConfig().segment_boundaries() == (0, 7, 15, 23, 31, 39, 47, 55, 63)
+    assert ViVLAConfig(num_frames=9).segment_boundaries() == tuple(range(9))
+
+
+def test_segment_codes_pair_the_boundary_frames(tiny_datasets, tmp_path) -> None:
+    policy, _, _ = _build(tiny_datasets, tmp_path)
+    encoder = policy.method.demo_encoder
+    frames = torch.arange(16, dtype=torch.uint8).reshape(1, 16, 1, 1, 1).expand(2, 16, 3, 8, 8).contiguous()
+    seen = []
+
+    def fake_encode(first, last):
+        seen.append((first[:, 0, 0, 0].tolist(), last[:, 0, 0, 0].tolist()))
+        return torch.zeros(first.shape[0], 4, dtype=torch.long), None
+
+    encoder.laq.encode = fake_encode
+    codes = encoder.segment_codes(frames)
+    assert codes.shape == (2, 8, 4)
+    b = ViVLAConfig(num_frames=16).segment_boundaries()
+    assert seen == [(list(b[:-1]) * 2, list(b[1:]) * 2)]
+
+
+def test_labels_are_frozen_deterministic_and_cached_equal_computed(tiny_datasets, tmp_path) -> None:
+    cached, batch_c, _ = _build(tiny_datasets, tmp_path, cache=True)
+    uncached, batch_u, _ = _build(tiny_datasets, tmp_path, cache=False)
+    assert batch_c["demo_features"].shape[1] == cached.method.demo_encoder.video.num_tokens + 8
+    assert batch_c[ROBOT_FRAMES].shape[1:3] == (2, 3) and batch_c[ROBOT_FRAMES].dtype == torch.uint8
+    uncached.load_state_dict(cached.state_dict())
+    demo_c, robot_c = cached.method.lact_labels(batch_c)
+    demo_u, robot_u = uncached.method.lact_labels(batch_u)
+    again_demo, again_robot = cached.method.lact_labels(batch_c)
+    assert demo_c.shape == (3, 8, 4) and robot_c.shape == (3, 4) and demo_c.dtype == torch.long
+    assert int(demo_c.min()) >= 0 and int(demo_c.max()) < 8
+    assert torch.equal(demo_c, demo_u) and torch.equal(robot_c, robot_u)
+    assert torch.equal(demo_c, again_demo) and torch.equal(robot_c, again_robot)
+
+    laq = cached.method.laq
+    before = {k: v.clone() for k, v in laq.state_dict().items()}
+    cached.train()
+    assert not laq.training
+    out = cached(batch_c, generator=torch.Generator().manual_seed(0))
+    out.total.backward()
+    assert all(not p.requires_grad and p.grad is None for p in laq.parameters())
+    assert cached.method.lact_head.weight.grad is not None and cached.method.queries.grad is not None
+    opt = torch.optim.SGD([p for p in cached.parameters() if p.requires_grad], lr=1.0)
+    opt.step()
+    assert all(torch.equal(before[k], v) for k, v in laq.state_dict().items())
+    assert torch.equal(cached.method.lact_labels(batch_c)[0], demo_c)
+
+
+def test_inference_runs_neither_the_lact_head_nor_the_laq(tiny_datasets, tmp_path) -> None:
+    policy, batch, _ = _build(tiny_datasets, tmp_path)
+    method = policy.method
+    calls = []
+    original = method.laq.encode
+    method.laq.encode = lambda *a: calls.append("laq") or original(*a)
+    method.lact_head.register_forward_hook(lambda *_: calls.append("head"))
+    policy.eval()
+    frames = torch.randint(0, 255, (1, 16, 3, 32, 32), dtype=torch.uint8)
+    prepared = method.prepare_demo(frames)
+    assert prepared["demo_features"].shape[1] == method.demo_encoder.video.num_tokens
+    infer = _infer(batch)
+    a = policy.predict_actions(infer, generator=torch.Generator().manual_seed(1))
+    # the cached code rows are dropped: the same actions as from the video tokens alone
+    n = method.demo_encoder.video.num_tokens
+    b = policy.predict_actions(
+        {**infer, "demo_features": infer["demo_features"][:, :n]}, generator=torch.Generator().manual_seed(1)
+    )
+    assert calls == []
+    torch.testing.assert_close(a, b, rtol=0, atol=0)
+    with torch.no_grad():
+        method.lact_head.weight.add_(1.0)
+    c = policy.predict_actions(infer, generator=torch.Generator().manual_seed(1))
+    torch.testing.assert_close(a, c, rtol=0, atol=0)
+    # training does run both
+    policy.train()
+    policy(batch, generator=torch.Generator().manual_seed(0))
+    assert calls.count("head") == 1 and calls.count("laq") == 1
+
+
+def test_short_training_run_logs_the_lact_losses(tiny_datasets, tmp_path) -> None:
+    exp = write_experiment(tmp_path / "exp.yaml", tiny_datasets, steps=3, warmup_steps=0, checkpoint_every=3)
+    overrides = [f"method.{k}={v}" for k, v in TINY_METHOD.items()]
+    (run,) = load_experiment(exp, [*overrides, f"data.demo_cache_dir={tmp_path / 'cache'}"])
+    train(run, tmp_path / "run", progress=False)
+    records = [json.loads(x) for x in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
+    losses = [r for r in records if "loss/act" in r]
+    assert len(losses) == 3
+    for r in losses:
+        assert {"loss/act", "loss/lact_demo", "loss/lact_robot"} <= set(r)
+        assert all(math.isfinite(r[k]) for k in ("loss/act", "loss/lact_demo", "loss/lact_robot"))
+        # 8 codes: an untrained head is near uniform, CE ~ ln 8
+        assert 0.5 < r["loss/lact_demo"] < 2 * math.log(8)
+
+
+def test_pretrain_lapa_laq_cli(tiny_datasets, tmp_path, capsys) -> None:
+    robot, _ = tiny_datasets
+    out = tmp_path / "laq" / "tiny.safetensors"
+    args = ["pretrain", "lapa-laq", str(robot), "--out", str(out), "--steps", "3", "--offset", "4"]
+    assert main([*args, "--size", "tiny", "--batch-size", "2", "--no-progress"]) == 0
+    assert out.is_file() and not list(out.parent.glob(".*tmp*"))
+    assert "final recon loss" in capsys.readouterr().out
+    trained = LAQConfig(size="tiny", pretrained=str(out), frozen=True).build()
+    fresh = LAQConfig(size="tiny").build()
+    pairs = zip(trained.state_dict().values(), fresh.state_dict().values(), strict=True)
+    assert any(not torch.equal(a, b) for a, b in pairs)
+
+    assert main([*args, "--size", "tiny", "--camera", "observation.images.frnt"]) == 2
+    assert "observation.images.front" in capsys.readouterr().err
+    assert main(["pretrain", "lapa-laq", str(tmp_path / "nope"), "--size", "tiny", "--steps", "1"]) == 2
+    assert main([*args, "--size", "tiny", "--offset", "1000"]) == 2
