@@ -18,6 +18,11 @@ ROBOT_FRAMES = "lact_robot_frames"  # batch key of (o_t, o_{t+H}) from the LACT 
 DEMO_LOSS, ROBOT_LOSS = "lact_demo", "lact_robot"
 
 
+def _fp32(device: torch.device) -> torch.autocast:
+    """Autocast off on ``device``: LAQ labels are computed in full precision under mixed precision too."""
+    return torch.autocast(device_type=device.type, enabled=False)
+
+
 def lact_cross_entropy(logits: torch.Tensor, codes: torch.Tensor) -> torch.Tensor:
     """Cross-entropy over the codebook, averaged over every code position and token.
 
@@ -74,7 +79,7 @@ class LACTDemoEncoder(nn.Module):
         idx = torch.as_tensor(self.boundaries, device=frames.device)
         first = frames[:, idx[:-1]].flatten(0, 1)  # (B*S, 3, H, W)
         last = frames[:, idx[1:]].flatten(0, 1)
-        with torch.no_grad():
+        with torch.no_grad(), _fp32(frames.device):
             codes, _ = self.laq.encode(first, last)
         return codes.reshape(b, s, self.code_len)
 
@@ -227,7 +232,7 @@ class ViVLAMethod(Method):
 
         The demo codes come from the cached feature rows, or from the LAQ on ``demo_frames``; the robot's
         from ``LAQ(o_t, o_{t+H})`` on ``lact_robot_frames`` (past the episode end, ``o_{t+H}`` is the
-        episode's last frame, as the data layer clamps it).
+        episode's last frame, as the data layer clamps it). The LAQ runs in float32 (autocast off).
         """
         demo_codes = None
         features = batch.get("demo_features")
@@ -236,7 +241,7 @@ class ViVLAMethod(Method):
         if demo_codes is None:
             demo_codes = self.demo_encoder.segment_codes(batch["demo_frames"])
         frames = batch[ROBOT_FRAMES]
-        with torch.no_grad():
+        with torch.no_grad(), _fp32(frames.device):
             robot_codes, _ = self.laq.encode(frames[:, 0], frames[:, 1])
         return demo_codes, robot_codes
 

@@ -78,6 +78,14 @@ def test_labels_are_frozen_deterministic_and_cached_equal_computed(tiny_datasets
     assert int(demo_c.min()) >= 0 and int(demo_c.max()) < 8
     assert torch.equal(demo_c, demo_u) and torch.equal(robot_c, robot_u)
     assert torch.equal(demo_c, again_demo) and torch.equal(robot_c, again_robot)
+    # under mixed precision the LAQ still runs in float32 (autocast off), so labels match the cache's
+    laq_u, autocast_seen = uncached.method.laq, []
+    encode = laq_u.encode
+    laq_u.encode = lambda *a: autocast_seen.append(torch.is_autocast_enabled("cpu")) or encode(*a)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        mixed_demo, mixed_robot = uncached.method.lact_labels(batch_u)
+    assert autocast_seen == [False, False]
+    assert torch.equal(mixed_demo, demo_c) and torch.equal(mixed_robot, robot_c)
 
     laq = cached.method.laq
     before = {k: v.clone() for k, v in laq.state_dict().items()}
