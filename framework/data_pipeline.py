@@ -345,7 +345,13 @@ def make_samples(
     ``robot_features`` instead of ``robot_frames``.
     """
     from framework.data.normalize import Normalizer
-    from framework.data.samples import DemoRequest, ExtraKey, RobotVideoRequest, TrainingSamples
+    from framework.data.samples import (
+        DemoPairRequest,
+        DemoRequest,
+        ExtraKey,
+        RobotVideoRequest,
+        TrainingSamples,
+    )
 
     cfg = data.config
     demo = None
@@ -354,6 +360,15 @@ def make_samples(
             num_frames=requirements.demo.num_frames,
             camera=requirements.demo.camera,
             image_size=requirements.demo.image_size,
+            demo_dataset=data.demo_dataset,
+        )
+    pair = None
+    if requirements.demo_pair is not None:
+        pair = DemoPairRequest(
+            interval=requirements.demo_pair.interval,
+            mapping=requirements.demo_pair.mapping,
+            camera=requirements.demo_pair.camera,
+            image_size=requirements.demo_pair.image_size,
             demo_dataset=data.demo_dataset,
         )
     robot = None
@@ -398,6 +413,7 @@ def make_samples(
                 extra=extra,
                 demo=demo_request,
                 robot_video=robot_request,
+                demo_pair=pair,
             )
         except (KeyError, ValueError) as exc:
             message = exc.args[0] if exc.args else str(exc)

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar, Literal
 
 import torch
 from torch import nn
@@ -60,6 +60,22 @@ class DemoVideo:
 
 
 @dataclass(frozen=True)
+class DemoFramePair:
+    """Two demo frames at indices mapped from the sample's step ``t`` (batch key ``demo_pair``).
+
+    ``j = round(t / (L_robot - 1) * (L_demo - 1))`` (``mapping="progress"``) or ``j = min(t, L_demo - 1)``
+    (``"raw"``); the pair is ``(j, min(j + interval, L_demo - 1))`` with the interval in demo frames
+    (see :func:`framework.data.samples.demo_pair_indices`). The batch then holds ``demo_pair``
+    ``(B, 2, 3, h, w)`` uint8.
+    """
+
+    interval: int  # k, demo frames between the two frames of the pair
+    mapping: Literal["progress", "raw"] = "progress"  # how t maps to the demo index j
+    image_size: int | None = None  # square resize in the loader (None: the dataset's resolution)
+    camera: str | None = None  # demo camera key (None: the demo dataset's first camera)
+
+
+@dataclass(frozen=True)
 class DataRequirements:
     """What a method needs from the data pipeline beyond images, state, actions and instruction."""
 
@@ -70,6 +86,7 @@ class DataRequirements:
     # as the demo); ``camera`` None is the first of ``data.cameras``. None: not needed. List the keys in
     # ``training_only``: inference never has them.
     robot_video: DemoVideo | None = None
+    demo_pair: DemoFramePair | None = None  # two demo frames at indices mapped from t (None: not needed)
     training_only: tuple[str, ...] = field(default=())  # batch keys used only by auxiliary losses
 
 

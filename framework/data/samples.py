@@ -11,6 +11,8 @@ Sample ``i`` is frame ``t`` of episode ``e`` (frames of the chosen episodes, in 
 - per :class:`ExtraKey`: ``name`` (K, D) float32 (K, 3, H, W uint8 for a camera feature) and
   ``{name}_is_pad`` bool (K,), raw values (not normalized);
 - with a :class:`DemoRequest`: ``"demo_frames"`` uint8 (num_frames, 3, h, w);
+- with a :class:`DemoPairRequest`: ``"demo_pair"`` uint8 (2, 3, h, w), the paired demo's frames at
+  :func:`demo_pair_indices` of ``t``;
 - with a :class:`RobotVideoRequest` (training only): ``"robot_frames"`` uint8 (num_frames, 3, h, w), the
   robot episode's own video from one of its cameras, sampled like the demo.
 
@@ -47,6 +49,7 @@ SAMPLE_KEYS = (  # the keys of every sample, besides extras
     "frame_index",
     "demo_frames",
     "robot_frames",
+    "demo_pair",
 )
 PAIRING_FILE = "pairing.json"  # meta/ file of a demo dataset: {"paired_with", "pairs": [[demo, robot]]}
 
@@ -68,6 +71,46 @@ class DemoRequest:
     camera: str | None = None  # demo camera feature (None: the demo dataset's first camera)
     image_size: int | None = None  # resize frames to (image_size, image_size) (None: native size)
     demo_dataset: LeRobotV3Dataset | None = field(default=None, compare=False)  # None: same dataset
+
+
+@dataclass(frozen=True)
+class DemoPairRequest:
+    """Two frames of the paired demo at indices mapped from the sample's step (:func:`demo_pair_indices`)."""
+
+    interval: int  # k, demo frames between the two frames
+    mapping: str = "progress"  # "progress" (normalized episode progress) or "raw" (j = t)
+    camera: str | None = None  # demo camera feature (None: the demo dataset's first camera)
+    image_size: int | None = None  # resize frames to (image_size, image_size) (None: native size)
+    demo_dataset: LeRobotV3Dataset | None = field(default=None, compare=False)  # None: same dataset
+
+
+def demo_pair_indices(
+    t: int, robot_length: int, demo_length: int, interval: int, mapping: str = "progress"
+) -> tuple[int, int]:
+    """Demo frame indices ``(j, j')`` for robot step ``t``.
+
+    ``progress``: ``j = round(t / (L_robot - 1) * (L_demo - 1))`` (``j = 0`` for a one-frame robot
+    episode); ``raw``: ``j = t``. Both clamp ``j`` to ``[0, L_demo - 1]``; ``j' = min(j + interval,
+    L_demo - 1)``: the interval counts demo frames, unscaled, in both modes (the ISD saw k-frame pairs).
+
+    Args:
+        t: Robot step (``>= 0``; steps past the robot episode clamp to the demo's last frame).
+        robot_length: ``L_robot`` frames of the robot episode (or its expected length at inference).
+        demo_length: ``L_demo`` frames of the demo.
+        interval: ``k``.
+        mapping: ``"progress"`` or ``"raw"``.
+
+    Returns:
+        ``(j, j')`` with ``0 <= j <= j' <= L_demo - 1``.
+    """
+    if mapping == "progress":
+        j = round(t / (robot_length - 1) * (demo_length - 1)) if robot_length > 1 else 0
+    elif mapping == "raw":
+        j = t
+    else:
+        raise ValueError(f"unknown demo-pair mapping {mapping!r} (expected 'progress' or 'raw')")
+    j = min(max(int(j), 0), demo_length - 1)
+    return j, min(j + int(interval), demo_length - 1)
 
 
 @dataclass(frozen=True)
@@ -145,6 +188,7 @@ class TrainingSamples(Dataset):
         episodes: Episode indices to use (None: all).
         extra: Extra features at offsets (see :class:`ExtraKey`).
         demo: Demo video request (None: no ``demo_frames``).
+        demo_pair: Demo frame-pair request (None: no ``demo_pair``).
         robot_video: Request for the robot episode's own video (None: no ``robot_frames``).
         cache_episodes: Episodes whose numeric columns stay cached per process.
     """
@@ -163,6 +207,7 @@ class TrainingSamples(Dataset):
         demo: DemoRequest | None = None,
         robot_video: RobotVideoRequest | None = None,
         cache_episodes: int = 256,
+        demo_pair: DemoPairRequest | None = None,
     ) -> None:
         self.dataset = dataset
         self.cameras = list(cameras)
@@ -173,6 +218,7 @@ class TrainingSamples(Dataset):
         self.extra = list(extra)
         self.demo = demo
         self.robot_video = robot_video
+        self.demo_pair = demo_pair
         self.cache_episodes = cache_episodes
         self._check_keys()
         self.episode_indices = (
@@ -187,7 +233,15 @@ class TrainingSamples(Dataset):
         self._starts = np.concatenate([[0], np.cumsum(lengths)])
         self._demo_of: dict[int, tuple[LeRobotV3Dataset, int]] = {}
         if demo is not None:
-            self._setup_demo(demo)
+            if demo.num_frames < 1:
+                raise ValueError(f"DemoRequest.num_frames must be >= 1, got {demo.num_frames}")
+            self._demo_camera, self._demo_of = self._pair_demos(demo.camera, demo.demo_dataset, "demo")
+        if demo_pair is not None:
+            if demo_pair.interval < 0:
+                raise ValueError(f"DemoPairRequest.interval must be >= 0, got {demo_pair.interval}")
+            self._pair_camera, self._pair_of = self._pair_demos(
+                demo_pair.camera, demo_pair.demo_dataset, "demo-pair"
+            )
         if robot_video is not None:
             self._setup_robot_video(robot_video)
         self._cache: OrderedDict[int, dict[str, np.ndarray]] = OrderedDict()
@@ -217,27 +271,28 @@ class TrainingSamples(Dataset):
         if clash:
             raise ValueError(f"extra sample keys {clash} collide with other sample keys")
 
-    def _setup_demo(self, demo: DemoRequest) -> None:
-        if demo.num_frames < 1:
-            raise ValueError(f"DemoRequest.num_frames must be >= 1, got {demo.num_frames}")
-        source = demo.demo_dataset if demo.demo_dataset is not None else self.dataset
-        camera = demo.camera if demo.camera is not None else next(iter(source.camera_keys), None)
+    def _pair_demos(
+        self, camera: str | None, demo_dataset: LeRobotV3Dataset | None, what: str
+    ) -> tuple[str, dict[int, tuple[LeRobotV3Dataset, int]]]:
+        """The demo camera and ``{robot episode: (demo dataset, demo episode)}`` of a demo request."""
+        source = demo_dataset if demo_dataset is not None else self.dataset
+        camera = camera if camera is not None else next(iter(source.camera_keys), None)
         if camera not in source.camera_keys:
             raise KeyError(
-                f"{source.root}: no demo camera {camera!r}{did_you_mean(str(camera), source.camera_keys)}"
+                f"{source.root}: no {what} camera {camera!r}{did_you_mean(str(camera), source.camera_keys)}"
             )
-        self._demo_camera = camera
-        if demo.demo_dataset is None:
-            self._demo_of = {e: (self.dataset, e) for e in self.episode_indices}
-            return
-        pairing = load_pairing(demo.demo_dataset, self.dataset)
+        if demo_dataset is None:
+            return camera, {e: (self.dataset, e) for e in self.episode_indices}
+        pairing = load_pairing(demo_dataset, self.dataset)
+        demo_of = {}
         for e in self.episode_indices:
             if e not in pairing:
                 raise DatasetError(
-                    demo.demo_dataset.root / "meta" / PAIRING_FILE,
+                    demo_dataset.root / "meta" / PAIRING_FILE,
                     f"robot episode {e} has no paired demo episode",
                 )
-            self._demo_of[e] = (demo.demo_dataset, pairing[e])
+            demo_of[e] = (demo_dataset, pairing[e])
+        return camera, demo_of
 
     def _setup_robot_video(self, request: RobotVideoRequest) -> None:
         if request.num_frames < 1:
@@ -347,6 +402,22 @@ class TrainingSamples(Dataset):
                 self._robot_cache.popitem(last=False)
         return cached
 
+    def demo_pair_frames(self, episode: int, t: int) -> torch.Tensor:
+        """uint8 ``(2, 3, h, w)``: the paired demo's frames at :func:`demo_pair_indices` of step ``t``."""
+        request = self.demo_pair
+        if request is None:
+            raise RuntimeError("these samples were built without a DemoPairRequest")
+        source, demo_ep = self._pair_of[episode]
+        idx = demo_pair_indices(
+            t,
+            self.dataset.episode(episode).length,
+            source.episode(demo_ep).length,
+            request.interval,
+            request.mapping,
+        )
+        unique, inverse = np.unique(np.asarray(idx, dtype=np.int64), return_inverse=True)
+        return _resize(source.read_frames(self._pair_camera, demo_ep, unique)[inverse], request.image_size)
+
     @staticmethod
     def _window(t: int, offsets: np.ndarray, length: int) -> tuple[np.ndarray, np.ndarray]:
         idx = t + offsets
@@ -383,4 +454,6 @@ class TrainingSamples(Dataset):
             sample["demo_frames"] = self._demo_frames(episode)
         if self.robot_video is not None:
             sample["robot_frames"] = self.robot_frames(episode)
+        if self.demo_pair is not None:
+            sample["demo_pair"] = self.demo_pair_frames(episode, t)
         return sample
