@@ -20,6 +20,11 @@ class PolicyRunner:
     ``predict_chunk`` then normalizes the state, runs one VLM pass and ``K`` action-expert steps, and
     returns an unnormalized action chunk.
 
+    The runner counts control steps: batches carry ``frame_index`` ``(1,)`` int64, the episode step ``t``
+    of the observation (0 after ``reset``; each ``predict_chunk`` then advances it by the steps executed of
+    its chunk, ``executed`` or the whole chunk), and, when ``reset`` was given one, ``episode_length``
+    ``(1,)`` int64, the expected robot episode length (methods mapping ``t`` to demo progress read it).
+
     Args:
         policy: The trained policy (put in eval mode here).
         normalizer: The run's state/action normalizer.
@@ -51,6 +56,8 @@ class PolicyRunner:
         self.generator = torch.Generator(device=self.device).manual_seed(seed)
         self._instruction: str | None = None
         self._demo: dict[str, torch.Tensor] = {}
+        self.step = 0  # t, the episode step of the next observation
+        self._episode_length: int | None = None
 
     @classmethod
     def from_run(
@@ -88,6 +95,7 @@ class PolicyRunner:
         instruction: str,
         demo_frames: torch.Tensor | np.ndarray | None = None,
         demo_episode: tuple[Path, int, str] | None = None,
+        episode_length: int | None = None,
     ) -> None:
         """Start an episode; the demo is encoded here, once, and reused by every chunk.
 
@@ -97,9 +105,13 @@ class PolicyRunner:
             demo_episode: ``(dataset_root, episode, camera)`` the frames come from; with a
                 ``demo_cache_dir`` and a cacheable demo encoder, the features are read from (or written
                 to) the cache that training uses.
+            episode_length: Expected robot episode length in steps (None: unknown), given to the method as
+                ``episode_length``.
         """
         self._instruction = instruction
         self._demo = {}
+        self.step = 0
+        self._episode_length = None if episode_length is None else int(episode_length)
         if demo_frames is None:
             return
         frames = torch.as_tensor(demo_frames).unsqueeze(0).to(self.device)
@@ -120,13 +132,18 @@ class PolicyRunner:
 
     @torch.no_grad()
     def predict_chunk(
-        self, images: torch.Tensor | np.ndarray, state: torch.Tensor | np.ndarray
+        self,
+        images: torch.Tensor | np.ndarray,
+        state: torch.Tensor | np.ndarray,
+        executed: int | None = None,
     ) -> np.ndarray:
-        """One action chunk for the current observation.
+        """One action chunk for the current observation (at step :attr:`step`, then advanced).
 
         Args:
             images: ``(V, 3, H, W)`` uint8 camera views, in the training camera order.
             state: ``(S,)`` raw (unnormalized) state.
+            executed: Actions of this chunk the caller will execute before the next call (None: all H);
+                :attr:`step` advances by it.
 
         Returns:
             ``(H, A)`` float32 actions in the dataset's units.
@@ -139,7 +156,11 @@ class PolicyRunner:
             "instruction": [self._instruction],
             "state": torch.as_tensor(state_n, dtype=torch.float32).unsqueeze(0).to(self.device),
             "embodiment_id": torch.tensor([self.embodiment_id], device=self.device),
+            "frame_index": torch.tensor([self.step], device=self.device),
             **self._demo,
         }
+        if self._episode_length is not None:
+            batch["episode_length"] = torch.tensor([self._episode_length], device=self.device)
         actions = self.policy.predict_actions(batch, generator=self.generator)[0].float().cpu().numpy()
+        self.step += len(actions) if executed is None else int(executed)
         return self.normalizer.unnormalize(self.action_key, actions).astype(np.float32)
