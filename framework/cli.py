@@ -213,6 +213,61 @@ def _cmd_pretrain_laq(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_pretrain_isd(args: argparse.Namespace) -> int:
+    import itertools
+    import os
+
+    import torch
+    from safetensors.torch import save_file
+    from tqdm.auto import tqdm
+
+    from backbones.uniskill.config import ISDConfig
+    from backbones.uniskill.fsd import FuturePredictor, train_isd_fsd
+    from backbones.uniskill.isd import build_isd
+    from framework.data.lerobot_v3 import LeRobotV3Dataset
+    from framework.errors import did_you_mean
+
+    if args.steps < 1 or args.interval < 1 or args.batch_size < 1:
+        raise InvalidInputError("--steps, --interval and --batch-size must be >= 1")
+    streams = []
+    for i, root in enumerate(args.datasets):
+        dataset = LeRobotV3Dataset(root)
+        cameras = dataset.camera_keys
+        if not cameras:
+            raise InvalidInputError(f"{root}: the dataset has no camera feature")
+        camera = args.camera or cameras[0]
+        if camera not in cameras:
+            raise InvalidInputError(f"{root}: no camera {camera!r}{did_you_mean(camera, cameras)}")
+        if not any(ep.length > args.interval for ep in dataset.episodes):
+            raise InvalidInputError(f"{root}: no episode is longer than --interval {args.interval} frames")
+        streams.append(_laq_frame_pairs(dataset, camera, args.interval, args.batch_size, args.seed + i))
+    out = Path(args.out) if args.out else Path("outputs") / f"uniskill_isd_{args.size}.safetensors"
+    torch.manual_seed(args.seed)
+    isd = build_isd(ISDConfig(size=args.size, frozen=False))
+    predictor = FuturePredictor(isd.out_dim, resolution=args.resolution)
+    pairs = (next(s) for s in itertools.cycle(streams))  # datasets take turns, one batch each
+    with tqdm(total=args.steps, desc="ISD/FSD", unit="step", disable=args.no_progress) as bar:
+
+        def on_step(step: int, loss: float) -> None:
+            bar.update(1)
+            bar.set_postfix(l1=f"{loss:.4f}")
+
+        history = train_isd_fsd(isd, predictor, pairs, args.steps, lr=args.lr, on_step=on_step)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".{out.name}.tmp-{os.getpid()}.safetensors")
+    try:
+        save_file({k: v.detach().contiguous().cpu() for k, v in isd.state_dict().items()}, str(tmp))
+        os.replace(tmp, out)
+    finally:
+        tmp.unlink(missing_ok=True)
+    print(
+        f"trained the UniSkill ISD ({args.size}) with the FSD objective on {len(streams)} dataset(s), "
+        f"pairs {args.interval} frames apart, for {args.steps} steps: L1 {history.loss[0]:.4f} -> "
+        f"{history.loss[-1]:.4f}\n  wrote {out}"
+    )
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``dcvla``."""
     parser = argparse.ArgumentParser(prog="dcvla", description=__doc__.splitlines()[0])
@@ -275,6 +330,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="initialization and pair-sampling seed")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_pretrain_laq)
+    p = pretrain.add_parser(
+        "uniskill-isd",
+        help="train the UniSkill ISD with a small future-frame predictor on frame pairs (o_t, o_t+k)",
+    )
+    p.add_argument("datasets", nargs="+", help="LeRobot v3.0 dataset roots (batches alternate between them)")
+    p.add_argument("--out", help="ISD weights file (default: outputs/uniskill_isd_SIZE.safetensors)")
+    p.add_argument("--steps", type=int, default=1000, help="optimizer steps")
+    p.add_argument("--interval", type=int, default=20, help="k, frames between o_t and o_t+k (paper: 20)")
+    p.add_argument("--size", choices=["tiny", "full"], default="full", help="ISD preset")
+    p.add_argument("--camera", help="camera feature (default: each dataset's first camera)")
+    p.add_argument("--batch-size", type=int, default=32, help="frame pairs per step (official: 32)")
+    p.add_argument("--lr", type=float, default=1e-4, help="AdamW learning rate (official: 1e-4)")
+    p.add_argument("--resolution", type=int, default=64, help="predictor frame side (multiple of 8)")
+    p.add_argument("--seed", type=int, default=0, help="initialization and pair-sampling seed")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_pretrain_isd)
     return parser
 
 
