@@ -1,0 +1,189 @@
+"""UniSkill behaviour: the t -> j demo-index mapping by hand, the data layer's demo pair, one skill token
+reaching the VLM, the frozen ISD, the per-demo skill table computed once per rollout, a short training
+run, `dcvla pretrain uniskill-isd`, and a falling FSD loss."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from backbones.uniskill.config import ISDConfig
+from backbones.uniskill.fsd import FuturePredictor, train_isd_fsd
+from backbones.uniskill.isd import build_isd
+from framework.cli import main
+from framework.config.loader import load_experiment
+from framework.data.lerobot_v3 import LeRobotV3Dataset
+from framework.data.samples import demo_pair_indices, load_pairing
+from framework.inference import PolicyRunner
+from framework.policy import ACTION_LOSS
+from framework.train import train
+from methods.uniskill.config import UniSkillConfig
+from methods.uniskill.method import SKILL_TABLE
+from tests.helpers import build_tiny_policy, write_experiment
+
+TINY_METHOD = {"type": "uniskill", **UniSkillConfig.tiny_overrides, "skill_interval": 4}
+
+
+def _build(datasets, tmp_path, **fields):
+    return build_tiny_policy(datasets, tmp_path, {**TINY_METHOD, **fields}, picks=(0, 0.5, 1.0))
+
+
+def test_demo_pair_indices_by_hand() -> None:
+    # progress: j = round(t / (L_robot - 1) * (L_demo - 1)); L_robot 11, L_demo 21 -> j = 2 t
+    assert demo_pair_indices(0, 11, 21, 5) == (0, 5)
+    assert demo_pair_indices(3, 11, 21, 5) == (6, 11)
+    assert demo_pair_indices(8, 11, 21, 5) == (16, 20)  # j + k clamps at the demo end
+    assert demo_pair_indices(10, 11, 21, 5) == (20, 20)
+    assert demo_pair_indices(14, 11, 21, 5) == (20, 20)  # past the robot episode: the demo's last frame
+    # L_robot 21, L_demo 11: j = round(t / 2) (half to even), k counts demo frames (unscaled)
+    assert demo_pair_indices(3, 21, 11, 4) == (2, 6)
+    assert demo_pair_indices(5, 21, 11, 4) == (2, 6)
+    assert demo_pair_indices(7, 21, 11, 4) == (4, 8)
+    assert demo_pair_indices(0, 1, 11, 4) == (0, 4)  # a one-frame robot episode
+    # raw: j = t, clamped
+    assert demo_pair_indices(3, 11, 21, 5, "raw") == (3, 8)
+    assert demo_pair_indices(18, 11, 21, 5, "raw") == (18, 20)
+    assert demo_pair_indices(30, 11, 21, 5, "raw") == (20, 20)
+    with pytest.raises(ValueError, match="mapping"):
+        demo_pair_indices(0, 11, 21, 5, "scaled")
+
+
+@pytest.mark.parametrize("mapping", ["progress", "raw"])
+def test_samples_carry_the_mapped_demo_pair(tiny_datasets, tmp_path, mapping) -> None:
+    _, batch, _ = _build(tiny_datasets, tmp_path, index_mapping=mapping)
+    robot_root, demo_root = tiny_datasets
+    robot, demo = LeRobotV3Dataset(robot_root), LeRobotV3Dataset(demo_root)
+    pairing = load_pairing(demo, robot)
+    assert batch["demo_pair"].shape[:3] == (3, 2, 3) and batch["demo_pair"].dtype == torch.uint8
+    for b in range(3):
+        episode, t = int(batch["episode_index"][b]), int(batch["frame_index"][b])
+        demo_ep = pairing[episode]
+        j = demo_pair_indices(t, robot.episode(episode).length, demo.episode(demo_ep).length, 4, mapping)
+        camera = demo.camera_keys[0]
+        expected = demo.read_frames(camera, demo_ep, list(j)).transpose(0, 3, 1, 2)
+        np.testing.assert_array_equal(batch["demo_pair"][b].numpy(), expected)
+
+
+def test_one_skill_token_reaches_the_vlm(tiny_datasets, tmp_path) -> None:
+    policy, batch, _ = _build(tiny_datasets, tmp_path)
+    hooks = policy.method.hook_inputs(batch, training=True)
+    assert hooks.video_tokens.shape == (3, 1, policy.backbone.hidden_size) and hooks.query_tokens is None
+    seen = {}
+    original = policy.backbone.encode
+
+    def spy(*args, **kwargs):
+        seen["vl"] = original(*args, **kwargs)
+        return seen["vl"]
+
+    policy.backbone.encode = spy
+    policy.train()
+    out = policy(batch, generator=torch.Generator().manual_seed(0))
+    assert seen["vl"].psi.shape[1] == 1 and seen["vl"].z.shape[1] == 0
+    assert set(out.terms) == {ACTION_LOSS}  # no auxiliary loss
+
+
+def test_isd_is_frozen_and_the_projection_trains(tiny_datasets, tmp_path) -> None:
+    policy, batch, _ = _build(tiny_datasets, tmp_path)
+    method = policy.method
+    assert not any(p.requires_grad for p in method.isd.parameters())
+    before = {k: v.clone() for k, v in method.isd.state_dict().items()}
+    proj = method.proj.weight.detach().clone()
+    opt = torch.optim.AdamW([p for p in policy.parameters() if p.requires_grad], lr=1e-2)
+    policy.train()
+    assert not method.isd.training
+    policy(batch, generator=torch.Generator().manual_seed(0)).total.backward()
+    assert all(p.grad is None for p in method.isd.parameters())
+    opt.step()
+    assert all(torch.equal(before[k], v) for k, v in method.isd.state_dict().items())
+    assert not torch.equal(proj, method.proj.weight)
+
+
+def test_rollout_computes_the_skill_table_once_and_indexes_it_by_step(tiny_datasets, tmp_path) -> None:
+    policy, batch, data = _build(tiny_datasets, tmp_path)
+    method = policy.method
+    runner = PolicyRunner(policy, data.normalizer, "observation.state", "action", 0)
+    calls: list[int] = []
+    handle = method.isd.register_forward_hook(lambda _m, args, _o: calls.append(args[0].shape[0]))
+    picked: list[torch.Tensor] = []
+    original = method.demo_indices
+
+    def record(*args):
+        picked.append(original(*args))
+        return picked[-1]
+
+    method.demo_indices = record
+    demo = LeRobotV3Dataset(tiny_datasets[1])
+    length = demo.episode(0).length
+    frames = demo.read_frames(demo.camera_keys[0], 0, list(range(length))).transpose(0, 3, 1, 2)
+    runner.reset("pick", demo_frames=frames, episode_length=2 * length - 1)
+    assert calls == [length] and runner._demo[SKILL_TABLE].shape == (1, length, 64)
+    state = np.zeros(data.state_dim, dtype=np.float32)
+    for _ in range(3):
+        runner.predict_chunk(batch["images"][0], state, executed=4)
+    handle.remove()
+    assert calls == [length]  # no ISD call after reset
+    assert runner.step == 12
+    # progress mapping with L_robot = 2 L_demo - 1: j = round(t / 2) for t = 0, 4, 8
+    assert [int(j) for j in picked] == [0, 2, 4]
+    table = runner._demo[SKILL_TABLE][0]
+    expected = method.isd(torch.as_tensor(frames[[2]]), torch.as_tensor(frames[[6]]))[0]
+    torch.testing.assert_close(table[2], expected)
+
+
+def test_short_training_run_logs_the_action_loss(tiny_datasets, tmp_path) -> None:
+    exp = write_experiment(tmp_path / "exp.yaml", tiny_datasets, steps=3, warmup_steps=0, checkpoint_every=3)
+    overrides = [f"method.{k}={v}" for k, v in TINY_METHOD.items()]
+    (run,) = load_experiment(exp, [*overrides, f"data.demo_cache_dir={tmp_path / 'cache'}"])
+    train(run, tmp_path / "run", progress=False)
+    records = [json.loads(x) for x in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
+    losses = [r for r in records if "loss/act" in r]
+    assert len(losses) == 3 and all(math.isfinite(r["loss/act"]) for r in losses)
+    assert not [k for r in losses for k in r if k.startswith("loss/") and k not in {"loss/act", "loss/total"}]
+
+
+def test_pretrain_uniskill_isd_cli(tiny_datasets, tmp_path, capsys) -> None:
+    robot, demo = tiny_datasets
+    out = tmp_path / "isd" / "tiny.safetensors"
+    args = ["pretrain", "uniskill-isd", str(robot), str(demo), "--out", str(out), "--interval", "4"]
+    assert main([*args, "--steps", "3", "--size", "tiny", "--batch-size", "2", "--no-progress"]) == 0
+    assert out.is_file() and not list(out.parent.glob(".*tmp*"))
+    assert "wrote" in capsys.readouterr().out
+    trained = build_isd(ISDConfig(size="tiny", pretrained=str(out)))
+    fresh = build_isd(ISDConfig(size="tiny"))
+    pairs = zip(trained.state_dict().values(), fresh.state_dict().values(), strict=True)
+    assert any(not torch.equal(a, b) for a, b in pairs)
+    assert all(not p.requires_grad for p in trained.parameters())
+
+    assert main([*args, "--size", "tiny", "--camera", "observation.images.frnt"]) == 2
+    assert "observation.images.front" in capsys.readouterr().err
+    assert main(["pretrain", "uniskill-isd", str(tmp_path / "nope"), "--size", "tiny"]) == 2
+    assert main([*args, "--size", "tiny", "--interval", "1000"]) == 2
+
+
+def test_fsd_loss_falls(tiny_datasets) -> None:
+    torch.manual_seed(0)
+    dataset = LeRobotV3Dataset(tiny_datasets[0])
+    camera = dataset.camera_keys[0]
+    frames = torch.from_numpy(dataset.read_frames(camera, 0, [0, 4, 8, 12]).transpose(0, 3, 1, 2).copy())
+    batch = (frames[[0, 1]], frames[[2, 3]])
+    isd = build_isd(ISDConfig(size="tiny", frozen=False))
+    depth = {k: v.clone() for k, v in isd.depth_model.state_dict().items()}
+    predictor = FuturePredictor(isd.out_dim, resolution=32, width=16)
+    history = train_isd_fsd(isd, predictor, iter(lambda: batch, None), steps=30, lr=3e-3)
+    assert np.mean(history.loss[-3:]) < 0.7 * np.mean(history.loss[:3])
+    assert all(torch.equal(depth[k], v) for k, v in isd.depth_model.state_dict().items())
+
+
+def test_hindsight_skills_come_from_the_robot_video_in_training_only(tiny_datasets, tmp_path) -> None:
+    policy, batch, _ = _build(tiny_datasets, tmp_path, skill_source="robot")
+    method = policy.method
+    own = batch["skill_robot_pair"]
+    assert own.shape[:2] == (3, 2)
+    torch.testing.assert_close(method.skill(batch, training=True), method.isd(own[:, 0], own[:, 1]))
+    demo = batch["demo_pair"]
+    torch.testing.assert_close(method.skill(batch, training=False), method.isd(demo[:, 0], demo[:, 1]))
+    assert not torch.equal(method.skill(batch, training=True), method.skill(batch, training=False))
