@@ -93,7 +93,8 @@ class LAQConfig(StrictModel):
 
     ``pretrained`` is a ``.safetensors`` file written by
     :meth:`~backbones.lapa.laq.LatentActionQuantizer.save` (this re-implementation's own layout; the official
-    ``laq_openx.pt`` is not loadable, see ``backbones/lapa/README.md``). A frozen LAQ has no gradients and
+    ``laq_openx.pt`` maps only partly and is refused here; ``LatentActionQuantizer.load(path, strict=False)``
+    loads what maps, see ``backbones/lapa/README.md``). A frozen LAQ has no gradients and
     stays in eval mode, so its codes are deterministic and can be pre-computed as labels.
     """
 

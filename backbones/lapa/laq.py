@@ -23,6 +23,7 @@ from safetensors.torch import load_file, save_file
 from torch import nn
 
 from backbones.lapa.config import LAQConfig, LAQDims
+from backbones.weights import LoadReport
 from framework.errors import InvalidInputError
 
 FORMAT = "dcvla-laq-v1"  # safetensors metadata "format" of files written by LatentActionQuantizer.save
@@ -542,19 +543,35 @@ class LatentActionQuantizer(nn.Module):
         tensors = {k: v.detach().contiguous().cpu() for k, v in self.state_dict().items()}
         save_file(tensors, str(path), metadata={"format": FORMAT, "size": size})
 
-    def load(self, path: str | Path, expected_size: str | None = None) -> None:
-        """Load weights written by :meth:`save` (all tensors must be present, with the same shapes).
+    def load(self, path: str | Path, expected_size: str | None = None, strict: bool = True) -> LoadReport:
+        """Load weights written by :meth:`save` (all tensors present, same shapes), or an official checkpoint.
+
+        An official LAPA checkpoint is a ``.pt``/``.pth``/``.bin`` state dict, or a safetensors file in the
+        official key layout (:mod:`backbones.lapa.official`).
 
         Args:
-            path: The safetensors file.
-            expected_size: If set, the preset name the file must record.
+            path: The weight file.
+            expected_size: If set, the preset name a dcvla file must record (official files carry none).
+            strict: For an official file, raise unless every tensor maps (never the case for the real
+                checkpoint: our blocks differ, see the README); with ``strict=False`` the mapped tensors are
+                copied and the rest reported.
+
+        Returns:
+            The load report (clean for a dcvla file).
 
         Raises:
             InvalidInputError: Missing file, foreign format, other size, missing or mis-shaped tensors.
         """
+        from backbones.lapa import official
+
         path = Path(path)
         if not path.is_file():
             raise InvalidInputError(f"LAQ weights not found: {path}")
+        if path.suffix != ".safetensors" or self._is_official_safetensors(path):
+            report = official.load_official_laq(self, path)
+            if strict and not report.ok:
+                raise InvalidInputError(f"{path}: official LAQ checkpoint maps only partly ({report})")
+            return report
         from safetensors import safe_open
 
         with safe_open(str(path), framework="pt") as f:
@@ -570,3 +587,16 @@ class LatentActionQuantizer(nn.Module):
         if bad or extra:
             raise InvalidInputError(f"{path}: missing/mis-shaped tensors {bad[:5]}, unexpected {extra[:5]}")
         self.load_state_dict(tensors)
+        return LoadReport(missing=[], unexpected=[], loaded=len(tensors))
+
+    @staticmethod
+    def _is_official_safetensors(path: Path) -> bool:
+        """A safetensors file without our format tag whose keys are in the official layout."""
+        from safetensors import safe_open
+
+        from backbones.lapa.official import is_official_state_dict
+
+        with safe_open(str(path), framework="pt") as f:
+            if (f.metadata() or {}).get("format") == FORMAT:
+                return False
+            return is_official_state_dict(dict.fromkeys(f.keys()))
