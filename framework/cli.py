@@ -11,7 +11,7 @@ import json
 import logging
 import shlex
 import sys
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -133,139 +133,162 @@ def _cmd_data_synth(args: argparse.Namespace) -> int:
     return 0
 
 
-def _laq_frame_pairs(
-    dataset: Any, camera: str, offset: int, batch_size: int, seed: int
-) -> Iterator[tuple[Any, Any]]:
-    """Endless random batches of frame pairs ``(o_t, o_{t+K})`` of one camera, uint8 ``(B, 3, H, W)`` each.
+def _pretrain_options(args: argparse.Namespace) -> dict[str, Any]:
+    """The options a resumed pretraining run must repeat (all but --steps, --resume and the display ones)."""
+    skip = {"func", "verbose", "command", "pretrain_command", "out", "resume", "steps", "no_progress"}
+    skip.add("checkpoint_every")
+    return {k: v for k, v in sorted(vars(args).items()) if k not in skip}
 
-    ``t`` is drawn uniformly over every frame of every episode that has a frame ``K`` steps later.
 
-    Args:
-        dataset: The :class:`~framework.data.lerobot_v3.LeRobotV3Dataset`.
-        camera: Its camera feature to read.
-        offset: ``K``, frames between the two frames of a pair.
-        batch_size: Pairs per batch.
-        seed: Sampling seed.
+def _check_pretrain_args(args: argparse.Namespace, spacing: str) -> None:
+    """Reject non-positive --steps, spacing, --batch-size and --checkpoint-every."""
+    for name in ("steps", spacing, "batch_size", "checkpoint_every"):
+        if getattr(args, name) < 1:
+            raise InvalidInputError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
 
-    Yields:
-        ``(frame_t, frame_next)``, uint8 ``(B, 3, H, W)`` each.
-    """
-    import numpy as np
-    import torch
 
-    starts = [(ep.index, ep.length - offset) for ep in dataset.episodes if ep.length > offset]
-    counts = np.array([n for _, n in starts], dtype=np.int64)
-    rng = np.random.default_rng(seed)
-    while True:
-        pairs = []
-        for i in rng.choice(len(starts), size=batch_size, p=counts / counts.sum()):
-            episode, num_starts = starts[i]
-            t = int(rng.integers(0, num_starts))
-            pairs.append(dataset.read_frames(camera, episode, [t, t + offset]))  # (2, H, W, 3)
-        frames = torch.from_numpy(np.stack(pairs)).permute(0, 1, 4, 2, 3).contiguous()  # (B, 2, 3, H, W)
-        yield frames[:, 0], frames[:, 1]
+def _pick_camera(dataset: Any, root: str, camera: str | None, spacing: int, flag: str) -> str:
+    """The camera to read from ``dataset`` (checked), with at least one episode longer than ``spacing``."""
+    from framework.errors import did_you_mean
+
+    cameras = dataset.camera_keys
+    if not cameras:
+        raise InvalidInputError(f"{root}: the dataset has no camera feature")
+    camera = camera or cameras[0]
+    if camera not in cameras:
+        raise InvalidInputError(f"{root}: no camera {camera!r}{did_you_mean(camera, cameras)}")
+    if not any(ep.length > spacing for ep in dataset.episodes):
+        raise InvalidInputError(f"{root}: no episode is longer than {flag} {spacing} frames")
+    return camera
 
 
 def _cmd_pretrain_laq(args: argparse.Namespace) -> int:
-    import os
-
     import torch
     from tqdm.auto import tqdm
 
     from backbones.lapa.config import LAQConfig
-    from backbones.lapa.train import train_laq
+    from backbones.lapa.train import laq_optimizer, train_laq
     from framework.data.lerobot_v3 import LeRobotV3Dataset
-    from framework.errors import did_you_mean
+    from framework.pretrain import FramePairSampler, PretrainRun
 
-    if args.steps < 1 or args.offset < 1 or args.batch_size < 1:
-        raise InvalidInputError("--steps, --offset and --batch-size must be >= 1")
+    _check_pretrain_args(args, "offset")
     dataset = LeRobotV3Dataset(args.dataset)
-    cameras = dataset.camera_keys
-    if not cameras:
-        raise InvalidInputError(f"{args.dataset}: the dataset has no camera feature")
-    camera = args.camera or cameras[0]
-    if camera not in cameras:
-        raise InvalidInputError(f"{args.dataset}: no camera {camera!r}{did_you_mean(camera, cameras)}")
-    if not any(ep.length > args.offset for ep in dataset.episodes):
-        raise InvalidInputError(f"{args.dataset}: no episode is longer than --offset {args.offset} frames")
-    out = Path(args.out) if args.out else Path("outputs") / f"lapa_laq_{args.size}.safetensors"
+    camera = _pick_camera(dataset, args.dataset, args.camera, args.offset, "--offset")
+    out = Path(args.out) if args.out else Path("outputs") / f"lapa_laq_{args.size}"
     torch.manual_seed(args.seed)
     model = LAQConfig(size=args.size).build()
-    pairs = _laq_frame_pairs(dataset, camera, args.offset, args.batch_size, args.seed)
-    with tqdm(total=args.steps, desc="LAQ", unit="step", disable=args.no_progress) as bar:
+    sampler = FramePairSampler(dataset, camera, args.offset, args.batch_size, args.seed)
+    optimizer = laq_optimizer(model, args.lr)
+    options = {**_pretrain_options(args), "dataset": str(Path(args.dataset).resolve()), "camera": camera}
+    run = PretrainRun(
+        out, options, {"laq": model}, optimizer, [sampler], args.checkpoint_every, resume=args.resume
+    )
+    losses: list[float] = []
+    bar = tqdm(total=args.steps, initial=run.start_step, desc="LAQ", unit="step", disable=args.no_progress)
+    with bar:
 
-        def on_step(step: int, loss: float) -> None:
-            bar.update(1)
-            bar.set_postfix(recon=f"{loss:.4f}")
+        def train(on_step: Any) -> None:
+            def each(step: int, loss: float) -> None:
+                losses.append(loss)
+                bar.update(1)
+                bar.set_postfix(recon=f"{loss:.4f}")
+                on_step(step, {"loss/recon": loss})
 
-        history = train_laq(model, pairs, args.steps, lr=args.lr, on_step=on_step)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.tmp-{os.getpid()}")
-    try:
-        model.save(tmp, size=args.size)
-        os.replace(tmp, out)
-    finally:
-        tmp.unlink(missing_ok=True)
+            train_laq(
+                model, sampler, args.steps, on_step=each, optimizer=optimizer, start_step=run.start_step
+            )
+
+        run.run(train, args.steps)
+    weights = run.write_weights(lambda path: model.save(path, size=args.size))
+    final = f"final recon loss {losses[-1]:.4f}" if losses else "nothing left to train"
     print(
-        f"trained LAQ ({args.size}) on {camera} pairs {args.offset} frames apart for {args.steps} steps, "
-        f"final recon loss {history.recon_loss[-1]:.4f}\n  wrote {out}"
+        f"trained LAQ ({args.size}) on {camera} pairs {args.offset} frames apart for {args.steps} steps "
+        f"(from step {run.start_step}), {final}\n  wrote {weights}"
     )
     return 0
 
 
 def _cmd_pretrain_isd(args: argparse.Namespace) -> int:
     import itertools
-    import os
 
     import torch
     from safetensors.torch import save_file
     from tqdm.auto import tqdm
 
     from backbones.uniskill.config import ISDConfig
-    from backbones.uniskill.fsd import FuturePredictor, train_isd_fsd
+    from backbones.uniskill.fsd import FuturePredictor, fsd_optimizer, train_isd_fsd
     from backbones.uniskill.isd import build_isd
     from framework.data.lerobot_v3 import LeRobotV3Dataset
-    from framework.errors import did_you_mean
+    from framework.pretrain import FramePairSampler, PretrainRun
 
-    if args.steps < 1 or args.interval < 1 or args.batch_size < 1:
-        raise InvalidInputError("--steps, --interval and --batch-size must be >= 1")
-    streams = []
+    _check_pretrain_args(args, "interval")
+    samplers, cameras = [], []
     for i, root in enumerate(args.datasets):
         dataset = LeRobotV3Dataset(root)
-        cameras = dataset.camera_keys
-        if not cameras:
-            raise InvalidInputError(f"{root}: the dataset has no camera feature")
-        camera = args.camera or cameras[0]
-        if camera not in cameras:
-            raise InvalidInputError(f"{root}: no camera {camera!r}{did_you_mean(camera, cameras)}")
-        if not any(ep.length > args.interval for ep in dataset.episodes):
-            raise InvalidInputError(f"{root}: no episode is longer than --interval {args.interval} frames")
-        streams.append(_laq_frame_pairs(dataset, camera, args.interval, args.batch_size, args.seed + i))
-    out = Path(args.out) if args.out else Path("outputs") / f"uniskill_isd_{args.size}.safetensors"
+        camera = _pick_camera(dataset, root, args.camera, args.interval, "--interval")
+        cameras.append(camera)
+        samplers.append(FramePairSampler(dataset, camera, args.interval, args.batch_size, args.seed + i))
+    out = Path(args.out) if args.out else Path("outputs") / f"uniskill_isd_{args.size}"
     torch.manual_seed(args.seed)
     isd = build_isd(ISDConfig(size=args.size, frozen=False))
     predictor = FuturePredictor(isd.out_dim, resolution=args.resolution)
-    pairs = (next(s) for s in itertools.cycle(streams))  # datasets take turns, one batch each
-    with tqdm(total=args.steps, desc="ISD/FSD", unit="step", disable=args.no_progress) as bar:
+    optimizer = fsd_optimizer(isd, predictor, args.lr)
+    options = {
+        **_pretrain_options(args),
+        "datasets": [str(Path(root).resolve()) for root in args.datasets],
+        "cameras": cameras,
+    }
+    modules = {"isd": isd, "predictor": predictor}
+    run = PretrainRun(out, options, modules, optimizer, samplers, args.checkpoint_every, resume=args.resume)
+    # datasets take turns, one batch each, counted from step 0 so a resumed run continues the rotation
+    turns = itertools.islice(itertools.cycle(samplers), run.start_step % len(samplers), None)
+    pairs = (next(s) for s in turns)
+    losses: list[float] = []
+    bar = tqdm(
+        total=args.steps, initial=run.start_step, desc="ISD/FSD", unit="step", disable=args.no_progress
+    )
+    with bar:
 
-        def on_step(step: int, loss: float) -> None:
-            bar.update(1)
-            bar.set_postfix(l1=f"{loss:.4f}")
+        def train(on_step: Any) -> None:
+            def each(step: int, loss: float) -> None:
+                losses.append(loss)
+                bar.update(1)
+                bar.set_postfix(l1=f"{loss:.4f}")
+                on_step(step + 1, {"loss/fsd_l1": loss})
 
-        history = train_isd_fsd(isd, predictor, pairs, args.steps, lr=args.lr, on_step=on_step)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.tmp-{os.getpid()}.safetensors")
-    try:
-        save_file({k: v.detach().contiguous().cpu() for k, v in isd.state_dict().items()}, str(tmp))
-        os.replace(tmp, out)
-    finally:
-        tmp.unlink(missing_ok=True)
+            train_isd_fsd(
+                isd,
+                predictor,
+                pairs,
+                args.steps,
+                lr=args.lr,
+                on_step=each,
+                optimizer=optimizer,
+                start_step=run.start_step,
+            )
+
+        run.run(train, args.steps)
+    state = {k: v.detach().contiguous().cpu() for k, v in isd.state_dict().items()}
+    weights = run.write_weights(lambda path: save_file(state, str(path)))
+    change = f"L1 {losses[0]:.4f} -> {losses[-1]:.4f}" if losses else "nothing left to train"
     print(
-        f"trained the UniSkill ISD ({args.size}) with the FSD objective on {len(streams)} dataset(s), "
-        f"pairs {args.interval} frames apart, for {args.steps} steps: L1 {history.loss[0]:.4f} -> "
-        f"{history.loss[-1]:.4f}\n  wrote {out}"
+        f"trained the UniSkill ISD ({args.size}) with the FSD objective on {len(samplers)} dataset(s), "
+        f"pairs {args.interval} frames apart, for {args.steps} steps (from step {run.start_step}): "
+        f"{change}\n  wrote {weights}"
     )
     return 0
+
+
+def _add_run_dir_args(p: argparse.ArgumentParser, default: str) -> None:
+    """--out (a run directory), --checkpoint-every, --resume and --no-progress of a pretrain command."""
+    p.add_argument(
+        "--out", help=f"run directory: model.safetensors, checkpoints/, metrics.jsonl (default: {default})"
+    )
+    p.add_argument("--checkpoint-every", type=int, default=500, help="steps between checkpoints")
+    p.add_argument(
+        "--resume", action="store_true", help="continue from the run directory's latest checkpoint"
+    )
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -317,10 +340,11 @@ def build_parser() -> argparse.ArgumentParser:
         dest="pretrain_command", required=True
     )
     p = pretrain.add_parser(
-        "lapa-laq", help="train the LAPA latent action quantizer on frame pairs (o_t, o_{t+K}) of a dataset"
+        "laq",
+        aliases=["lapa-laq"],
+        help="train the LAPA latent action quantizer on frame pairs (o_t, o_{t+K}) of a dataset",
     )
     p.add_argument("dataset", help="LeRobot v3.0 dataset root")
-    p.add_argument("--out", help="weights file (default: outputs/lapa_laq_SIZE.safetensors)")
     p.add_argument("--steps", type=int, default=1000, help="optimizer steps (official LAQ: 100,000)")
     p.add_argument("--offset", type=int, default=30, help="frames between o_t and o_{t+K} (official: 30)")
     p.add_argument("--size", choices=["tiny", "full"], default="full", help="LAQ preset")
@@ -328,14 +352,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--batch-size", type=int, default=64, help="frame pairs per step (official: 64)")
     p.add_argument("--lr", type=float, default=1e-4, help="AdamW learning rate (official: 1e-4)")
     p.add_argument("--seed", type=int, default=0, help="initialization and pair-sampling seed")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_run_dir_args(p, "outputs/lapa_laq_SIZE")
     p.set_defaults(func=_cmd_pretrain_laq)
     p = pretrain.add_parser(
         "uniskill-isd",
         help="train the UniSkill ISD with a small future-frame predictor on frame pairs (o_t, o_t+k)",
     )
     p.add_argument("datasets", nargs="+", help="LeRobot v3.0 dataset roots (batches alternate between them)")
-    p.add_argument("--out", help="ISD weights file (default: outputs/uniskill_isd_SIZE.safetensors)")
     p.add_argument("--steps", type=int, default=1000, help="optimizer steps")
     p.add_argument("--interval", type=int, default=20, help="k, frames between o_t and o_t+k (paper: 20)")
     p.add_argument("--size", choices=["tiny", "full"], default="full", help="ISD preset")
@@ -344,7 +367,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--lr", type=float, default=1e-4, help="AdamW learning rate (official: 1e-4)")
     p.add_argument("--resolution", type=int, default=64, help="predictor frame side (multiple of 8)")
     p.add_argument("--seed", type=int, default=0, help="initialization and pair-sampling seed")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_run_dir_args(p, "outputs/uniskill_isd_SIZE")
     p.set_defaults(func=_cmd_pretrain_isd)
     return parser
 

@@ -57,6 +57,21 @@ def _batches(frame_pairs: Iterable[tuple[torch.Tensor, torch.Tensor]]) -> Iterat
             raise InvalidInputError("train_laq: the frame-pair iterable yielded no batch")
 
 
+def laq_optimizer(
+    model: LatentActionQuantizer, lr: float = 1e-4, weight_decay: float = 0.0
+) -> torch.optim.Optimizer:
+    """AdamW over the LAQ's trainable parameters (what :func:`train_laq` builds by default).
+
+    Args:
+        model: The LAQ.
+        lr: Learning rate.
+        weight_decay: Weight decay.
+    """
+    return torch.optim.AdamW(
+        [p for p in model.parameters() if p.requires_grad], lr=lr, weight_decay=weight_decay
+    )
+
+
 def train_laq(
     model: LatentActionQuantizer,
     frame_pairs: Iterable[tuple[torch.Tensor, torch.Tensor]],
@@ -67,6 +82,8 @@ def train_laq(
     replace_codes: bool = True,
     replace_num_batches: int = REPLACE_NUM_BATCHES,
     on_step: Callable[[int, float], None] | None = None,
+    optimizer: torch.optim.Optimizer | None = None,
+    start_step: int = 0,
 ) -> LAQTrainLog:
     """Train the LAQ with AdamW on pixel reconstruction of the next frame.
 
@@ -80,6 +97,8 @@ def train_laq(
         replace_codes: Re-seed unused codebook entries on :func:`replace_codes_now`'s schedule.
         replace_num_batches: Usage-count normaliser passed to ``NSVQ.replace_unused_codes``.
         on_step: Called as ``on_step(step, recon_loss)`` after each step (1-based).
+        optimizer: The optimizer to step (default: a new :func:`laq_optimizer`); pass one to resume.
+        start_step: Steps already taken (resume): trains steps ``start_step + 1 .. steps``.
 
     Returns:
         The per-step history.
@@ -91,10 +110,10 @@ def train_laq(
         raise InvalidInputError("train_laq: the LAQ is frozen (frozen: true); nothing to train")
     model.train()
     params = [p for p in model.parameters() if p.requires_grad]
-    optim = torch.optim.AdamW(params, lr=lr, weight_decay=weight_decay)
+    optim = optimizer if optimizer is not None else laq_optimizer(model, lr, weight_decay)
     log = LAQTrainLog()
     batches = _batches(frame_pairs)
-    for step in range(1, steps + 1):
+    for step in range(start_step + 1, steps + 1):
         frame_t, frame_next = next(batches)
         out = model(frame_t, frame_next)
         optim.zero_grad(set_to_none=True)

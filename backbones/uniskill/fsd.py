@@ -106,6 +106,20 @@ class FSDHistory:
     loss: list[float] = field(default_factory=list)  # FSD L1 loss per step
 
 
+def fsd_optimizer(
+    isd: InverseSkillDynamics, predictor: FuturePredictor, lr: float = 1e-4
+) -> torch.optim.Optimizer:
+    """AdamW (weight decay 0.01) over the trainable ISD and predictor parameters.
+
+    Args:
+        isd: The trainable ISD.
+        predictor: The future-frame predictor.
+        lr: Learning rate.
+    """
+    params = [p for p in (*isd.parameters(), *predictor.parameters()) if p.requires_grad]
+    return torch.optim.AdamW(params, lr=lr, weight_decay=0.01)
+
+
 def train_isd_fsd(
     isd: InverseSkillDynamics,
     predictor: FuturePredictor,
@@ -113,6 +127,8 @@ def train_isd_fsd(
     steps: int,
     lr: float = 1e-4,
     on_step: Callable[[int, float], None] | None = None,
+    optimizer: torch.optim.Optimizer | None = None,
+    start_step: int = 0,
 ) -> FSDHistory:
     """Train the ISD and the predictor jointly with :func:`fsd_loss` (AdamW; the depth model stays frozen).
 
@@ -122,19 +138,20 @@ def train_isd_fsd(
         pairs: Batches ``(frame_t, frame_tk)``, uint8 ``(B, 3, H, W)`` each.
         steps: Optimizer steps.
         lr: Learning rate.
-        on_step: Called with ``(step, loss)`` after each step.
+        on_step: Called with ``(step, loss)`` after each step (0-based ``step``).
+        optimizer: The optimizer to step (default: a new :func:`fsd_optimizer`); pass one to resume.
+        start_step: Steps already taken (resume): trains the steps ``start_step .. steps - 1`` (0-based).
 
     Returns:
         The loss history.
     """
     if isd.config.frozen:
         raise ValueError("the ISD is frozen: build it with ISDConfig(frozen=False) to train it")
-    params = [p for p in (*isd.parameters(), *predictor.parameters()) if p.requires_grad]
-    opt = torch.optim.AdamW(params, lr=lr, weight_decay=0.01)
+    opt = optimizer if optimizer is not None else fsd_optimizer(isd, predictor, lr)
     isd.train()
     predictor.train()
     history = FSDHistory()
-    for step in range(steps):
+    for step in range(start_step, steps):
         frame_t, frame_tk = next(pairs)
         loss = fsd_loss(isd, predictor, frame_t, frame_tk)
         opt.zero_grad(set_to_none=True)

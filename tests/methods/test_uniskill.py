@@ -10,6 +10,7 @@ import math
 import numpy as np
 import pytest
 import torch
+from safetensors.torch import load_file
 
 from backbones.uniskill.config import ISDConfig
 from backbones.uniskill.fsd import FuturePredictor, train_isd_fsd
@@ -147,12 +148,15 @@ def test_short_training_run_logs_the_action_loss(tiny_datasets, tmp_path) -> Non
 
 def test_pretrain_uniskill_isd_cli(tiny_datasets, tmp_path, capsys) -> None:
     robot, demo = tiny_datasets
-    out = tmp_path / "isd" / "tiny.safetensors"
+    out = tmp_path / "isd"
     args = ["pretrain", "uniskill-isd", str(robot), str(demo), "--out", str(out), "--interval", "4"]
     assert main([*args, "--steps", "3", "--size", "tiny", "--batch-size", "2", "--no-progress"]) == 0
-    assert out.is_file() and not list(out.parent.glob(".*tmp*"))
+    weights = out / "model.safetensors"
+    assert weights.is_file() and not list(out.glob(".*tmp*"))
     assert "wrote" in capsys.readouterr().out
-    trained = build_isd(ISDConfig(size="tiny", pretrained=str(out)))
+    records = [json.loads(x) for x in (out / "metrics.jsonl").read_text().splitlines()]
+    assert [r["step"] for r in records] == [1, 2, 3] and all(math.isfinite(r["loss/fsd_l1"]) for r in records)
+    trained = build_isd(ISDConfig(size="tiny", pretrained=str(weights)))
     fresh = build_isd(ISDConfig(size="tiny"))
     pairs = zip(trained.state_dict().values(), fresh.state_dict().values(), strict=True)
     assert any(not torch.equal(a, b) for a, b in pairs)
@@ -162,6 +166,22 @@ def test_pretrain_uniskill_isd_cli(tiny_datasets, tmp_path, capsys) -> None:
     assert "observation.images.front" in capsys.readouterr().err
     assert main(["pretrain", "uniskill-isd", str(tmp_path / "nope"), "--size", "tiny"]) == 2
     assert main([*args, "--size", "tiny", "--interval", "1000"]) == 2
+    (tmp_path / "file").write_text("")
+    assert main([*args[:4], "--out", str(tmp_path / "file"), "--size", "tiny"]) == 2  # --out is a file
+
+
+def test_pretrain_uniskill_isd_resume_matches_an_uninterrupted_run(tiny_datasets, tmp_path) -> None:
+    robot, demo = tiny_datasets
+    common = ["pretrain", "uniskill-isd", str(robot), str(demo), "--interval", "4", "--size", "tiny"]
+    common += ["--batch-size", "2", "--resolution", "32", "--checkpoint-every", "3", "--no-progress"]
+    assert main([*common, "--out", str(tmp_path / "straight"), "--steps", "6"]) == 0
+    assert main([*common, "--out", str(tmp_path / "halves"), "--steps", "3"]) == 0
+    assert main([*common, "--out", str(tmp_path / "halves"), "--steps", "6"]) == 2  # needs --resume
+    assert main([*common, "--out", str(tmp_path / "halves"), "--steps", "6", "--resume"]) == 0
+    straight = load_file(str(tmp_path / "straight" / "model.safetensors"))
+    halves = load_file(str(tmp_path / "halves" / "model.safetensors"))
+    assert straight.keys() == halves.keys()
+    assert all(torch.equal(straight[k], halves[k]) for k in straight)
 
 
 def test_fsd_loss_falls(tiny_datasets) -> None:

@@ -1,6 +1,6 @@
 """ViVLA behaviour: the LACT cross-entropy by hand, the demo-segment indices, frozen deterministic LAQ
 labels (cached == computed, never trained), inference without the LACT head or the LAQ, a short training
-run logging every term, and `dcvla pretrain lapa-laq`."""
+run logging every term, and `dcvla pretrain laq` (resume included)."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ import json
 import math
 
 import torch
+from safetensors.torch import load_file
 
 from backbones.lapa.config import LAQConfig
 from framework.cli import main
@@ -146,19 +147,44 @@ def test_short_training_run_logs_the_lact_losses(tiny_datasets, tmp_path) -> Non
         assert 0.5 < r["loss/lact_demo"] < 2 * math.log(8)
 
 
-def test_pretrain_lapa_laq_cli(tiny_datasets, tmp_path, capsys) -> None:
+def test_pretrain_laq_cli(tiny_datasets, tmp_path, capsys) -> None:
     robot, _ = tiny_datasets
-    out = tmp_path / "laq" / "tiny.safetensors"
-    args = ["pretrain", "lapa-laq", str(robot), "--out", str(out), "--steps", "3", "--offset", "4"]
+    out = tmp_path / "laq"
+    args = ["pretrain", "laq", str(robot), "--out", str(out), "--steps", "3", "--offset", "4"]
     assert main([*args, "--size", "tiny", "--batch-size", "2", "--no-progress"]) == 0
-    assert out.is_file() and not list(out.parent.glob(".*tmp*"))
+    weights = out / "model.safetensors"
+    assert weights.is_file() and not list(out.glob(".*tmp*"))
     assert "final recon loss" in capsys.readouterr().out
-    trained = LAQConfig(size="tiny", pretrained=str(out), frozen=True).build()
+    records = [json.loads(x) for x in (out / "metrics.jsonl").read_text().splitlines()]
+    assert [r["step"] for r in records] == [1, 2, 3] and all(math.isfinite(r["loss/recon"]) for r in records)
+    assert (out / "checkpoints" / "latest").read_text().strip() == "step_00000003"
+    trained = LAQConfig(size="tiny", pretrained=str(weights), frozen=True).build()
     fresh = LAQConfig(size="tiny").build()
     pairs = zip(trained.state_dict().values(), fresh.state_dict().values(), strict=True)
     assert any(not torch.equal(a, b) for a, b in pairs)
 
+    assert main([*args, "--size", "tiny", "--batch-size", "2"]) == 2  # a finished run, no --resume
+    assert "finished run" in capsys.readouterr().err
     assert main([*args, "--size", "tiny", "--camera", "observation.images.frnt"]) == 2
     assert "observation.images.front" in capsys.readouterr().err
     assert main(["pretrain", "lapa-laq", str(tmp_path / "nope"), "--size", "tiny", "--steps", "1"]) == 2
     assert main([*args, "--size", "tiny", "--offset", "1000"]) == 2
+    assert main([*args, "--size", "tiny", "--checkpoint-every", "0"]) == 2
+
+
+def test_pretrain_laq_resume_matches_an_uninterrupted_run(tiny_datasets, tmp_path) -> None:
+    robot, _ = tiny_datasets
+    common = ["pretrain", "lapa-laq", str(robot), "--offset", "4", "--size", "tiny", "--batch-size", "2"]
+    common += ["--checkpoint-every", "2", "--no-progress"]
+    assert main([*common, "--out", str(tmp_path / "straight"), "--steps", "4"]) == 0
+    assert main([*common, "--out", str(tmp_path / "halves"), "--steps", "2"]) == 0
+    assert (
+        main([*common, "--out", str(tmp_path / "halves"), "--steps", "4", "--offset", "5", "--resume"]) == 2
+    )
+    assert main([*common, "--out", str(tmp_path / "halves"), "--steps", "4", "--resume"]) == 0
+    straight = load_file(str(tmp_path / "straight" / "model.safetensors"))
+    halves = load_file(str(tmp_path / "halves" / "model.safetensors"))
+    assert straight.keys() == halves.keys()
+    assert all(torch.equal(straight[k], halves[k]) for k in straight)
+    lines = (tmp_path / "halves" / "metrics.jsonl").read_text()
+    assert lines == (tmp_path / "straight" / "metrics.jsonl").read_text()
