@@ -23,3 +23,4 @@ method:
   laq_pretrained: null       # outputs/laq/lapa_laq_tiny/model.safetensors after `dcvla pretrain laq`
   lact_camera: observation.images.front
   lambda_lact: 1.0
+  lact_loss: ce              # ce (codes) | regression (MSE to the continuous LAQ latents)

@@ -16,11 +16,13 @@ if TYPE_CHECKING:
 
 @METHODS.register("vivla")
 class ViVLAConfig(MethodConfig):
-    """ViVLA: V-JEPA 2 video tokens, 9 LACT query tokens predicting frozen-LAQ latent actions (CE).
+    """ViVLA: V-JEPA 2 video tokens, 9 LACT query tokens predicting frozen-LAQ latent actions.
 
     Defaults follow the paper (App. B) where it is explicit (V-JEPA 2 + Perceiver Resampler, 32 video
     tokens, 64 frames, 8 demo-segment tokens + 1 robot token, LAPA's LAQ with 4 codes of 8) and
     ``shared/reference/methods.md`` ("Choices for the ViVLA plugin", [G]) elsewhere: ``lambda_lact`` 1.0.
+    ``lact_loss: regression`` swaps the code CE for an MSE [G] from a ``Linear(D -> L * quant_dim)`` head
+    to the LAQ's pre-quantization latents (``latent_delta``).
     """
 
     tiny_overrides: ClassVar[dict[str, Any]] = {
@@ -48,6 +50,7 @@ class ViVLAConfig(MethodConfig):
     laq_pretrained: str | None = None  # LatentActionQuantizer.save safetensors; None: random init (tests)
     lact_camera: str = "observation.images.front"  # robot camera of the robot label LAQ(o_t, o_{t+H})
     lambda_lact: float = Field(1.0, ge=0)  # weight of loss/lact_demo and loss/lact_robot in L_total [G]
+    lact_loss: Literal["ce", "regression"] = "ce"  # CE on the LAQ codes, or MSE to its continuous latents [G]
 
     @model_validator(mode="after")
     def _check(self) -> ViVLAConfig:

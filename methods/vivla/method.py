@@ -1,4 +1,4 @@
-"""ViVLA on the shared backbone: V-JEPA 2 demo tokens (hook 1), LACT queries (hook 2), LAQ CE (hook 3)."""
+"""ViVLA on the shared backbone: V-JEPA 2 demo tokens (hook 1), LACT queries (hook 2), LAQ labels (hook 3)."""
 
 from __future__ import annotations
 
@@ -36,29 +36,49 @@ def lact_cross_entropy(logits: torch.Tensor, codes: torch.Tensor) -> torch.Tenso
     return F.cross_entropy(logits.flatten(0, 2).float(), codes.flatten())
 
 
-class LACTDemoEncoder(nn.Module):
-    """The frozen, cacheable demo encoder: V-JEPA 2 tokens plus the demo segments' LAQ codes.
+def lact_regression(prediction: torch.Tensor, latents: torch.Tensor) -> torch.Tensor:
+    """Mean squared error to the continuous LAQ latents, averaged over every element.
 
-    Its output rows are ``[video tokens (N), segment codes (S)]``: row ``N + s`` holds the ``L`` codes of
-    segment ``s`` as floats in its first ``L`` channels (zeros elsewhere; small integers survive the fp16
-    feature cache exactly), so the data pipeline computes and caches the labels once per demo with the
-    features. :meth:`split` undoes the layout.
+    Args:
+        prediction: ``(B, N, L, Q)`` predicted latents.
+        latents: ``(B, N, L, Q)`` targets (pre-quantization ``latent_delta``).
+
+    Returns:
+        Scalar MSE.
+    """
+    return F.mse_loss(prediction.float(), latents.float())
+
+
+class LACTDemoEncoder(nn.Module):
+    """The frozen, cacheable demo encoder: V-JEPA 2 tokens plus the demo segments' LAQ labels.
+
+    Its output rows are ``[video tokens (N), segment codes (S)]`` and, with ``latents``, ``S * L`` more:
+    row ``N + s`` holds the ``L`` codes of segment ``s`` as floats in its first ``L`` channels (zeros
+    elsewhere; small integers survive the fp16 feature cache exactly) and row ``N + S + s * L + l`` the
+    continuous latent of code position ``l`` in its first ``quant_dim`` channels, so the data pipeline
+    computes and caches the labels once per demo with the features. :meth:`split` undoes the layout.
 
     Args:
         video: The frozen V-JEPA 2 encoder (``backbones.video``).
         laq: The frozen LAQ (``backbones.lapa``).
         boundaries: ``S + 1`` indices into the sampled frames (:meth:`ViVLAConfig.segment_boundaries`).
+        latents: Also emit the continuous latents (regression targets).
     """
 
-    def __init__(self, video: nn.Module, laq: nn.Module, boundaries: tuple[int, ...]) -> None:
+    def __init__(
+        self, video: nn.Module, laq: nn.Module, boundaries: tuple[int, ...], latents: bool = False
+    ) -> None:
         super().__init__()
         self.video = video
         self.laq = laq
         self.boundaries = boundaries
+        self.latents = latents
         self.num_segments = len(boundaries) - 1
         self.code_len = laq.code_seq_len
-        if video.out_dim < self.code_len:
-            raise ValueError(f"video width {video.out_dim} < LAQ code length {self.code_len}")
+        self.quant_dim = laq.dims.quant_dim
+        width = max(self.code_len, self.quant_dim if latents else 0)
+        if video.out_dim < width:
+            raise ValueError(f"video width {video.out_dim} < {width} (LAQ code length / latent width)")
         self._laq_fingerprint: str | None = None
 
     @property
@@ -83,25 +103,56 @@ class LACTDemoEncoder(nn.Module):
             codes, _ = self.laq.encode(first, last)
         return codes.reshape(b, s, self.code_len)
 
-    def forward(self, frames: torch.Tensor) -> torch.Tensor:
-        """``(B, T, 3, H, W)`` uint8 -> ``(B, N + S, C)`` float32: video tokens, then the code rows."""
-        tokens = self.video(frames)
-        codes = self.segment_codes(frames).to(tokens.dtype)
-        rows = tokens.new_zeros(tokens.shape[0], self.num_segments, tokens.shape[2])
-        rows[..., : self.code_len] = codes
-        return torch.cat([tokens, rows], dim=1)
+    def segment_latents(self, frames: torch.Tensor) -> torch.Tensor:
+        """Continuous (pre-quantization) LAQ latents of each demo segment (no gradient).
 
-    def split(self, features: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
-        """Video tokens ``(B, N, C)`` and segment codes ``(B, S, L)`` long (None if ``features`` has none)."""
-        n = self.video.num_tokens
-        if features.shape[1] == n:
-            return features, None
-        if features.shape[1] != n + self.num_segments:
+        Args:
+            frames: ``(B, T, 3, H, W)`` uint8 demo frames.
+
+        Returns:
+            ``(B, S, L, quant_dim)`` float32 ``latent_delta`` of the segments' boundary frames.
+        """
+        b, s = frames.shape[0], self.num_segments
+        idx = torch.as_tensor(self.boundaries, device=frames.device)
+        first = frames[:, idx[:-1]].flatten(0, 1)  # (B*S, 3, H, W)
+        last = frames[:, idx[1:]].flatten(0, 1)
+        with torch.no_grad(), _fp32(frames.device):
+            latents = self.laq.latent_delta(first, last)
+        return latents.reshape(b, s, self.code_len, self.quant_dim).float()
+
+    def forward(self, frames: torch.Tensor) -> torch.Tensor:
+        """``(B, T, 3, H, W)`` uint8 -> ``(B, N + S [+ S * L], C)`` float32: video tokens, then label rows."""
+        tokens = self.video(frames)
+        b, _, c = tokens.shape
+        codes = self.segment_codes(frames).to(tokens.dtype)
+        rows = tokens.new_zeros(b, self.num_segments, c)
+        rows[..., : self.code_len] = codes
+        parts = [tokens, rows]
+        if self.latents:
+            latent_rows = tokens.new_zeros(b, self.num_segments * self.code_len, c)
+            latent_rows[..., : self.quant_dim] = self.segment_latents(frames).flatten(1, 2).to(tokens.dtype)
+            parts.append(latent_rows)
+        return torch.cat(parts, dim=1)
+
+    def split(self, features: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor | None]:
+        """Video tokens ``(B, N, C)``, segment codes ``(B, S, L)`` long and latents ``(B, S, L, Q)``.
+
+        Codes and latents are None where ``features`` does not hold them (``(B, N, C)`` features from
+        :meth:`ViVLAMethod.prepare_demo`; latents only with ``latents``).
+        """
+        n, s = self.video.num_tokens, self.num_segments
+        allowed = (n, n + s, n + s + s * self.code_len) if self.latents else (n, n + s)
+        if features.shape[1] not in allowed:
             raise ValueError(
-                f"demo features must have {n} or {n + self.num_segments} rows, got {tuple(features.shape)}"
+                f"demo features must have {' or '.join(map(str, allowed))} rows, got {tuple(features.shape)}"
             )
-        codes = features[:, n:, : self.code_len].round().long()
-        return features[:, :n], codes
+        if features.shape[1] == n:
+            return features, None, None
+        codes = features[:, n : n + s, : self.code_len].round().long()
+        latents = None
+        if features.shape[1] > n + s:
+            latents = features[:, n + s :, : self.quant_dim].float().unflatten(1, (s, self.code_len))
+        return features[:, :n], codes, latents
 
     def _apply(self, fn: Any, recurse: bool = True) -> LACTDemoEncoder:
         self._laq_fingerprint = None
@@ -122,6 +173,7 @@ class LACTDemoEncoder(nn.Module):
             "laq_dims": self.laq.dims.model_dump(),
             "laq_weights": self._laq_fingerprint,
             "boundaries": list(self.boundaries),
+            "latents": self.latents,
         }
         return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
 
@@ -132,7 +184,8 @@ class ViVLAMethod(Method):
     Hooks: 32 video tokens (frozen V-JEPA 2 features of the demo -> Perceiver Resampler -> VLM width, as
     SeeTraceAct), then ``S + 1 = 9`` learnable LACT query tokens: token ``s < S`` predicts the LAQ codes of
     demo segment ``s``, token ``S`` the robot's subsequent latent action ``LAQ(o_t, o_{t+H})``; auxiliary
-    losses (training only): CE of a linear head on the LACT states z against codes of a frozen LAQ.
+    losses (training only): CE of a linear head on the LACT states z against codes of a frozen LAQ, or
+    (``lact_loss: regression``) MSE of a linear head to the LAQ's continuous latents.
 
     Batch keys read: ``demo_features`` ``(B, N + S, C)`` (cached: video tokens + segment-code rows, see
     :class:`LACTDemoEncoder`; ``(B, N, C)`` from :meth:`prepare_demo`) or ``demo_frames``
@@ -163,7 +216,8 @@ class ViVLAMethod(Method):
             backbone,
         )
         laq = LAQConfig(size=config.laq_size, pretrained=config.laq_pretrained, frozen=True).build()
-        self.demo_encoder = LACTDemoEncoder(video, laq, config.segment_boundaries())
+        regression = config.lact_loss == "regression"
+        self.demo_encoder = LACTDemoEncoder(video, laq, config.segment_boundaries(), latents=regression)
         self.resampler = PerceiverResampler(
             in_dim=video.out_dim,
             out_dim=self.hidden_size,
@@ -175,8 +229,9 @@ class ViVLAMethod(Method):
         )
         self.num_lact = config.num_demo_segments + 1
         self.queries = nn.Parameter(0.02 * torch.randn(self.num_lact, self.hidden_size))
-        self.code_len, self.codebook = laq.code_seq_len, laq.codebook_size
-        self.lact_head = nn.Linear(self.hidden_size, self.code_len * self.codebook)
+        self.code_len, self.codebook, self.quant_dim = laq.code_seq_len, laq.codebook_size, laq.dims.quant_dim
+        self.lact_width = self.quant_dim if regression else self.codebook  # per code position
+        self.lact_head = nn.Linear(self.hidden_size, self.code_len * self.lact_width)
 
     @property
     def laq(self) -> nn.Module:
@@ -223,38 +278,48 @@ class ViVLAMethod(Method):
     # LACT supervision (training only)
     # ----------------------------------------------------------------------------------------------------
     def lact_logits(self, vl: BackboneOutput) -> torch.Tensor:
-        """``(B, S + 1, L, K)`` codebook scores of the LACT tokens' final states."""
+        """LACT head output of the LACT tokens' final states, ``(B, S + 1, L, W)``.
+
+        ``W`` is the codebook size ``K`` (code scores, ``lact_loss: ce``) or ``quant_dim`` (predicted
+        latents, ``lact_loss: regression``).
+        """
         z = vl.z[:, -self.num_lact :]
-        return self.lact_head(z).unflatten(-1, (self.code_len, self.codebook))
+        return self.lact_head(z).unflatten(-1, (self.code_len, self.lact_width))
 
     def lact_labels(self, batch: dict[str, Any]) -> tuple[torch.Tensor, torch.Tensor]:
-        """Frozen-LAQ labels (no gradient): demo segments ``(B, S, L)`` and the robot's ``(B, L)`` long.
+        """Frozen-LAQ labels (no gradient) of the demo segments and of the robot.
 
-        The demo codes come from the cached feature rows, or from the LAQ on ``demo_frames``; the robot's
-        from ``LAQ(o_t, o_{t+H})`` on ``lact_robot_frames`` (past the episode end, ``o_{t+H}`` is the
-        episode's last frame, as the data layer clamps it). The LAQ runs in float32 (autocast off).
+        ``lact_loss: ce``: codes, long ``(B, S, L)`` and ``(B, L)``; ``regression``: the continuous
+        latents ``latent_delta``, float ``(B, S, L, Q)`` and ``(B, L, Q)``. The demo labels come from the
+        cached feature rows, or from the LAQ on ``demo_frames``; the robot's from ``LAQ(o_t, o_{t+H})`` on
+        ``lact_robot_frames`` (past the episode end, ``o_{t+H}`` is the episode's last frame, as the data
+        layer clamps it). The LAQ runs in float32 (autocast off).
         """
-        demo_codes = None
+        regression = self.config.lact_loss == "regression"
+        demo = None
         features = batch.get("demo_features")
         if features is not None:
-            demo_codes = self.demo_encoder.split(features)[1]
-        if demo_codes is None:
-            demo_codes = self.demo_encoder.segment_codes(batch["demo_frames"])
+            demo = self.demo_encoder.split(features)[2 if regression else 1]
+        if demo is None:
+            encode = self.demo_encoder.segment_latents if regression else self.demo_encoder.segment_codes
+            demo = encode(batch["demo_frames"])
         frames = batch[ROBOT_FRAMES]
         with torch.no_grad(), _fp32(frames.device):
-            robot_codes, _ = self.laq.encode(frames[:, 0], frames[:, 1])
-        return demo_codes, robot_codes
+            if regression:
+                robot = self.laq.latent_delta(frames[:, 0], frames[:, 1]).float()
+            else:
+                robot, _ = self.laq.encode(frames[:, 0], frames[:, 1])
+        return demo, robot
 
     def auxiliary_losses(self, batch: dict[str, Any], vl: BackboneOutput) -> dict[str, torch.Tensor]:
-        """``lact_demo`` (mean CE over the S demo tokens) and ``lact_robot`` (CE of the robot token)."""
-        logits = self.lact_logits(vl)
-        demo_codes, robot_codes = self.lact_labels(batch)
+        """``lact_demo`` (mean over the S demo tokens) and ``lact_robot`` (the robot token): CE or MSE."""
+        out = self.lact_logits(vl)
+        demo, robot = self.lact_labels(batch)
         s = self.config.num_demo_segments
-        demo_codes = demo_codes.to(logits.device)
-        robot_codes = robot_codes.to(logits.device)
+        loss = lact_regression if self.config.lact_loss == "regression" else lact_cross_entropy
         return {
-            DEMO_LOSS: lact_cross_entropy(logits[:, :s], demo_codes),
-            ROBOT_LOSS: lact_cross_entropy(logits[:, s:], robot_codes.unsqueeze(1)),
+            DEMO_LOSS: loss(out[:, :s], demo.to(out.device)),
+            ROBOT_LOSS: loss(out[:, s:], robot.to(out.device).unsqueeze(1)),
         }
 
     def loss_weights(self) -> dict[str, float]:

@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import math
 
+import pytest
 import torch
 from safetensors.torch import load_file
 
@@ -132,9 +133,10 @@ def test_inference_runs_neither_the_lact_head_nor_the_laq(tiny_datasets, tmp_pat
     assert calls.count("head") == 1 and calls.count("laq") == 1
 
 
-def test_short_training_run_logs_the_lact_losses(tiny_datasets, tmp_path) -> None:
+@pytest.mark.parametrize("lact_loss", ["ce", "regression"])
+def test_short_training_run_logs_the_lact_losses(tiny_datasets, tmp_path, lact_loss) -> None:
     exp = write_experiment(tmp_path / "exp.yaml", tiny_datasets, steps=3, warmup_steps=0, checkpoint_every=3)
-    overrides = [f"method.{k}={v}" for k, v in TINY_METHOD.items()]
+    overrides = [f"method.{k}={v}" for k, v in {**TINY_METHOD, "lact_loss": lact_loss}.items()]
     (run,) = load_experiment(exp, [*overrides, f"data.demo_cache_dir={tmp_path / 'cache'}"])
     train(run, tmp_path / "run", progress=False)
     records = [json.loads(x) for x in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
@@ -144,7 +146,7 @@ def test_short_training_run_logs_the_lact_losses(tiny_datasets, tmp_path) -> Non
         assert {"loss/act", "loss/lact_demo", "loss/lact_robot"} <= set(r)
         assert all(math.isfinite(r[k]) for k in ("loss/act", "loss/lact_demo", "loss/lact_robot"))
         # 8 codes: an untrained head is near uniform, CE ~ ln 8
-        assert 0.5 < r["loss/lact_demo"] < 2 * math.log(8)
+        assert lact_loss == "regression" or 0.5 < r["loss/lact_demo"] < 2 * math.log(8)
 
 
 def test_pretrain_laq_cli(tiny_datasets, tmp_path, capsys) -> None:
@@ -188,3 +190,49 @@ def test_pretrain_laq_resume_matches_an_uninterrupted_run(tiny_datasets, tmp_pat
     assert all(torch.equal(straight[k], halves[k]) for k in straight)
     lines = (tmp_path / "halves" / "metrics.jsonl").read_text()
     assert lines == (tmp_path / "straight" / "metrics.jsonl").read_text()
+
+
+def test_regression_loss_targets_the_continuous_latents(tiny_datasets, tmp_path) -> None:
+    method_cfg = {**TINY_METHOD, "lact_loss": "regression"}
+    cached, batch_c, _ = build_tiny_policy(
+        tiny_datasets, tmp_path, method_cfg, cache=True, picks=(0, 0.5, 1.0)
+    )
+    uncached, batch_u, _ = build_tiny_policy(
+        tiny_datasets, tmp_path, method_cfg, cache=False, picks=(0, 0.5, 1.0)
+    )
+    method = cached.method
+    n = method.demo_encoder.video.num_tokens
+    assert batch_c["demo_features"].shape[1] == n + 8 + 8 * 4  # video, code rows, latent rows
+    assert method.lact_head.out_features == 4 * 16  # L * quant_dim
+    uncached.load_state_dict(cached.state_dict())
+    demo_c, robot_c = method.lact_labels(batch_c)
+    demo_u, robot_u = uncached.method.lact_labels(batch_u)
+    assert demo_c.shape == (3, 8, 4, 16) and robot_c.shape == (3, 4, 16) and demo_c.dtype == torch.float32
+    torch.testing.assert_close(demo_c, demo_u, rtol=2e-3, atol=2e-3)  # the cache stores float16
+    torch.testing.assert_close(robot_c, robot_u, rtol=0, atol=0)
+    frames = batch_u[ROBOT_FRAMES]
+    torch.testing.assert_close(robot_c, method.laq.latent_delta(frames[:, 0], frames[:, 1]))
+    # the cached codes are still the CE labels
+    assert torch.equal(
+        method.demo_encoder.split(batch_c["demo_features"])[1],
+        uncached.method.demo_encoder.segment_codes(batch_u["demo_frames"]),
+    )
+
+    cached.train()
+    out = cached(batch_c, generator=torch.Generator().manual_seed(0))
+    assert {"loss/lact_demo", "loss/lact_robot"} <= {f"loss/{k}" for k in out.terms}
+    vl_out = None
+
+    def grab(_module, _inputs, output):
+        nonlocal vl_out
+        vl_out = output
+
+    handle = method.lact_head.register_forward_hook(grab)
+    out = cached(batch_c, generator=torch.Generator().manual_seed(0))
+    handle.remove()
+    pred = vl_out.unflatten(-1, (4, 16))
+    expected = torch.nn.functional.mse_loss(pred[:, :8], demo_c)
+    torch.testing.assert_close(out.terms["lact_demo"].detach(), expected.detach())
+    out.total.backward()
+    assert method.lact_head.weight.grad is not None
+    assert all(p.grad is None for p in method.laq.parameters())
