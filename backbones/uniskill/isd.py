@@ -170,7 +170,6 @@ class InverseSkillDynamics(nn.Module):
             self.spatial_pos = nn.Parameter(torch.randn(1, 1, self.num_tokens, hid) * 0.02)
             self.temporal_pos = nn.Parameter(torch.randn(1, 2, 1, hid) * 0.02)
             self.blocks = nn.ModuleList(STBlock(hid, self.num_heads) for _ in range(self.num_layers))
-            self.norm = nn.LayerNorm(hid)
             self.skill_head = nn.Sequential(
                 nn.Linear(hid, hid), nn.LayerNorm(hid), nn.Linear(hid, self.skill_dim)
             )
@@ -251,7 +250,7 @@ class InverseSkillDynamics(nn.Module):
         x = tokens + self.spatial_pos + self.temporal_pos  # (B, 2, N, hid)
         for block in self.blocks:
             x = block(x)
-        pooled = self.norm(x[:, -1]).mean(dim=1)  # tokens of the last frame, averaged
+        pooled = x[:, -1].mean(dim=1)  # tokens of the last frame, averaged (no final norm, as official)
         return self.skill_head(pooled)
 
     def forward(self, frame_t: torch.Tensor, frame_tk: torch.Tensor) -> torch.Tensor:
@@ -334,8 +333,9 @@ def read_isd_state_dict(path: str | Path) -> dict[str, torch.Tensor]:
 def load_isd_weights(model: InverseSkillDynamics, path: str | Path) -> LoadReport:
     """Copy the tensors of a local weights file into ``model`` (non-strict) and report what matched.
 
-    Keys map by identity onto this module's names (see ``backbones/uniskill/README.md`` for how they relate
-    to the official ``IDM``). Tensors with another shape are skipped and reported; ``requires_grad`` is kept.
+    Keys map by identity onto this module's names, or, for a file in the official ``IDM`` layout
+    (``visual_encoder.*``, ``transformer.layers.*``, ...), through :mod:`backbones.uniskill.official`.
+    Tensors with another shape are skipped and reported; ``requires_grad`` is kept.
 
     Args:
         model: The ISD to fill.
@@ -347,7 +347,11 @@ def load_isd_weights(model: InverseSkillDynamics, path: str | Path) -> LoadRepor
     Raises:
         InvalidInputError: On an unreadable or malformed file (see :func:`read_isd_state_dict`).
     """
+    from backbones.uniskill import official
+
     state = read_isd_state_dict(path)
+    if official.is_official_state_dict(state):
+        state = official.convert_official_state_dict(state, model)
     own = model.state_dict()
     mismatched = [
         f"{k}: file {tuple(v.shape)} vs model {tuple(own[k].shape)}"

@@ -112,7 +112,7 @@ def test_missing_unexpected_and_mismatched_report(isd: InverseSkillDynamics, tmp
     for key in dropped:
         del state[key]
     state["extra.weight"] = torch.zeros(3)
-    state["norm.weight"] = torch.zeros(5)  # wrong shape
+    state["skill_head.1.weight"] = torch.zeros(5)  # wrong shape
     path = tmp_path / "partial.pth"
     torch.save(state, path)
     fresh = InverseSkillDynamics(TINY)
@@ -121,7 +121,7 @@ def test_missing_unexpected_and_mismatched_report(isd: InverseSkillDynamics, tmp
     assert not report.ok
     assert report.missing == sorted(dropped)
     assert report.unexpected == ["extra.weight"]
-    assert len(report.mismatched) == 1 and report.mismatched[0].startswith("norm.weight: file (5,)")
+    assert len(report.mismatched) == 1 and report.mismatched[0].startswith("skill_head.1.weight: file (5,)")
     assert report.loaded == len(state) - 2
     assert torch.equal(fresh.state_dict()["skill_head.2.bias"], kept)  # missing keys keep their values
     assert "missing 2" in str(report)
@@ -134,7 +134,7 @@ def test_depth_keys_may_be_absent_from_the_file(isd: InverseSkillDynamics, tmp_p
     path = tmp_path / "no_depth.pt"
     torch.save(state, path)
     model = build_isd(TINY.model_copy(update={"pretrained": str(path)}))
-    assert torch.equal(model.state_dict()["norm.weight"], state["norm.weight"])
+    assert torch.equal(model.state_dict()["skill_head.1.weight"], state["skill_head.1.weight"])
 
 
 @pytest.mark.parametrize(
