@@ -115,6 +115,30 @@ class PerceiverResampler(nn.Module):
         self.norm = nn.LayerNorm(width)
         self.proj_out = nn.Linear(width, out_dim)
 
+    @classmethod
+    def for_encoder(
+        cls, encoder: nn.Module, out_dim: int, num_latents: int, depth: int, heads: int, head_dim: int
+    ) -> PerceiverResampler:
+        """A resampler sized for a demo encoder's output (its ``out_dim`` and ``num_tokens``).
+
+        Args:
+            encoder: A :class:`~backbones.video.encoders.DemoVideoEncoder` (``out_dim``, ``num_tokens``).
+            out_dim: Width of the video tokens (the VLM width).
+            num_latents: Video tokens produced.
+            depth: Cross-attention blocks.
+            heads: Attention heads.
+            head_dim: Head width.
+        """
+        return cls(
+            in_dim=encoder.out_dim,
+            out_dim=out_dim,
+            num_latents=num_latents,
+            depth=depth,
+            heads=heads,
+            head_dim=head_dim,
+            max_tokens=encoder.num_tokens,
+        )
+
     def forward(self, x: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
         """Resample.
 

@@ -44,14 +44,13 @@ class Vid2RobotMethod(Method):
             kind="siglip", num_frames=config.num_frames, image_size=config.encoder_image_size, frozen=True
         )
         self.demo_encoder = build_demo_encoder(encoder_config, backbone)
-        self.resampler = PerceiverResampler(
-            in_dim=self.demo_encoder.out_dim,
-            out_dim=self.hidden_size,
-            num_latents=config.num_video_tokens,
-            depth=config.perceiver_depth,
-            heads=config.perceiver_heads,
-            head_dim=config.perceiver_head_dim,
-            max_tokens=self.demo_encoder.num_tokens,
+        self.resampler = PerceiverResampler.for_encoder(
+            self.demo_encoder,
+            self.hidden_size,
+            config.num_video_tokens,
+            config.perceiver_depth,
+            config.perceiver_heads,
+            config.perceiver_head_dim,
         )
         self.text_encoder = FrozenTextEncoder(
             config.text_encoder, config.text_tokenizer, max_length=config.text_max_length

@@ -218,14 +218,13 @@ class ViVLAMethod(Method):
         laq = LAQConfig(size=config.laq_size, pretrained=config.laq_pretrained, frozen=True).build()
         regression = config.lact_loss == "regression"
         self.demo_encoder = LACTDemoEncoder(video, laq, config.segment_boundaries(), latents=regression)
-        self.resampler = PerceiverResampler(
-            in_dim=video.out_dim,
-            out_dim=self.hidden_size,
-            num_latents=config.num_video_tokens,
-            depth=config.perceiver_depth,
-            heads=config.perceiver_heads,
-            head_dim=config.perceiver_head_dim,
-            max_tokens=video.num_tokens,
+        self.resampler = PerceiverResampler.for_encoder(
+            video,
+            self.hidden_size,
+            config.num_video_tokens,
+            config.perceiver_depth,
+            config.perceiver_heads,
+            config.perceiver_head_dim,
         )
         self.num_lact = config.num_demo_segments + 1
         self.queries = nn.Parameter(0.02 * torch.randn(self.num_lact, self.hidden_size))
