@@ -99,9 +99,9 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 
 def _cmd_data_info(args: argparse.Namespace) -> int:
-    from framework.data.info import dataset_summary
+    from framework.data.info import collection_summary
 
-    print(json.dumps(dataset_summary(Path(args.path)), indent=2))
+    print(json.dumps(collection_summary(Path(args.path)), indent=2))
     return 0
 
 
@@ -320,8 +320,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_train)
 
     data = sub.add_parser("data", help="dataset tools").add_subparsers(dest="data_command", required=True)
-    p = data.add_parser("info", help="print a JSON summary of a LeRobot v3.0 dataset")
-    p.add_argument("path", help="dataset root (holds meta/info.json)")
+    p = data.add_parser(
+        "info", help="print a JSON summary of a LeRobot v3.0 dataset (or of each one under a directory)"
+    )
+    p.add_argument("path", help="dataset root (holds meta/info.json) or a directory of datasets")
     p.set_defaults(func=_cmd_data_info)
     p = data.add_parser(
         "add-traces", help="project end-effector positions into each static camera (trace label columns)"
@@ -335,6 +337,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--demo-out", help="also write a paired cross-embodiment demo dataset here")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="e.g. num_tasks=2")
     p.set_defaults(func=_cmd_data_synth)
+    from framework.benchmarks.tabletop.cli import add_benchmark_command, add_generate_command
+
+    add_generate_command(data)
+    add_benchmark_command(sub)
 
     pretrain = sub.add_parser("pretrain", help="pretrain auxiliary networks").add_subparsers(
         dest="pretrain_command", required=True

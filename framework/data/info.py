@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Any
 
@@ -37,7 +38,44 @@ def dataset_summary(path: str | Path) -> dict[str, Any]:
             for key, f in ds.features.items()
         },
         "cameras": ds.camera_keys,
+        "trace_columns": [
+            k for k in ds.features if k.startswith(("observation.trace.", "observation.trace_valid."))
+        ],
         "has_calibration": (meta / "cameras.json").is_file(),
         "has_pairing": (meta / "pairing.json").is_file(),
         "episode_lengths": [e.length for e in ds.episodes],
+    }
+
+
+def collection_summary(path: str | Path) -> dict[str, Any]:
+    """Summarize a dataset, or every dataset under a directory of datasets (e.g. a generated benchmark).
+
+    Args:
+        path: A dataset root (holds ``meta/info.json``) or a directory with datasets up to 3 levels below.
+
+    Returns:
+        :func:`dataset_summary` for a dataset; otherwise ``{"root", "datasets": {relative path: summary},
+        "manifest": the directory's benchmark.json or None}``.
+
+    Raises:
+        DatasetError: ``path`` is neither a dataset nor a directory holding one.
+    """
+    from framework.errors import DatasetError
+
+    root = Path(path)
+    if (root / "meta" / "info.json").is_file() or not root.is_dir():
+        return dataset_summary(root)
+    found = sorted(
+        p.parent.parent
+        for pattern in ("*/meta/info.json", "*/*/meta/info.json", "*/*/*/meta/info.json")
+        for p in root.glob(pattern)
+        if not any(part.startswith(".") for part in p.relative_to(root).parts)
+    )
+    if not found:
+        raise DatasetError(root, "no meta/info.json here nor in the directories below: not a dataset")
+    manifest = root / "benchmark.json"
+    return {
+        "root": str(root),
+        "datasets": {d.relative_to(root).as_posix(): dataset_summary(d) for d in found},
+        "manifest": json.loads(manifest.read_text()) if manifest.is_file() else None,
     }

@@ -1,0 +1,101 @@
+"""The tabletop benchmark's commands: ``dcvla data generate tabletop`` and ``dcvla benchmark info``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from typing import Any
+
+
+def _cmd_generate(args: argparse.Namespace) -> int:
+    from framework.benchmarks.tabletop.generate import GenerationConfig, generate
+    from framework.benchmarks.tabletop.tasks import TASKS
+
+    config = GenerationConfig(
+        tasks=tuple(args.tasks) if args.tasks else tuple(TASKS),
+        episodes=args.episodes,
+        eval_seeds=args.eval_seeds,
+        image_size=args.image_size,
+        seed=args.seed,
+        max_attempts=args.max_attempts,
+        vcodec=args.vcodec,
+    )
+    manifest = generate(config, args.out, workers=args.workers, progress=not args.no_progress)
+    print_manifest(manifest, args.out)
+    return 0
+
+
+def print_manifest(manifest: dict[str, Any], out: str) -> None:
+    """The datasets written and the experts' success rates per task and embodiment."""
+    from rich.console import Console
+    from rich.table import Table
+
+    console = Console()
+    table = Table("task", "Panda expert", "GR1 expert", title="scripted experts (successes / trials)")
+    for task, counts in manifest["experts"].items():
+        cells = []
+        for robot in ("panda", "gr1"):
+            c = counts.get(robot, {"trials": 0, "successes": 0})
+            rate = f" ({100 * c['successes'] / c['trials']:.0f} %)" if c["trials"] else ""
+            cells.append(f"{c['successes']}/{c['trials']}{rate}")
+        table.add_row(task, *cells)
+    console.print(table)
+    for key, path in manifest["datasets"].items():
+        count = manifest["episodes"].get(path)
+        suffix = f" ({count} episodes)" if count is not None else f" ({manifest['eval_seeds']} seeds)"
+        console.print(f"  {key:18s} {out}/{path}{suffix}")
+    throughput = manifest["throughput"]
+    if throughput["slots_made"]:
+        console.print(
+            f"  made {throughput['slots_made']} slot(s) in {throughput['seconds']} s with "
+            f"{throughput['workers']} worker(s): {throughput['slots_per_minute']} per minute"
+        )
+    if manifest["failed_slots"]:
+        console.print(
+            f"  [yellow]given up (no seed both experts solved): {', '.join(manifest['failed_slots'])}"
+        )
+
+
+def _cmd_info(args: argparse.Namespace) -> int:
+    from framework.benchmarks.tabletop.info import benchmark_info, print_benchmark_info
+
+    info = benchmark_info()
+    if args.json:
+        print(json.dumps(info, indent=2))
+    else:
+        print_benchmark_info(info)
+    return 0
+
+
+def add_generate_command(data: Any) -> None:
+    """``dcvla data generate tabletop ...`` under the ``data`` sub-parsers."""
+    generate = data.add_parser("generate", help="generate a simulated benchmark's datasets").add_subparsers(
+        dest="benchmark", required=True, metavar="BENCHMARK"
+    )
+    p = generate.add_parser(
+        "tabletop", help="Panda training set, paired GR1 demos, evaluation seeds with their demos"
+    )
+    p.add_argument(
+        "--tasks", nargs="+", help="task names (default: all; see `dcvla benchmark info tabletop`)"
+    )
+    p.add_argument("--episodes", type=int, default=10, help="Panda training episodes per task")
+    p.add_argument("--eval-seeds", type=int, default=5, help="evaluation seeds per task")
+    p.add_argument("--workers", type=int, default=1, help="parallel processes (2 give about 1.5x one)")
+    p.add_argument("--image-size", type=int, default=128, help="square camera images, pixels")
+    p.add_argument("--seed", type=int, default=0, help="generation seed (same seed, same datasets)")
+    p.add_argument("--max-attempts", type=int, default=8, help="candidate seeds per episode before giving up")
+    p.add_argument("--vcodec", choices=["libsvtav1", "h264"], default="libsvtav1", help="video codec")
+    p.add_argument("--out", required=True, help="output directory (a killed run resumes here)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_generate)
+
+
+def add_benchmark_command(sub: Any) -> None:
+    """``dcvla benchmark info tabletop`` under the root sub-parsers."""
+    bench = sub.add_parser("benchmark", help="simulated benchmarks").add_subparsers(
+        dest="benchmark_command", required=True
+    )
+    p = bench.add_parser("info", help="tasks, instructions, categories, TIR and splits of a benchmark")
+    p.add_argument("benchmark", choices=["tabletop"], help="benchmark name")
+    p.add_argument("--json", action="store_true", help="machine-readable output")
+    p.set_defaults(func=_cmd_info)

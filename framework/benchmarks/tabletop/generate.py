@@ -1,0 +1,652 @@
+"""``dcvla data generate tabletop``: the benchmark's LeRobot v3.0 datasets, paired as in RoboCasa-DC.
+
+Output layout (``out``)::
+
+    robot/               Panda training episodes: cameras front, side, wrist; state, action, end-effector
+                         position (world and robot base frame), trace labels of the static cameras;
+                         meta/cameras.json (calibration), meta/benchmark.json (task, seed, initial state)
+    demos_gr1/           one GR1 humanoid demonstration per robot episode, from the same initial object
+                         state, seen by the task's demo camera (``observation.images.demo``);
+                         meta/pairing.json pairs each with its robot episode
+    eval/seeds.json      the evaluation seeds per task, each with its initial object state and the episode
+                         index of its paired demos below
+    eval/demos_gr1/      the cross-embodiment demo of each evaluation seed (GR1)
+    eval/demos_panda/    the same-embodiment demo of each evaluation seed (Panda, randomized visuals so the
+                         policy never sees its own first frame copied)
+    benchmark.json       the generation settings, the datasets and the experts' success counts
+
+How an episode is made (a *slot*: task, split, index): candidate seeds are derived from the generation
+seed, the task, the split and the index, and tried in turn. For each candidate the Panda expert runs first
+without cameras (physics only, fast); if it succeeds, the GR1 expert runs from the Panda's initial object
+state; only when both succeed are the episodes rendered, by replaying the same seeds with the cameras on
+(MuJoCo is deterministic and rendering does not touch the physics, so the rendered rollout is the probed
+one; a disagreement is reported, not hidden). Failed episodes are counted and never written.
+
+Resuming: every finished slot is written atomically to ``out/.staging/`` (one compressed ``.npz`` each,
+failures included), so a killed run restarts where it stopped and, because each slot depends only on the
+settings and its own identity, yields the same datasets as an uninterrupted one, with any number of
+workers. The datasets are assembled from the staged slots at the end, each one atomically.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import multiprocessing
+import os
+import shutil
+import time
+import zlib
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from framework.errors import InvalidInputError
+
+log = logging.getLogger(__name__)
+
+ROBOT_SET = "robot"  # Panda training episodes
+DEMO_SET = "demos_gr1"  # their paired GR1 demonstrations
+EVAL_DIR = "eval"  # evaluation seeds and their demos
+EVAL_GR1_SET = f"{EVAL_DIR}/demos_gr1"  # cross-embodiment demos of the evaluation seeds
+EVAL_PANDA_SET = f"{EVAL_DIR}/demos_panda"  # same-embodiment demos of the evaluation seeds
+SEEDS_FILE = f"{EVAL_DIR}/seeds.json"  # evaluation seeds, initial states and demo episode indices
+MANIFEST = "benchmark.json"  # settings, datasets and expert success counts of a generated benchmark
+STAGING = ".staging"  # finished slots, one file each (removed once every dataset is assembled)
+ROBOT_CAMERAS = ("front", "side", "wrist")  # cameras of the robot dataset (the policy's views)
+DEMO_KEY = "observation.images.demo"  # the demo camera's images in the demo datasets
+SPLIT_IDS = {"train": 0, "eval": 1}  # keeps training and evaluation seeds apart
+
+
+@dataclasses.dataclass(frozen=True)
+class GenerationConfig:
+    """What ``dcvla data generate tabletop`` writes."""
+
+    tasks: tuple[str, ...]  # task names (``framework.benchmarks.tabletop.tasks.TASKS``), in output order
+    episodes: int = 10  # Panda training episodes per task, each paired with a GR1 demo
+    eval_seeds: int = 5  # evaluation seeds per task, each with a GR1 and a Panda demo
+    image_size: int = 128  # square camera images, pixels
+    fps: int = 20  # control frequency = frames per second of the datasets
+    seed: int = 0  # generation seed: same seed and settings, same datasets
+    max_attempts: int = 8  # candidate seeds tried per slot before the slot is given up
+    vcodec: str = "libsvtav1"  # video codec of the datasets ("libsvtav1" or "h264")
+
+    def __post_init__(self) -> None:
+        from framework.benchmarks.tabletop.tasks import TASKS
+
+        unknown = [t for t in self.tasks if t not in TASKS]
+        if unknown or not self.tasks:
+            raise InvalidInputError(
+                f"--tasks: unknown task(s) {unknown or '(none given)'}; known: {', '.join(TASKS)}"
+            )
+        if len(set(self.tasks)) != len(self.tasks):
+            raise InvalidInputError(f"--tasks: duplicates in {list(self.tasks)}")
+        for name in ("episodes", "eval_seeds"):
+            if getattr(self, name) < 0:
+                raise InvalidInputError(
+                    f"--{name.replace('_', '-')}: must be >= 0, got {getattr(self, name)}"
+                )
+        if self.image_size < 16:
+            raise InvalidInputError(f"--image-size: must be >= 16, got {self.image_size}")
+        if self.max_attempts < 1:
+            raise InvalidInputError(f"--max-attempts: must be >= 1, got {self.max_attempts}")
+
+    def to_json(self) -> dict[str, Any]:
+        """The settings as written to the manifest (what a resumed run must match)."""
+        return {**dataclasses.asdict(self), "tasks": list(self.tasks)}
+
+
+@dataclasses.dataclass(frozen=True)
+class Slot:
+    """One paired episode to make: a training pair or an evaluation seed."""
+
+    task: str  # task name
+    split: str  # "train" or "eval"
+    index: int  # 0-based, per task and split
+
+    @property
+    def name(self) -> str:
+        """Its staging file name."""
+        return f"{self.task}-{self.split}-{self.index:05d}"
+
+
+def candidate_seed(config: GenerationConfig, slot: Slot, attempt: int) -> int:
+    """The environment seed of ``attempt`` for ``slot``: a pure function of the settings and the slot."""
+    task_id = zlib.crc32(slot.task.encode())
+    sequence = np.random.SeedSequence([config.seed, task_id, SPLIT_IDS[slot.split], slot.index, attempt])
+    return int(sequence.generate_state(1, np.uint32)[0] & 0x7FFFFFFF)
+
+
+def slots(config: GenerationConfig) -> list[Slot]:
+    """Every slot of a generation, in output order (task-major, training then evaluation)."""
+    out = [Slot(t, "train", i) for t in config.tasks for i in range(config.episodes)]
+    return out + [Slot(t, "eval", i) for t in config.tasks for i in range(config.eval_seeds)]
+
+
+# ----------------------------------------------------------------------------------------- rollouts
+
+
+@dataclasses.dataclass
+class Rollout:
+    """What one expert episode recorded (frame t: the observation before action t)."""
+
+    success: bool  # the task's success predicate held at the end
+    actions: np.ndarray  # (T, A) float32
+    states: np.ndarray  # (T, S) float32 proprioceptive state
+    eef_pos: np.ndarray  # (T, 3) float32 end effector, world frame
+    eef_pos_base: np.ndarray  # (T, 3) float32 end effector, robot base frame
+    images: dict[str, np.ndarray]  # camera -> (T, H, W, 3) uint8, standard orientation
+    initial_state: dict[str, np.ndarray]  # the objects' initial state (``env.object_state()``)
+
+
+def rollout(env: Any, seed: int, initial_state: Mapping[str, np.ndarray] | None = None) -> Rollout:
+    """Run the task's scripted expert in ``env`` from ``reset(seed)`` (optionally a given object state).
+
+    Args:
+        env: A :class:`~framework.benchmarks.tabletop.env.TabletopEnv`.
+        seed: Its reset seed.
+        initial_state: Object state to start from instead of the seed's (pairing across embodiments).
+
+    Returns:
+        The recorded :class:`Rollout` (images only for the env's cameras).
+    """
+    from framework.benchmarks.tabletop.experts import make_expert
+
+    obs, info = env.reset(seed=seed)
+    if initial_state is not None:
+        obs = env.set_object_state(initial_state)
+    start = {k: np.array(v, copy=True) for k, v in env.object_state().items()}
+    expert = make_expert(env)
+    actions, states, eef, eef_base = [], [], [], []
+    images: dict[str, list[np.ndarray]] = {cam: [] for cam in obs.get("images", {})}
+    success = False
+    for _ in range(env.max_steps):
+        action = np.asarray(expert.act(obs), np.float32)
+        states.append(np.asarray(obs["state"], np.float32))
+        eef.append(np.asarray(env.eef_pos(), np.float32))
+        eef_base.append(np.asarray(env.eef_pos_base(), np.float32))
+        for cam, frames in images.items():
+            frames.append(obs["images"][cam])
+        actions.append(action)
+        obs, _, _, truncated, info = env.step(action)
+        success = bool(info["success"])
+        if expert.done or truncated:
+            break
+    return Rollout(
+        success=success,
+        actions=np.stack(actions),
+        states=np.stack(states),
+        eef_pos=np.stack(eef),
+        eef_pos_base=np.stack(eef_base),
+        images={cam: np.stack(frames) for cam, frames in images.items()},
+        initial_state=start,
+    )
+
+
+class EnvPool:
+    """Environments of one worker, made once per (task, robot, cameras, randomization) and reused."""
+
+    def __init__(self, image_size: int) -> None:
+        self.image_size = image_size
+        self._envs: dict[tuple, Any] = {}
+
+    def get(self, task: str, robot: str, cameras: Sequence[str], randomize: bool = False) -> Any:
+        """The cached environment (built on first use)."""
+        key = (task, robot, tuple(cameras), randomize)
+        if key not in self._envs:
+            from framework.benchmarks.tabletop.env import TabletopEnv
+
+            self._envs[key] = TabletopEnv(
+                task,
+                robot=robot,
+                cameras=tuple(cameras),
+                image_size=self.image_size,
+                visual_randomization=randomize,
+            )
+        return self._envs[key]
+
+    def close(self) -> None:
+        """Close every environment."""
+        for env in self._envs.values():
+            env.close()
+        self._envs.clear()
+
+
+@dataclasses.dataclass
+class SlotResult:
+    """The outcome of one slot, as staged."""
+
+    slot: Slot  # which slot
+    seed: int | None  # the seed that worked (None: every attempt failed)
+    trials: dict[str, int]  # expert runs per embodiment ("panda", "gr1")
+    successes: dict[str, int]  # successful expert runs per embodiment
+    lengths: dict[str, int]  # frames of the written episodes per dataset
+    seconds: float  # wall time of the slot
+
+
+def make_slot(
+    config: GenerationConfig, slot: Slot, envs: EnvPool
+) -> tuple[SlotResult, dict[str, np.ndarray]]:
+    """Find a seed both experts solve, then render the slot's episodes.
+
+    Returns:
+        The result and the arrays to stage (empty when the slot failed): ``robot/...`` keys for a training
+        slot's Panda episode, ``gr1/...`` for the GR1 demo, ``panda_demo/...`` for an evaluation slot's
+        Panda demo; plus ``initial_state.<prefix>/<object>`` arrays (each episode's own start state).
+    """
+    from framework.benchmarks.tabletop.tasks import TASKS
+
+    spec = TASKS[slot.task]
+    demo_cam = spec.demo_camera
+    demo_robot = getattr(spec, "demo_robot", "gr1")
+    trials = {"panda": 0, "gr1": 0}
+    successes = {"panda": 0, "gr1": 0}
+    start = time.perf_counter()
+    for attempt in range(config.max_attempts):
+        seed = candidate_seed(config, slot, attempt)
+        trials["panda"] += 1
+        panda = rollout(envs.get(slot.task, "panda", ()), seed)
+        if not panda.success:
+            continue
+        successes["panda"] += 1
+        trials["gr1"] += 1
+        human = rollout(envs.get(slot.task, demo_robot, ()), seed, panda.initial_state)
+        if not human.success:
+            continue
+        successes["gr1"] += 1
+        arrays: dict[str, np.ndarray] = {}
+        if slot.split == "train":
+            robot = rollout(envs.get(slot.task, "panda", ROBOT_CAMERAS), seed)
+            _check_replay(slot, seed, "panda", panda, robot)
+            arrays.update(_pack("robot", robot))
+        else:
+            same = rollout(envs.get(slot.task, "panda", (demo_cam,), randomize=True), seed)
+            _check_replay(slot, seed, "panda", panda, same)
+            arrays.update(_pack("panda_demo", same, {demo_cam: DEMO_KEY}))
+        demo = rollout(envs.get(slot.task, demo_robot, (demo_cam,)), seed, panda.initial_state)
+        _check_replay(slot, seed, demo_robot, human, demo)
+        arrays.update(_pack("gr1", demo, {demo_cam: DEMO_KEY}))
+        lengths = {k.split("/")[0]: len(v) for k, v in arrays.items() if k.endswith("/action")}
+        return SlotResult(slot, seed, trials, successes, lengths, time.perf_counter() - start), arrays
+    return SlotResult(slot, None, trials, successes, {}, time.perf_counter() - start), {}
+
+
+def _check_replay(slot: Slot, seed: int, robot: str, probe: Rollout, rendered: Rollout) -> None:
+    if rendered.success != probe.success or len(rendered.actions) != len(probe.actions):
+        raise RuntimeError(
+            f"{slot.name} (seed {seed}, {robot}): the rendered replay differs from the physics-only run "
+            f"(success {probe.success} -> {rendered.success}, {len(probe.actions)} -> "
+            f"{len(rendered.actions)} steps); rendering must not change the simulation"
+        )
+
+
+def _pack(prefix: str, run: Rollout, rename: Mapping[str, str] | None = None) -> dict[str, np.ndarray]:
+    out = {f"initial_state.{prefix}/{name}": np.asarray(v) for name, v in run.initial_state.items()}
+    out |= {
+        f"{prefix}/action": run.actions,
+        f"{prefix}/observation.state": run.states,
+        f"{prefix}/observation.eef_pos": run.eef_pos,
+        f"{prefix}/observation.eef_pos_base": run.eef_pos_base,
+    }
+    for cam, frames in run.images.items():
+        key = (rename or {}).get(cam, f"observation.images.{cam}")
+        out[f"{prefix}/{key}"] = frames
+    return out
+
+
+# ------------------------------------------------------------------------------------------ staging
+
+
+def _staged_path(out: Path, slot: Slot) -> Path:
+    return out / STAGING / f"{slot.name}.npz"
+
+
+def stage(out: Path, result: SlotResult, arrays: Mapping[str, np.ndarray]) -> Path:
+    """Write a slot atomically (a temporary file renamed into place)."""
+    path = _staged_path(out, result.slot)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    meta = {
+        "slot": dataclasses.asdict(result.slot),
+        "seed": result.seed,
+        "trials": result.trials,
+        "successes": result.successes,
+        "lengths": result.lengths,
+        "seconds": result.seconds,
+    }
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    with open(tmp, "wb") as f:
+        np.savez_compressed(f, __meta__=np.frombuffer(json.dumps(meta).encode(), np.uint8), **arrays)
+    os.replace(tmp, path)
+    return path
+
+
+def load_staged(out: Path, slot: Slot) -> tuple[SlotResult, dict[str, np.ndarray]] | None:
+    """A staged slot (None if it is not staged yet)."""
+    path = _staged_path(out, slot)
+    if not path.is_file():
+        return None
+    try:
+        with np.load(path) as data:
+            meta = json.loads(bytes(data["__meta__"]).decode())
+            arrays = {k: data[k] for k in data.files if k != "__meta__"}
+    except (OSError, ValueError, KeyError, zlib.error) as exc:
+        raise InvalidInputError(
+            f"{path}: unreadable staged slot ({exc}); delete it to regenerate it"
+        ) from exc
+    result = SlotResult(
+        Slot(**meta["slot"]),
+        meta["seed"],
+        meta["trials"],
+        meta["successes"],
+        meta["lengths"],
+        meta["seconds"],
+    )
+    if result.slot != slot:
+        raise InvalidInputError(f"{path}: holds slot {result.slot}, expected {slot}")
+    return result, arrays
+
+
+_WORKER_ENVS: EnvPool | None = None
+
+
+def _worker_init(image_size: int) -> None:
+    global _WORKER_ENVS
+    _WORKER_ENVS = EnvPool(image_size)
+
+
+def _worker_run(job: tuple[GenerationConfig, Slot, str]) -> SlotResult:
+    config, slot, out = job
+    assert _WORKER_ENVS is not None
+    result, arrays = make_slot(config, slot, _WORKER_ENVS)
+    stage(Path(out), result, arrays)
+    return result
+
+
+def run_slots(
+    config: GenerationConfig,
+    out: Path,
+    todo: Sequence[Slot],
+    workers: int,
+    on_done: Callable[[SlotResult], None],
+) -> None:
+    """Make and stage ``todo`` with ``workers`` processes (1: in this process)."""
+    if workers <= 1 or len(todo) <= 1:
+        envs = EnvPool(config.image_size)
+        try:
+            for slot in todo:
+                result, arrays = make_slot(config, slot, envs)
+                stage(out, result, arrays)
+                on_done(result)
+        finally:
+            envs.close()
+        return
+    context = multiprocessing.get_context("spawn")  # MuJoCo's GL contexts do not survive a fork
+    with context.Pool(workers, initializer=_worker_init, initargs=(config.image_size,)) as pool:
+        jobs = [(config, slot, str(out)) for slot in todo]
+        for result in pool.imap_unordered(_worker_run, jobs):
+            on_done(result)
+
+
+# ----------------------------------------------------------------------------------------- assembly
+
+
+def _vector_features(prefix: str, arrays: Mapping[str, np.ndarray]) -> dict[str, dict]:
+    out = {}
+    for key, value in arrays.items():
+        if key.startswith(f"{prefix}/") and value.dtype != np.uint8:
+            name = key[len(prefix) + 1 :]
+            out[name] = {"dtype": "float32", "shape": [int(value.shape[1])], "names": None}
+    return out
+
+
+def _camera_features(prefix: str, arrays: Mapping[str, np.ndarray]) -> dict[str, dict]:
+    out = {}
+    for key, value in arrays.items():
+        if key.startswith(f"{prefix}/") and value.dtype == np.uint8:
+            out[key[len(prefix) + 1 :]] = {
+                "dtype": "video",
+                "shape": list(value.shape[1:]),
+                "names": ["height", "width", "channels"],
+            }
+    return out
+
+
+def _episode(prefix: str, arrays: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+    return {k[len(prefix) + 1 :]: v for k, v in arrays.items() if k.startswith(f"{prefix}/")}
+
+
+def _initial_state(arrays: Mapping[str, np.ndarray], prefix: str) -> dict[str, list]:
+    """The object state the episode of ``prefix`` started from, read back from its own simulator."""
+    head = f"initial_state.{prefix}/"
+    return {k[len(head) :]: v.tolist() for k, v in arrays.items() if k.startswith(head)}
+
+
+def assemble(
+    config: GenerationConfig, out: Path, staged: Iterator[tuple[SlotResult, dict]]
+) -> dict[str, Any]:
+    """Write the datasets from the staged slots (each dataset atomically; finished ones are kept).
+
+    Returns:
+        ``{dataset name: episodes written}`` and the evaluation seed table.
+    """
+    from framework.benchmarks.tabletop.tasks import TASKS
+    from framework.data.traces import compute_traces, static_cameras, trace_features
+    from framework.data.writer import LeRobotV3Writer
+
+    calibration = _robot_calibration(config)
+    writers: dict[str, LeRobotV3Writer] = {}
+    episodes: dict[str, list[dict]] = {ROBOT_SET: [], DEMO_SET: [], EVAL_GR1_SET: [], EVAL_PANDA_SET: []}
+    pairs: list[list[int]] = []
+    seeds: list[dict] = []
+    robot_types = {ROBOT_SET: "panda", EVAL_PANDA_SET: "panda"}
+    pending = {name for name in episodes if not (out / name / "meta" / "info.json").is_file()}
+
+    def add(
+        name: str, prefix: str, arrays: dict, slot: Slot, seed: int, extra_features: dict | None = None
+    ) -> int:
+        frames = _episode(prefix, arrays)
+        if extra_features:
+            frames.update(extra_features)
+        spec = TASKS[slot.task]
+        record = {"task": slot.task, "split": slot.split, "slot": slot.index, "seed": seed}
+        if name != ROBOT_SET:
+            record["demo_camera"] = spec.demo_camera
+        record["initial_state"] = _initial_state(arrays, prefix)
+        episodes[name].append(record)
+        if name not in pending:
+            return len(episodes[name]) - 1
+        if name not in writers:
+            features = {**_camera_features(prefix, arrays), **_vector_features(prefix, arrays)}
+            if extra_features:
+                features.update(trace_features(static_cameras(calibration)))
+            robot_type = robot_types.get(name, getattr(spec, "demo_robot", "gr1"))
+            writers[name] = LeRobotV3Writer(
+                out / name, config.fps, features, robot_type, vcodec=_codec(config)
+            ).__enter__()
+        writers[name].add_episode(frames, spec.instruction)
+        return len(episodes[name]) - 1
+
+    try:
+        for result, arrays in staged:
+            if result.seed is None:
+                continue
+            slot = result.slot
+            if slot.split == "train":
+                traces = compute_traces(arrays["robot/observation.eef_pos"], calibration)
+                robot_index = add(ROBOT_SET, "robot", arrays, slot, result.seed, traces)
+                demo_index = add(DEMO_SET, "gr1", arrays, slot, result.seed)
+                pairs.append([demo_index, robot_index])
+            else:
+                gr1 = add(EVAL_GR1_SET, "gr1", arrays, slot, result.seed)
+                panda = add(EVAL_PANDA_SET, "panda_demo", arrays, slot, result.seed)
+                seeds.append(
+                    {
+                        "task": slot.task,
+                        "instruction": TASKS[slot.task].instruction,
+                        "index": slot.index,
+                        "seed": result.seed,
+                        "demo_camera": TASKS[slot.task].demo_camera,
+                        "demos": {"gr1": gr1, "panda": panda},
+                        "initial_state": _initial_state(arrays, "panda_demo"),
+                    }
+                )
+        for name, writer in writers.items():
+            meta = {"benchmark": "tabletop", "generation": config.to_json(), "episodes": episodes[name]}
+            writer.write_meta_json("benchmark.json", meta)
+            if name == ROBOT_SET:
+                writer.write_meta_json("cameras.json", {k: c.to_json() for k, c in calibration.items()})
+            if name == DEMO_SET:
+                writer.write_meta_json("pairing.json", {"paired_with": ROBOT_SET, "pairs": pairs})
+            writer.finalize()
+    except BaseException:
+        for writer in writers.values():
+            writer.abort()
+        raise
+    _write_json(out / SEEDS_FILE, {"benchmark": "tabletop", "generation": config.to_json(), "seeds": seeds})
+    return {"episodes": {name: len(records) for name, records in episodes.items()}, "seeds": len(seeds)}
+
+
+def _codec(config: GenerationConfig) -> str:
+    from framework.data.video import SVTAV1_MIN_WIDTH
+
+    if config.vcodec in ("libsvtav1", "av1") and config.image_size < SVTAV1_MIN_WIDTH:
+        return "h264"
+    return config.vcodec
+
+
+def _robot_calibration(config: GenerationConfig) -> dict[str, Any]:
+    """Calibration of the robot dataset's cameras, keyed by feature key (the static ones carry traces)."""
+    from framework.benchmarks.tabletop.env import TabletopEnv
+
+    env = TabletopEnv(config.tasks[0], robot="panda", cameras=ROBOT_CAMERAS, image_size=config.image_size)
+    try:
+        env.reset(seed=0)
+        calibration = env.calibration()
+    finally:
+        env.close()
+    return {
+        f"observation.images.{cam}": dataclasses.replace(cal, key=f"observation.images.{cam}")
+        for cam, cal in calibration.items()
+    }
+
+
+def _write_json(path: Path, data: Any) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(data, indent=2) + "\n")
+    os.replace(tmp, path)
+
+
+# --------------------------------------------------------------------------------------------- entry
+
+
+def _check_manifest(config: GenerationConfig, out: Path) -> dict | None:
+    """The existing manifest (a finished generation) or None; an error if ``out`` holds another one."""
+    for path in (out / MANIFEST, out / STAGING / MANIFEST):
+        if not path.is_file():
+            continue
+        try:
+            existing = json.loads(path.read_text())
+        except json.JSONDecodeError as exc:
+            raise InvalidInputError(f"{path}: not valid JSON ({exc}); delete {out} to start over") from exc
+        previous = existing.get("generation", {})
+        changed = sorted(k for k, v in config.to_json().items() if previous.get(k) != v)
+        if changed:
+            raise InvalidInputError(
+                f"{path}: {out} was generated with other settings ({', '.join(changed)} differ: "
+                + ", ".join(f"{k}={previous.get(k)!r}" for k in changed)
+                + "); use another --out or the same settings to resume"
+            )
+        return existing if path.parent == out else None
+    return None
+
+
+def generate(
+    config: GenerationConfig, out: str | Path, workers: int = 1, progress: bool = True
+) -> dict[str, Any]:
+    """Generate (or resume, or report) the benchmark datasets under ``out``.
+
+    Args:
+        config: What to generate.
+        out: Output directory.
+        workers: Parallel processes for the episodes (rendering dominates; 2 processes give about 1.5x).
+        progress: Show a progress bar.
+
+    Returns:
+        The manifest (also written to ``out/benchmark.json``): settings, dataset paths and episode counts,
+        expert success counts per task and embodiment, throughput.
+    """
+    from tqdm.auto import tqdm
+
+    out = Path(out)
+    finished = _check_manifest(config, out)
+    if finished is not None:
+        log.info("%s: already generated; nothing to do", out)
+        return finished
+    if workers < 1:
+        raise InvalidInputError(f"--workers: must be >= 1, got {workers}")
+    (out / STAGING).mkdir(parents=True, exist_ok=True)
+    _write_json(out / STAGING / MANIFEST, {"generation": config.to_json()})
+    every = slots(config)
+    todo = [slot for slot in every if not _staged_path(out, slot).is_file()]
+    started = time.perf_counter()
+    bar = tqdm(
+        total=len(every),
+        initial=len(every) - len(todo),
+        desc="tabletop episodes",
+        unit="slot",
+        disable=not progress,
+    )
+    with bar:
+        run_slots(config, out, todo, workers, lambda result: bar.update(1))
+    elapsed = time.perf_counter() - started
+    results = []
+
+    def staged() -> Iterator[tuple[SlotResult, dict]]:
+        for slot in every:
+            loaded = load_staged(out, slot)
+            if loaded is None:
+                raise RuntimeError(f"{_staged_path(out, slot)}: missing after generation")
+            results.append(loaded[0])
+            yield loaded
+
+    written = assemble(config, out, staged())
+    manifest = {
+        "benchmark": "tabletop",
+        "generation": config.to_json(),
+        "datasets": {
+            "robot": ROBOT_SET,
+            "demos_gr1": DEMO_SET,
+            "eval_demos_gr1": EVAL_GR1_SET,
+            "eval_demos_panda": EVAL_PANDA_SET,
+            "eval_seeds": SEEDS_FILE,
+        },
+        "episodes": written["episodes"],
+        "eval_seeds": written["seeds"],
+        "experts": expert_counts(results),
+        "failed_slots": [r.slot.name for r in results if r.seed is None],
+        "throughput": {
+            "workers": workers,
+            "slots_made": len(todo),
+            "seconds": round(elapsed, 2),
+            "slots_per_minute": round(60 * len(todo) / elapsed, 2) if todo and elapsed > 0 else None,
+        },
+    }
+    _write_json(out / MANIFEST, manifest)
+    shutil.rmtree(out / STAGING, ignore_errors=True)
+    return manifest
+
+
+def expert_counts(results: Sequence[SlotResult]) -> dict[str, dict[str, dict[str, int]]]:
+    """``{task: {embodiment: {"trials", "successes"}}}`` summed over slots."""
+    out: dict[str, dict[str, dict[str, int]]] = {}
+    for result in results:
+        per_task = out.setdefault(result.slot.task, {})
+        for robot, trials in result.trials.items():
+            counts = per_task.setdefault(robot, {"trials": 0, "successes": 0})
+            counts["trials"] += trials
+            counts["successes"] += result.successes.get(robot, 0)
+    return out
