@@ -1,0 +1,1 @@
+"""Simulated benchmarks the framework generates data on and evaluates policies in."""

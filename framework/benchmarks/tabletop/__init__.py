@@ -1,0 +1,41 @@
+"""A robosuite tabletop benchmark: 12 demo-conditioned tasks for the Panda and the GR1 humanoid.
+
+Importing this package sets ``MUJOCO_GL=egl`` (unless already set) so robosuite renders offscreen, and
+filters robosuite's INFO/WARNING chatter (its import-time warnings included) out of its logger. The
+robosuite-dependent modules (``objects``, ``scene``, ``env``, ``experts``) import it through that function;
+``tasks`` and ``plans`` import nothing heavy.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from types import ModuleType
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+ROBOSUITE_LOGGER = "robosuite_logs"  # robosuite's logger name (robosuite.utils.log_utils)
+
+
+class _OnlyErrors(logging.Filter):
+    def filter(self, record: logging.LogRecord) -> bool:
+        return record.levelno >= logging.ERROR
+
+
+def quiet_robosuite_log() -> None:
+    """Drop robosuite's log records below ERROR (works before and after robosuite is imported)."""
+    logger = logging.getLogger(ROBOSUITE_LOGGER)
+    if not any(isinstance(f, _OnlyErrors) for f in logger.filters):
+        logger.addFilter(_OnlyErrors())
+
+
+quiet_robosuite_log()
+
+
+def import_robosuite() -> ModuleType:
+    """Import robosuite with its log quieted to errors; raises ImportError when it is not installed."""
+    quiet_robosuite_log()
+    import robosuite
+
+    logging.getLogger(ROBOSUITE_LOGGER).setLevel(logging.ERROR)
+    return robosuite

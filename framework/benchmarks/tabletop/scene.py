@@ -1,0 +1,176 @@
+"""The tabletop scene: a robosuite ``ManipulationEnv`` with the raised short table, our cameras and objects.
+
+The table follows the GR1 recipe of ``shared/reference/stack.md`` (``table_full_size=(0.4, 0.6, 0.05)``,
+``table_offset=(-0.05, -0.15, 0.97)``): the GR1's base then stands at (-0.35, 0, 0.95) and its right hand
+reaches the table's right half; the Panda's base stands at (-0.36, 0, 0.912) and reaches all of it. Objects a
+task manipulates are laid out inside :data:`REACH` (where the GR1's right arm tracks targets to about a
+millimetre, stack.md); distractors may also use the rest of the table (:data:`TABLE`).
+
+Layouts come from :func:`sample_layout` with a generator the caller seeds (``scene.layout_rng``), so one seed
+gives one layout whichever robot stands at the table.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from framework.benchmarks.tabletop import import_robosuite
+from framework.benchmarks.tabletop.objects import LAPTOP_OPEN, SPECS, make_object
+
+import_robosuite()
+
+from robosuite.environments.manipulation.manipulation_env import ManipulationEnv  # noqa: E402
+from robosuite.models.arenas import TableArena  # noqa: E402
+from robosuite.models.tasks import ManipulationTask  # noqa: E402
+
+TABLE_FULL_SIZE = (0.4, 0.6, 0.05)  # table extent x, y, z (m), the GR1 recipe
+TABLE_OFFSET = (-0.05, -0.15, 0.97)  # table top centre (m), the GR1 recipe
+TABLE_TOP = TABLE_OFFSET[2]  # height of the table surface
+REACH = (-0.20, 0.0, -0.30, -0.02)  # x_lo, x_hi, y_lo, y_hi: GR1 right-arm workspace on the table
+TABLE = (-0.22, 0.12, -0.42, 0.12)  # x_lo, x_hi, y_lo, y_hi: the usable table top (distractors)
+
+# name -> (position, look-at point, vertical field of view in degrees); both frame the GR1's and the
+# Panda's work area including objects lifted 15 cm.
+CAMERAS: dict[str, tuple[tuple[float, float, float], tuple[float, float, float], float]] = {
+    "front": ((0.5, -0.14, 1.62), (-0.1, -0.15, 0.99), 45.0),
+    "side": ((-0.08, -0.92, 1.34), (-0.06, -0.12, 1.02), 45.0),
+}
+
+
+def look_at_quat(pos: Sequence[float], target: Sequence[float]) -> np.ndarray:
+    """MuJoCo camera quaternion (w, x, y, z) at ``pos`` looking at ``target`` with world +z up in the image.
+
+    A MuJoCo camera looks along its -z axis with +y up in the image.
+    """
+    forward = np.asarray(target, float) - np.asarray(pos, float)
+    forward /= np.linalg.norm(forward)
+    right = np.cross(forward, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    up = np.cross(right, forward)
+    rot = np.stack([right, up, -forward], axis=1)  # columns: camera x, y, z in world
+    w = np.sqrt(max(1e-12, 1.0 + np.trace(rot))) / 2.0
+    quat = np.array(
+        [w, (rot[2, 1] - rot[1, 2]) / (4 * w), (rot[0, 2] - rot[2, 0]) / (4 * w), (rot[1, 0] - rot[0, 1]) / (4 * w)]
+    )
+    return quat / np.linalg.norm(quat)
+
+
+@dataclass(frozen=True)
+class Placement:
+    """Where one object may be put at reset."""
+
+    name: str  # object name (a key of objects.SPECS)
+    region: tuple[float, float, float, float]  # x_lo, x_hi, y_lo, y_hi (world, or offsets if relative_to)
+    yaw: tuple[float, float] = (0.0, 0.0)  # yaw range about +z (rad)
+    relative_to: str | None = None  # region is an offset from this (earlier placed) object's position
+
+
+def sample_layout(
+    placements: Sequence[Placement], rng: np.random.Generator, tries: int = 200
+) -> dict[str, tuple[float, float, float]]:
+    """Sample ``{name: (x, y, yaw)}`` with every pair of objects apart by their clearance radii.
+
+    Objects are placed in order; one that finds no free spot in ``tries`` draws restarts the whole layout.
+
+    Raises:
+        RuntimeError: No valid layout in 50 restarts (the regions are too small for the objects).
+    """
+    for _ in range(50):
+        layout: dict[str, tuple[float, float, float]] = {}
+        for p in placements:
+            x_lo, x_hi, y_lo, y_hi = p.region
+            if p.relative_to is not None:
+                bx, by, _ = layout[p.relative_to]
+                x_lo, x_hi, y_lo, y_hi = bx + x_lo, bx + x_hi, by + y_lo, by + y_hi
+            for _ in range(tries):
+                x, y = rng.uniform(x_lo, x_hi), rng.uniform(y_lo, y_hi)
+                free = all(
+                    np.hypot(x - ox, y - oy) >= SPECS[p.name].radius + SPECS[other].radius
+                    for other, (ox, oy, _) in layout.items()
+                )
+                if free:
+                    layout[p.name] = (float(x), float(y), float(rng.uniform(*p.yaw)))
+                    break
+            else:
+                break
+        if len(layout) == len(placements):
+            return layout
+    raise RuntimeError(f"no valid layout for {[p.name for p in placements]}")
+
+
+def yaw_quat(yaw: float) -> np.ndarray:
+    """Quaternion (w, x, y, z) of a rotation by ``yaw`` about +z."""
+    return np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
+
+
+class TabletopScene(ManipulationEnv):
+    """The raised short table with our objects and cameras, for one robot (Panda or GR1).
+
+    Args:
+        robots: robosuite robot name ("Panda", "GR1ArmsOnly", ...).
+        placements: Where each object goes at reset (also which objects the scene holds).
+        **kwargs: Passed to ``ManipulationEnv`` (controller_configs, cameras, renderer flags, ...).
+    """
+
+    def __init__(self, robots: str, placements: Sequence[Placement], **kwargs) -> None:
+        self.placements = tuple(placements)
+        self.table_full_size = TABLE_FULL_SIZE
+        self.table_offset = np.array(TABLE_OFFSET)
+        self.layout_rng = np.random.default_rng(0)  # seeded by the caller before each reset
+        self.layout: dict[str, tuple[float, float, float]] = {}
+        self.objects: dict = {}
+        super().__init__(robots=robots, **kwargs)
+
+    def reward(self, action: np.ndarray | None = None) -> float:
+        """Unused: the gymnasium wrapper scores tasks (see tasks.py)."""
+        return 0.0
+
+    def _load_model(self) -> None:
+        super()._load_model()
+        robot = self.robots[0]
+        robot.robot_model.set_base_xpos(robot.robot_model.base_xpos_offset["table"](self.table_full_size[0]))
+        arena = TableArena(
+            table_full_size=self.table_full_size, table_friction=(1.0, 5e-3, 1e-4), table_offset=self.table_offset
+        )
+        arena.set_origin([0, 0, 0])
+        for name, (pos, target, fovy) in CAMERAS.items():
+            arena.set_camera(name, pos, look_at_quat(pos, target), camera_attribs={"fovy": f"{fovy:g}"})
+        self.objects = {p.name: make_object(p.name) for p in self.placements}
+        self.model = ManipulationTask(
+            mujoco_arena=arena,
+            mujoco_robots=[robot.robot_model],
+            mujoco_objects=list(self.objects.values()),
+        )
+
+    def _setup_references(self) -> None:
+        super()._setup_references()
+        self.body_ids = {name: self.sim.model.body_name2id(obj.root_body) for name, obj in self.objects.items()}
+
+    def object_pose(self, name: str) -> np.ndarray:
+        """World pose (x, y, z, qw, qx, qy, qz) of an object's root body."""
+        bid = self.body_ids[name]
+        return np.concatenate([self.sim.data.body_xpos[bid], self.sim.data.body_xquat[bid]])
+
+    def place(self, layout: Mapping[str, tuple[float, float, float]]) -> None:
+        """Put every object at its (x, y, yaw) on the table top (fixtures via body_pos, others via qpos)."""
+        for name, (x, y, yaw) in layout.items():
+            obj = self.objects[name]
+            pos = np.array([x, y, TABLE_TOP - obj.bottom_offset[2] + (0.0 if SPECS[name].fixture else 0.001)])
+            quat = yaw_quat(yaw)
+            if SPECS[name].fixture:
+                bid = self.body_ids[name]
+                self.sim.model.body_pos[bid] = pos
+                self.sim.model.body_quat[bid] = quat
+            else:
+                self.sim.data.set_joint_qpos(obj.joints[0], np.concatenate([pos, quat]))
+                self.sim.data.set_joint_qvel(obj.joints[0], np.zeros(6))
+        if "laptop" in self.objects:
+            self.sim.data.set_joint_qpos("laptop_hinge", LAPTOP_OPEN)
+        self.layout = dict(layout)
+
+    def _reset_internal(self) -> None:
+        super()._reset_internal()
+        self.place(sample_layout(self.placements, self.layout_rng))
