@@ -1,4 +1,4 @@
-"""The tabletop objects as robosuite objects: blocks, cups, a coke can, buttons, a laptop, a target square, a plate.
+"""The tabletop objects as robosuite objects: blocks, cups, a can, buttons, a laptop, a square, a plate.
 
 Each object is a ``MujocoXMLObject`` built from an XML string written here (one temporary file per object,
 parsed at once and then no longer needed), so sizes and colours live in one place. robosuite prefixes every
@@ -123,8 +123,8 @@ def can_xml() -> str:
     r, hz = CAN_RADIUS, CAN_HEIGHT / 2
     body = (
         f'<geom name="body" type="cylinder" size="{r} {hz}" rgba="{_rgba("red")}" density="400" {_SOLID}/>'
-        f'<geom name="rim" type="cylinder" size="{r * 0.9:g} 0.003" pos="0 0 {hz:g}" rgba="{_rgba("silver")}" '
-        'group="1" contype="0" conaffinity="0"/>'
+        f'<geom name="rim" type="cylinder" size="{r * 0.9:g} 0.003" pos="0 0 {hz:g}" '
+        f'rgba="{_rgba("silver")}" group="1" contype="0" conaffinity="0"/>'
         f'<geom name="band" type="cylinder" size="{r + 0.0005:g} 0.008" pos="0 0 {hz * 0.3:g}" '
         f'rgba="{_rgba("white")}" group="1" contype="0" conaffinity="0"/>'
     )
@@ -132,7 +132,7 @@ def can_xml() -> str:
 
 
 def button_xml(color: str) -> str:
-    """A push button: a coloured cap on a spring slide joint inside a hole of a grey frame (origin: its centre).
+    """A push button: a coloured cap on a spring slide joint in the hole of a grey frame (origin: its centre).
 
     The frame is four boxes around the hole, so the cap never touches it (a fixture's child body is not
     exempt from colliding with it: both are welded to the world).
@@ -146,7 +146,12 @@ def button_xml(color: str) -> str:
         f'<geom name="base{i}" type="box" size="{sx:g} {sy:g} {bz}" pos="{px:g} {py:g} 0" '
         f'rgba="{_rgba("grey")}" {_SOLID}/>'
         for i, (sx, sy, px, py) in enumerate(
-            [(wx, by, hole + wx, 0), (wx, by, -hole - wx, 0), (hole, wy, 0, hole + wy), (hole, wy, 0, -hole - wy)]
+            [
+                (wx, by, hole + wx, 0),
+                (wx, by, -hole - wx, 0),
+                (hole, wy, 0, hole + wy),
+                (hole, wy, 0, -hole - wy),
+            ]
         )
     )
     body = (
@@ -171,7 +176,8 @@ def laptop_xml() -> str:
     t = LAPTOP_LID_THICK
     body = (
         f'<geom name="base" type="box" size="{bx} {by} {bz}" rgba="{_rgba("dark")}" {_SOLID}/>'
-        f'<geom name="keys" type="box" size="{bx * 0.7:g} {by * 0.85:g} 0.0005" pos="{-bx * 0.15:g} 0 {bz:g}" '
+        f'<geom name="keys" type="box" size="{bx * 0.7:g} {by * 0.85:g} 0.0005" '
+        f'pos="{-bx * 0.15:g} 0 {bz:g}" '
         f'rgba="{_rgba("grey")}" group="1" contype="0" conaffinity="0"/>'
         f'<body name="lid" pos="{bx:g} 0 {bz + t:g}" gravcomp="1">'
         f'<joint name="hinge" type="hinge" axis="0 1 0" range="0 1.8" limited="true" '

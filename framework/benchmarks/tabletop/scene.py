@@ -53,7 +53,12 @@ def look_at_quat(pos: Sequence[float], target: Sequence[float]) -> np.ndarray:
     rot = np.stack([right, up, -forward], axis=1)  # columns: camera x, y, z in world
     w = np.sqrt(max(1e-12, 1.0 + np.trace(rot))) / 2.0
     quat = np.array(
-        [w, (rot[2, 1] - rot[1, 2]) / (4 * w), (rot[0, 2] - rot[2, 0]) / (4 * w), (rot[1, 0] - rot[0, 1]) / (4 * w)]
+        [
+            w,
+            (rot[2, 1] - rot[1, 2]) / (4 * w),
+            (rot[0, 2] - rot[2, 0]) / (4 * w),
+            (rot[1, 0] - rot[0, 1]) / (4 * w),
+        ]
     )
     return quat / np.linalg.norm(quat)
 
@@ -133,7 +138,9 @@ class TabletopScene(ManipulationEnv):
         robot = self.robots[0]
         robot.robot_model.set_base_xpos(robot.robot_model.base_xpos_offset["table"](self.table_full_size[0]))
         arena = TableArena(
-            table_full_size=self.table_full_size, table_friction=(1.0, 5e-3, 1e-4), table_offset=self.table_offset
+            table_full_size=self.table_full_size,
+            table_friction=(1.0, 5e-3, 1e-4),
+            table_offset=self.table_offset,
         )
         arena.set_origin([0, 0, 0])
         for name, (pos, target, fovy) in CAMERAS.items():
@@ -147,7 +154,9 @@ class TabletopScene(ManipulationEnv):
 
     def _setup_references(self) -> None:
         super()._setup_references()
-        self.body_ids = {name: self.sim.model.body_name2id(obj.root_body) for name, obj in self.objects.items()}
+        self.body_ids = {
+            name: self.sim.model.body_name2id(obj.root_body) for name, obj in self.objects.items()
+        }
 
     def object_pose(self, name: str) -> np.ndarray:
         """World pose (x, y, z, qw, qx, qy, qz) of an object's root body."""
