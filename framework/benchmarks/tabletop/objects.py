@@ -20,8 +20,12 @@ import math
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from robosuite.models.objects import MujocoXMLObject
+from framework.benchmarks.tabletop import import_robosuite
+
+if TYPE_CHECKING:
+    from robosuite.models.objects import MujocoXMLObject
 
 BLOCK_HALF = 0.022  # half edge of every block (4.4 cm cubes)
 CUP_RADIUS = 0.028  # outer radius of a cup
@@ -240,7 +244,10 @@ SPECS: dict[str, ObjectSpec] = {
 
 
 def make_object(name: str) -> MujocoXMLObject:
-    """Build the robosuite object ``name`` (a key of :data:`SPECS`)."""
+    """Build the robosuite object ``name`` (a key of :data:`SPECS`); the one function needing robosuite."""
+    import_robosuite()
+    from robosuite.models.objects import MujocoXMLObject
+
     if name not in SPECS:
         raise KeyError(f"unknown tabletop object {name!r}; known: {sorted(SPECS)}")
     spec = SPECS[name]

@@ -2,35 +2,29 @@
 
 The table follows the GR1 recipe of ``shared/reference/stack.md`` (``table_full_size=(0.4, 0.6, 0.05)``,
 ``table_offset=(-0.05, -0.15, 0.97)``): the GR1's base then stands at (-0.35, 0, 0.95) and its right hand
-reaches the table's right half; the Panda's base stands at (-0.36, 0, 0.912) and reaches all of it. Objects a
-task manipulates are laid out inside :data:`REACH` (where the GR1's right arm tracks targets to about a
-millimetre, stack.md); distractors may also use the rest of the table (:data:`TABLE`).
-
-Layouts come from :func:`sample_layout` with a generator the caller seeds (``scene.layout_rng``), so one seed
-gives one layout whichever robot stands at the table.
+reaches the table's right half; the Panda's base stands at (-0.36, 0, 0.912) and reaches all of it.
+Layouts come from :func:`layout.sample_layout` with a generator the caller seeds (``scene.layout_rng``), so
+one seed gives one layout whichever robot stands at the table.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
 
 import numpy as np
+from robosuite.environments.manipulation.manipulation_env import ManipulationEnv
+from robosuite.models.arenas import TableArena
+from robosuite.models.tasks import ManipulationTask
 
-from framework.benchmarks.tabletop import import_robosuite
+from framework.benchmarks.tabletop.layout import (
+    TABLE_FULL_SIZE,
+    TABLE_OFFSET,
+    TABLE_TOP,
+    Placement,
+    sample_layout,
+    yaw_quat,
+)
 from framework.benchmarks.tabletop.objects import LAPTOP_OPEN, SPECS, make_object
-
-import_robosuite()
-
-from robosuite.environments.manipulation.manipulation_env import ManipulationEnv  # noqa: E402
-from robosuite.models.arenas import TableArena  # noqa: E402
-from robosuite.models.tasks import ManipulationTask  # noqa: E402
-
-TABLE_FULL_SIZE = (0.4, 0.6, 0.05)  # table extent x, y, z (m), the GR1 recipe
-TABLE_OFFSET = (-0.05, -0.15, 0.97)  # table top centre (m), the GR1 recipe
-TABLE_TOP = TABLE_OFFSET[2]  # height of the table surface
-REACH = (-0.20, 0.0, -0.30, -0.02)  # x_lo, x_hi, y_lo, y_hi: GR1 right-arm workspace on the table
-TABLE = (-0.22, 0.12, -0.42, 0.12)  # x_lo, x_hi, y_lo, y_hi: the usable table top (distractors)
 
 # name -> (position, look-at point, vertical field of view in degrees); both frame the GR1's and the
 # Panda's work area including objects lifted 15 cm.
@@ -61,54 +55,6 @@ def look_at_quat(pos: Sequence[float], target: Sequence[float]) -> np.ndarray:
         ]
     )
     return quat / np.linalg.norm(quat)
-
-
-@dataclass(frozen=True)
-class Placement:
-    """Where one object may be put at reset."""
-
-    name: str  # object name (a key of objects.SPECS)
-    region: tuple[float, float, float, float]  # x_lo, x_hi, y_lo, y_hi (world, or offsets if relative_to)
-    yaw: tuple[float, float] = (0.0, 0.0)  # yaw range about +z (rad)
-    relative_to: str | None = None  # region is an offset from this (earlier placed) object's position
-
-
-def sample_layout(
-    placements: Sequence[Placement], rng: np.random.Generator, tries: int = 200
-) -> dict[str, tuple[float, float, float]]:
-    """Sample ``{name: (x, y, yaw)}`` with every pair of objects apart by their clearance radii.
-
-    Objects are placed in order; one that finds no free spot in ``tries`` draws restarts the whole layout.
-
-    Raises:
-        RuntimeError: No valid layout in 50 restarts (the regions are too small for the objects).
-    """
-    for _ in range(50):
-        layout: dict[str, tuple[float, float, float]] = {}
-        for p in placements:
-            x_lo, x_hi, y_lo, y_hi = p.region
-            if p.relative_to is not None:
-                bx, by, _ = layout[p.relative_to]
-                x_lo, x_hi, y_lo, y_hi = bx + x_lo, bx + x_hi, by + y_lo, by + y_hi
-            for _ in range(tries):
-                x, y = rng.uniform(x_lo, x_hi), rng.uniform(y_lo, y_hi)
-                free = all(
-                    np.hypot(x - ox, y - oy) >= SPECS[p.name].radius + SPECS[other].radius
-                    for other, (ox, oy, _) in layout.items()
-                )
-                if free:
-                    layout[p.name] = (float(x), float(y), float(rng.uniform(*p.yaw)))
-                    break
-            else:
-                break
-        if len(layout) == len(placements):
-            return layout
-    raise RuntimeError(f"no valid layout for {[p.name for p in placements]}")
-
-
-def yaw_quat(yaw: float) -> np.ndarray:
-    """Quaternion (w, x, y, z) of a rotation by ``yaw`` about +z."""
-    return np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
 
 
 class TabletopScene(ManipulationEnv):

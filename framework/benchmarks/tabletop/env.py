@@ -1,0 +1,289 @@
+"""``TabletopEnv``: one tabletop task as a gymnasium environment around a robosuite :class:`TabletopScene`.
+
+Our own ``gymnasium.Env`` (robosuite's ``GymWrapper`` fails ``check_env``): float32 state, uint8 images in
+the standard orientation (robosuite renders upside down; every image and segmentation is flipped here),
+seeded resets (one seed gives one object layout for every robot), reward 1 on success, termination on
+success, truncation at the task's step limit. Extra methods give what data generation needs: object state
+copy between robots, end-effector positions, camera calibrations in the OpenCV convention of the stored
+(flipped) images, segmentation in geom ids.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from robosuite.controllers import load_composite_controller_config
+
+from framework.benchmarks.tabletop.cameras import calibrations
+from framework.benchmarks.tabletop.objects import SPECS
+from framework.benchmarks.tabletop.scene import TabletopScene
+from framework.benchmarks.tabletop.tasks import TaskSpec, get_task
+from framework.data.traces import CameraCalibration
+
+ROBOTS = {  # our robot name -> robosuite robot name
+    "panda": "Panda",
+    "gr1": "GR1ArmsOnly",
+    "sawyer": "Sawyer",
+    "ur5e": "UR5e",
+    "kinova3": "Kinova3",
+    "iiwa": "IIWA",
+}
+WRIST_CAMERAS = {"GR1ArmsOnly": "robot0_eye_in_right_hand"}  # others: robot0_eye_in_hand
+GRIP_SITE = "gripper0_right_grip_site"  # end-effector site of every robot here (Panda grip site, GR1 right)
+GRIPPER_PREFIX = "gripper0_right_"  # geom-name prefix of the gripper / right hand
+CONTROL_FREQ = 20  # control steps per second
+STATE_BOUND = 10.0  # bound of the state space (positions in m, quaternions, finger joints in rad)
+
+
+class TabletopEnv(gym.Env):
+    """A tabletop task for one robot.
+
+    Args:
+        task: Task name (a key of ``tasks.TASKS``).
+        robot: "panda" (7-D OSC pose action), "gr1" (GR1ArmsOnly with the BASIC controller, 24-D) or a
+            substitute arm ("sawyer", "ur5e", "kinova3", "iiwa").
+        cameras: Any of "front", "side", "wrist"; ``()`` renders nothing (physics speed).
+        image_size: Side (or (height, width)) of every image.
+        segmentation: Also return per-camera geom-id segmentations under ``obs["segmentation"]``.
+        visual_randomization: Re-colour table, floor, walls and lights from the reset seed (same physics).
+        render_mode: None or "rgb_array" (the first camera, or "front" when there are none).
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": CONTROL_FREQ}
+
+    def __init__(
+        self,
+        task: str,
+        robot: str = "panda",
+        cameras: Sequence[str] = ("front", "side", "wrist"),
+        image_size: int | tuple[int, int] = 128,
+        segmentation: bool = False,
+        visual_randomization: bool = False,
+        render_mode: str | None = None,
+    ) -> None:
+        if robot not in ROBOTS:
+            raise ValueError(f"unknown robot {robot!r}; known: {sorted(ROBOTS)}")
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        unknown = set(cameras) - {"front", "side", "wrist"}
+        if unknown:
+            raise ValueError(f"unknown cameras {sorted(unknown)}; known: front, side, wrist")
+        self.spec_task: TaskSpec = get_task(task)
+        self.robot = robot
+        self.robot_name = ROBOTS[robot]
+        self.cameras = tuple(cameras)
+        self.height, self.width = (
+            (image_size, image_size) if isinstance(image_size, int) else tuple(image_size)
+        )
+        self.segmentation_obs = segmentation
+        self.visual_randomization = visual_randomization
+        self.render_mode = render_mode
+        self.sim_cameras = {
+            "front": "front",
+            "side": "side",
+            "wrist": WRIST_CAMERAS.get(self.robot_name, "robot0_eye_in_hand"),
+        }
+        rendering = bool(self.cameras) or render_mode is not None
+        self.scene = TabletopScene(
+            self.robot_name,
+            self.spec_task.placements,
+            controller_configs=load_composite_controller_config(controller="BASIC", robot=self.robot_name),
+            has_renderer=False,
+            has_offscreen_renderer=rendering,
+            use_camera_obs=bool(self.cameras),
+            camera_names=[self.sim_cameras[c] for c in self.cameras] or None,
+            camera_heights=self.height,
+            camera_widths=self.width,
+            control_freq=CONTROL_FREQ,
+            horizon=10**9,
+            ignore_done=True,
+            hard_reset=False,
+        )
+        self._prefix = (
+            "robot0_right_" if "robot0_right_eef_pos" in self.scene.observation_spec() else "robot0_"
+        )
+        self._visual_defaults = self._visual_state()
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(self.scene.action_dim,), dtype=np.float32)
+        state_dim = self._state(self.scene._get_observations(force_update=True)).shape[0]
+        obs_spaces: dict[str, spaces.Space] = {
+            "state": spaces.Box(-STATE_BOUND, STATE_BOUND, shape=(state_dim,), dtype=np.float32)
+        }
+        if self.cameras:
+            image = spaces.Box(0, 255, shape=(self.height, self.width, 3), dtype=np.uint8)
+            obs_spaces["images"] = spaces.Dict({c: image for c in self.cameras})
+        if segmentation and self.cameras:
+            seg = spaces.Box(-1, np.iinfo(np.int32).max, shape=(self.height, self.width), dtype=np.int32)
+            obs_spaces["segmentation"] = spaces.Dict({c: seg for c in self.cameras})
+        self.observation_space = spaces.Dict(obs_spaces)
+        self._steps = 0
+        self._raw: dict[str, np.ndarray] = {}
+
+    # --- gymnasium API ----------------------------------------------------------------------------
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, Any], dict[str, Any]]:
+        """Reset to the layout of ``seed`` (drawn from the env's generator when None).
+
+        Options: ``{"object_state": dict}`` starts from another env's :meth:`object_state` instead.
+        """
+        super().reset(seed=seed)
+        if seed is None:
+            seed = int(self.np_random.integers(2**31 - 1))
+        self.scene.layout_rng = np.random.default_rng(seed)
+        self.scene.rng = np.random.default_rng([seed, 1])  # robosuite's robot initialisation noise
+        self._raw = self.scene.reset()
+        if self.visual_randomization:
+            self._randomize_visuals(np.random.default_rng([seed, 2]))
+        if options and options.get("object_state") is not None:
+            self.set_object_state(options["object_state"])
+        self._steps = 0
+        return self._obs(), {"success": self.success(), "seed": seed}
+
+    def step(self, action: np.ndarray) -> tuple[dict[str, Any], float, bool, bool, dict[str, Any]]:
+        """One control step: ``(obs, reward, terminated, truncated, info)``."""
+        action = np.clip(np.asarray(action, np.float64), -1.0, 1.0)
+        self._raw, _, _, _ = self.scene.step(action)
+        self._steps += 1
+        success = self.success()
+        truncated = self._steps >= self.spec_task.max_steps and not success
+        return self._obs(), float(success), success, truncated, {"success": success, "steps": self._steps}
+
+    def render(self) -> np.ndarray | None:
+        """The first camera's upright image (``render_mode="rgb_array"``), else None."""
+        if self.render_mode != "rgb_array":
+            return None
+        camera = self.cameras[0] if self.cameras else "front"
+        key = f"{self.sim_cameras[camera]}_image"
+        if key in self._raw:
+            return np.ascontiguousarray(self._raw[key][::-1])
+        image = self.scene.sim.render(self.width, self.height, camera_name=self.sim_cameras[camera])
+        return np.ascontiguousarray(image[::-1])
+
+    def close(self) -> None:
+        """Free the simulator and its render context."""
+        self.scene.close()
+
+    # --- observations -----------------------------------------------------------------------------
+
+    def _state(self, raw: dict[str, np.ndarray]) -> np.ndarray:
+        p = self._prefix
+        parts = [raw[f"{p}eef_pos"], raw[f"{p}eef_quat"], raw[f"{p}gripper_qpos"]]
+        return np.concatenate(parts).astype(np.float32)
+
+    def _obs(self) -> dict[str, Any]:
+        obs: dict[str, Any] = {"state": self._state(self._raw)}
+        if self.cameras:
+            obs["images"] = {
+                c: np.ascontiguousarray(self._raw[f"{self.sim_cameras[c]}_image"][::-1]) for c in self.cameras
+            }
+        if self.segmentation_obs and self.cameras:
+            obs["segmentation"] = {c: self.segmentation(c) for c in self.cameras}
+        return obs
+
+    def success(self) -> bool:
+        """The task's success predicate on the current state."""
+        return bool(self.spec_task.success(self.scene))
+
+    # --- what data generation needs ---------------------------------------------------------------
+
+    def object_state(self) -> dict[str, np.ndarray]:
+        """Every object's pose (free-joint qpos, or a fixture's body pose; 7-D) and articulated joint qpos."""
+        sim, state = self.scene.sim, {}
+        for name, obj in self.scene.objects.items():
+            if SPECS[name].fixture:
+                bid = self.scene.body_ids[name]
+                state[name] = np.concatenate([sim.model.body_pos[bid], sim.model.body_quat[bid]]).copy()
+                for joint in obj.joints:
+                    state[joint] = np.atleast_1d(sim.data.get_joint_qpos(joint)).copy()
+            else:
+                state[name] = np.asarray(sim.data.get_joint_qpos(obj.joints[0])).copy()
+        return state
+
+    def set_object_state(self, state: dict[str, np.ndarray]) -> None:
+        """Put every object where ``state`` (from :meth:`object_state`, maybe of another robot's env) says."""
+        sim = self.scene.sim
+        for name, obj in self.scene.objects.items():
+            if name not in state:
+                raise KeyError(f"object state lacks {name!r} (task {self.spec_task.name})")
+            value = np.asarray(state[name], np.float64)
+            if SPECS[name].fixture:
+                bid = self.scene.body_ids[name]
+                sim.model.body_pos[bid], sim.model.body_quat[bid] = value[:3], value[3:7]
+                for joint in obj.joints:
+                    sim.data.set_joint_qpos(joint, float(np.asarray(state[joint]).reshape(-1)[0]))
+                    sim.data.set_joint_qvel(joint, 0.0)
+            else:
+                sim.data.set_joint_qpos(obj.joints[0], value)
+                sim.data.set_joint_qvel(obj.joints[0], np.zeros(6))
+        sim.forward()
+        self._raw = self.scene._get_observations(force_update=True)
+
+    def eef_pos(self) -> np.ndarray:
+        """World position (3,) of the end effector (the gripper's / right hand's grip site)."""
+        return np.array(self.scene.sim.data.get_site_xpos(GRIP_SITE))
+
+    def eef_pos_base(self) -> np.ndarray:
+        """End-effector position (3,) in the robot base frame."""
+        sim = self.scene.sim
+        bid = sim.model.body_name2id(self.scene.robots[0].robot_model.root_body)
+        rot = sim.data.body_xmat[bid].reshape(3, 3)
+        return rot.T @ (self.eef_pos() - sim.data.body_xpos[bid])
+
+    def calibration(self) -> dict[str, CameraCalibration]:
+        """``{camera: CameraCalibration}`` for every camera of this env (OpenCV, upright stored images)."""
+        return calibrations(
+            self.scene.sim, {c: self.sim_cameras[c] for c in self.cameras}, self.height, self.width
+        )
+
+    def segmentation(self, camera: str) -> np.ndarray:
+        """(H, W) int32 geom ids seen by ``camera`` (upright; -1 where no geom)."""
+        if not self.scene.has_offscreen_renderer:
+            raise RuntimeError("segmentation needs rendering: construct the env with at least one camera")
+        seg = self.scene.sim.render(
+            self.width, self.height, camera_name=self.sim_cameras[camera], segmentation=True
+        )
+        ids = np.where(seg[..., 0] == 5, seg[..., 1], -1)  # 5: mjOBJ_GEOM
+        return np.ascontiguousarray(ids[::-1]).astype(np.int32)
+
+    def geom_ids(self, prefix: str) -> set[int]:
+        """Ids of every geom whose name starts with ``prefix`` (e.g. an object name, or GRIPPER_PREFIX)."""
+        model = self.scene.sim.model
+        return {i for i in range(model.ngeom) if (model.geom_id2name(i) or "").startswith(prefix)}
+
+    # --- visual randomization ---------------------------------------------------------------------
+
+    def _arena_materials(self) -> list[int]:
+        model = self.scene.sim.model
+        mats = set()
+        for i in range(model.ngeom):
+            name = model.geom_id2name(i) or ""
+            if name.startswith(("floor", "wall", "table")) and model.geom_matid[i] >= 0:
+                mats.add(int(model.geom_matid[i]))
+        return sorted(mats)
+
+    def _visual_state(self) -> dict[str, np.ndarray]:
+        model = self.scene.sim.model
+        return {
+            "mat_rgba": model.mat_rgba.copy(),
+            "light_diffuse": model.light_diffuse.copy(),
+            "light_ambient": model.light_ambient.copy(),
+            "light_dir": model.light_dir.copy(),
+        }
+
+    def _randomize_visuals(self, rng: np.random.Generator) -> None:
+        model, base = self.scene.sim.model, self._visual_defaults
+        model.mat_rgba[:] = base["mat_rgba"]
+        for mat in self._arena_materials():
+            model.mat_rgba[mat, :3] = rng.uniform(0.35, 1.0, 3)
+        model.light_diffuse[:] = base["light_diffuse"] * rng.uniform(0.6, 1.2, (model.nlight, 1))
+        model.light_ambient[:] = np.clip(
+            base["light_ambient"] + rng.uniform(-0.05, 0.15, (model.nlight, 1)), 0, 1
+        )
+        direction = base["light_dir"] + rng.uniform(-0.3, 0.3, base["light_dir"].shape)
+        model.light_dir[:] = direction / np.linalg.norm(direction, axis=1, keepdims=True).clip(1e-6)
+        self._raw = self.scene._get_observations(force_update=True)
