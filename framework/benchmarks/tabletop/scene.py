@@ -2,7 +2,10 @@
 
 The table follows the GR1 recipe of ``shared/reference/stack.md`` (``table_full_size=(0.4, 0.6, 0.05)``,
 ``table_offset=(-0.05, -0.15, 0.97)``): the GR1's base then stands at (-0.35, 0, 0.95) and its right hand
-reaches the table's right half; the Panda's base stands at (-0.36, 0, 0.912) and reaches all of it.
+reaches the table's right half. A single arm (the Panda, or a substitute demonstrator) stands where it stands
+at robosuite's 0.8 m table, 0.2 m further back ((-0.56, 0, 1.062) for the Panda, raised 0.15 m with the
+table): at the short table's base position (-0.36, 0, 0.912) the Panda could not reach the GR1's work area
+(objects 0.16 m in front of its base) and its reset gripper hovered only 4 cm above the table.
 Layouts come from :func:`layout.sample_layout` with a generator the caller seeds (``scene.layout_rng``), so
 one seed gives one layout whichever robot stands at the table.
 """
@@ -25,6 +28,8 @@ from framework.benchmarks.tabletop.layout import (
     yaw_quat,
 )
 from framework.benchmarks.tabletop.objects import LAPTOP_OPEN, SPECS, make_object
+
+ARM_BASE_RAISE = 0.15  # a single arm's base is raised by this (its reset gripper hovers 19 cm up the table)
 
 # name -> (position, look-at point, vertical field of view in degrees); both frame the GR1's and the
 # Panda's work area including objects lifted 15 cm.
@@ -82,7 +87,11 @@ class TabletopScene(ManipulationEnv):
     def _load_model(self) -> None:
         super()._load_model()
         robot = self.robots[0]
-        robot.robot_model.set_base_xpos(robot.robot_model.base_xpos_offset["table"](self.table_full_size[0]))
+        offset = robot.robot_model.base_xpos_offset["table"]
+        if self.robots[0].is_mobile or len(self.robots[0].arms) > 1:  # the GR1: its measured recipe
+            robot.robot_model.set_base_xpos(offset(self.table_full_size[0]))
+        else:  # a single arm: where it stands at a 0.8 m table, raised to the table's height
+            robot.robot_model.set_base_xpos(np.array(offset(0.8)) + np.array([0.0, 0.0, ARM_BASE_RAISE]))
         arena = TableArena(
             table_full_size=self.table_full_size,
             table_friction=(1.0, 5e-3, 1e-4),

@@ -1,0 +1,203 @@
+"""Scripted experts: executors that turn a task's waypoint plan (plans.py) into Panda or GR1 actions.
+
+Both executors steer the end effector with action = clip(15 * (target - eef), +-1) and hold an orientation
+with clip(2 * axis-angle error, +-1) (``shared/reference/stack.md``). The Panda holds its reset orientation
+(gripper pointing down) and its grip site is the plan's working point. The GR1 (GR1ArmsOnly, BASIC
+controller) uses the measured recipes: for grasps its reset hand orientation rolled -45 deg about x, hand
+open [-1, -1, -1, -1, -1, +1] (thumb pre-rotated) then all +1, and a grip site offset (-0.065, -(0.013 + r),
++0.02) from the object centre (r: the object's half width; 0.035 for the 4.4 cm cube); for presses and
+pushes a closed fist palm down, with a calibrated offset from the grip site to the knuckles that touch.
+
+Run ``python -m framework.benchmarks.tabletop.experts --episodes 10`` for the success table (no cameras).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from typing import Any
+
+import numpy as np
+from robosuite.utils import transform_utils as T
+
+from framework.benchmarks.tabletop.env import GRIP_SITE, TabletopEnv
+from framework.benchmarks.tabletop.plans import Phase, make_plan
+from framework.benchmarks.tabletop.tasks import TASKS
+
+POS_GAIN = 15.0  # position action per metre of error
+ORI_GAIN = 2.0  # orientation action per radian of error
+GR1_GRASP_OFFSET = (-0.065, -0.013, 0.02)  # grip site - object centre for a GR1 side grasp (y less r)
+GR1_FIST_OFFSET = (-0.061, -0.016, 0.097)  # grip site - touching point (thumb link) of the palm-down fist
+GR1_OPEN = (-1.0, -1.0, -1.0, -1.0, -1.0, 1.0)  # GR1 hand open, thumb yaw pre-rotated
+GR1_CLOSED = (1.0,) * 6  # GR1 hand closed
+
+
+def _rot_x(deg: float) -> np.ndarray:
+    a = np.deg2rad(deg)
+    return np.array([[1.0, 0.0, 0.0], [0.0, np.cos(a), -np.sin(a)], [0.0, np.sin(a), np.cos(a)]])
+
+
+def _axis_angle(rot: np.ndarray) -> np.ndarray:
+    return T.quat2axisangle(T.mat2quat(rot))
+
+
+class Expert:
+    """Follows a task plan with one robot's executor; ``act`` gives the next action, ``done`` the end."""
+
+    def __init__(self, env: TabletopEnv) -> None:
+        self.env = env
+        self.sim = env.scene.sim
+        self.plan: list[Phase] = make_plan(env.spec_task.name, env.scene)
+        self.index = 0  # current phase
+        self.count = 0  # steps spent in it
+        site = self.sim.model.site_name2id(GRIP_SITE)
+        self._site = site
+        self.rot0 = self.sim.data.site_xmat[site].reshape(3, 3).copy()
+        bid = self.sim.model.body_name2id(env.scene.robots[0].robot_model.root_body)
+        self.base_rot = self.sim.data.body_xmat[bid].reshape(3, 3).copy()
+        self.action_dim = env.action_space.shape[0]
+
+    @property
+    def done(self) -> bool:
+        """All phases finished."""
+        return self.index >= len(self.plan)
+
+    @property
+    def phase(self) -> Phase:
+        """The current phase (the last one once done)."""
+        return self.plan[min(self.index, len(self.plan) - 1)]
+
+    # embodiment hooks
+    def offset(self, phase: Phase) -> np.ndarray:
+        """End-effector target minus working point."""
+        return np.zeros(3)
+
+    def orientation(self, phase: Phase) -> np.ndarray:
+        """World rotation the end effector should hold."""
+        return self.rot0
+
+    def compose(self, move: np.ndarray, turn: np.ndarray, closed: bool) -> np.ndarray:
+        """The robot's action from a position and an orientation command."""
+        return np.concatenate([move, turn, [1.0 if closed else -1.0]])
+
+    def working_target(self, phase: Phase) -> np.ndarray:
+        """The phase's target for the working point (steered live for pushes)."""
+        if phase.push is None:
+            return np.array(phase.point)
+        p = phase.push
+        obj = np.array(self.env.scene.object_pose(p.obj)[:3])
+        goal = np.array([*p.goal, obj[2]])
+        d = goal - obj
+        d[2] = 0.0
+        dist = np.linalg.norm(d)
+        d = d / max(dist, 1e-6)
+        start = np.array(self.plan[0].point)
+        line = np.array([*p.goal, 0.0]) - np.array([start[0], start[1], 0.0])
+        line /= max(np.linalg.norm(line), 1e-6)
+        rel = obj - goal
+        rel[2] = 0.0
+        lateral = rel - np.dot(rel, line) * line
+        aim = obj + p.lead * line - p.gain * lateral
+        return np.array([aim[0], aim[1], p.height])
+
+    def act(self, obs: Any = None) -> np.ndarray:
+        """The next action (holds still once the plan is done)."""
+        phase = self.phase
+        target = self.working_target(phase) + self.offset(phase)
+        eef = self.sim.data.site_xpos[self._site]
+        err = target - eef
+        move = np.clip(POS_GAIN * err, -1.0, 1.0)
+        rot = self.sim.data.site_xmat[self._site].reshape(3, 3)
+        turn = np.clip(ORI_GAIN * (self.base_rot.T @ _axis_angle(self.orientation(phase) @ rot.T)), -1.0, 1.0)
+        action = self.compose(move, turn, phase.closed)
+        if not self.done:
+            self.count += 1
+            finished = self.count >= phase.steps
+            if phase.push is not None:
+                obj = np.array(self.env.scene.object_pose(phase.push.obj)[:2])
+                finished |= bool(np.linalg.norm(obj - np.array(phase.push.goal)) < phase.push.done_within)
+            elif phase.tol > 0 and self.count >= 3:
+                finished |= bool(np.linalg.norm(err) < phase.tol)
+            if finished:
+                self.index += 1
+                self.count = 0
+        return action.astype(np.float32)
+
+
+class PandaExpert(Expert):
+    """Panda (or another single arm with a parallel gripper): grip site = working point, pointing down."""
+
+
+class GR1Expert(Expert):
+    """GR1ArmsOnly with the BASIC controller: right arm and hand, the stack.md recipes."""
+
+    def offset(self, phase: Phase) -> np.ndarray:
+        """Side-grasp offset (grasp) or fist offset (press / push)."""
+        if phase.mode == "grasp":
+            x, y, z = GR1_GRASP_OFFSET
+            return np.array([x, y - phase.radius, z])
+        return np.array(GR1_FIST_OFFSET)
+
+    def orientation(self, phase: Phase) -> np.ndarray:
+        """Reset orientation rolled about x: -45 deg (grasp: palm to the object), -90 deg (fist palm down)."""
+        return _rot_x(-45.0 if phase.mode == "grasp" else -90.0) @ self.rot0
+
+    def compose(self, move: np.ndarray, turn: np.ndarray, closed: bool) -> np.ndarray:
+        """24-D: right arm 0:6, left arm 6:12 (still), right hand 12:18, left hand 18:24 (open)."""
+        hand = GR1_CLOSED if (closed or self.phase.mode == "fist") else GR1_OPEN
+        action = np.zeros(self.action_dim)
+        action[0:3], action[3:6], action[12:18] = move, turn, hand
+        action[18:24] = -1.0
+        return action
+
+
+def make_expert(env: TabletopEnv) -> Expert:
+    """The expert for ``env``'s robot and task, planned from its current (just reset) state."""
+    return GR1Expert(env) if env.robot == "gr1" else PandaExpert(env)
+
+
+def run_expert(env: TabletopEnv, seed: int, max_steps: int | None = None) -> dict[str, Any]:
+    """One expert episode from ``seed``: ``{success, steps, seconds, phases_done}``."""
+    start = time.perf_counter()
+    obs, _ = env.reset(seed=seed)
+    expert = make_expert(env)
+    limit = max_steps or env.spec_task.max_steps
+    success, steps = False, 0
+    while steps < limit:
+        obs, _, terminated, truncated, info = env.step(expert.act(obs))
+        steps += 1
+        success = bool(info["success"])
+        if terminated or truncated or (expert.done and not success):
+            break
+    return {
+        "success": success,
+        "steps": steps,
+        "seconds": time.perf_counter() - start,
+        "phases_done": expert.index,
+    }
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Print the expert success table (task x robot) over ``--episodes`` seeds, without cameras."""
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--episodes", type=int, default=10)
+    parser.add_argument("--robots", nargs="+", default=["panda", "gr1"])
+    parser.add_argument("--tasks", nargs="+", default=list(TASKS))
+    parser.add_argument("--seed", type=int, default=0, help="first seed")
+    args = parser.parse_args(argv)
+    print(f"| task | {' | '.join(args.robots)} |")
+    print(f"|---|{'---|' * len(args.robots)}")
+    for task in args.tasks:
+        cells = []
+        for robot in args.robots:
+            env = TabletopEnv(task, robot=robot, cameras=())
+            runs = [run_expert(env, args.seed + i) for i in range(args.episodes)]
+            env.close()
+            wins = [r for r in runs if r["success"]]
+            mean = np.mean([r["steps"] for r in wins]) if wins else float("nan")
+            cells.append(f"{len(wins)}/{len(runs)} ({mean:.0f} steps)")
+        print(f"| {task} | {' | '.join(cells)} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()
