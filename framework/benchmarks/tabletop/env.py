@@ -286,4 +286,5 @@ class TabletopEnv(gym.Env):
         )
         direction = base["light_dir"] + rng.uniform(-0.3, 0.3, base["light_dir"].shape)
         model.light_dir[:] = direction / np.linalg.norm(direction, axis=1, keepdims=True).clip(1e-6)
+        self.scene.sim.forward()  # light directions reach the renderer through mj_kinematics
         self._raw = self.scene._get_observations(force_update=True)
