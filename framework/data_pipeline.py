@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import logging
+import time
 from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
 import torch
 from torch.utils.data import Dataset
 
@@ -21,7 +23,7 @@ if TYPE_CHECKING:
     from framework.data.lerobot_v3 import LeRobotV3Dataset
     from framework.data.normalize import Normalizer
     from framework.data.samples import TrainingSamples
-    from framework.method import DataRequirements, Method
+    from framework.method import DataRequirements, FramePairLabels, Method
 
 log = logging.getLogger(__name__)
 
@@ -186,6 +188,9 @@ class MethodSamples(Dataset):
         max_cached: Feature tensors kept in memory per process.
         robot_feature_files: ``{robot episode: cached feature file of its own video}``; each sample then
             carries ``robot_features`` ``(N, C)`` float32 (None: no cached robot-video features).
+        frame_labels: ``{name: (offset, {robot episode: label table file or (T, ...) tensor})}``; each
+            sample then carries row ``t`` of its episode's table as ``name`` and ``name + "_is_pad"``
+            (``t + offset >= T``) (see :class:`framework.method.FramePairLabels`).
     """
 
     def __init__(
@@ -196,12 +201,14 @@ class MethodSamples(Dataset):
         feature_files: dict[int, Path] | None,
         max_cached: int = 64,
         robot_feature_files: dict[int, Path] | None = None,
+        frame_labels: dict[str, tuple[int, dict[int, Path | torch.Tensor]]] | None = None,
     ) -> None:
         self.base = base
         self.normalizer = normalizer
         self.normalized = normalized
         self.feature_files = feature_files
         self.robot_feature_files = robot_feature_files
+        self.frame_labels = frame_labels or {}
         self.max_cached = max_cached
         self._features: OrderedDict[Path, torch.Tensor] = OrderedDict()
 
@@ -246,6 +253,14 @@ class MethodSamples(Dataset):
             sample["demo_features"] = self.demo_features(episode)
         if self.robot_feature_files is not None:
             sample["robot_features"] = self.robot_features(episode)
+        if self.frame_labels:
+            t = int(sample["frame_index"])
+            for name, (offset, tables) in self.frame_labels.items():
+                table = tables[episode]
+                if isinstance(table, Path):
+                    table = self._read(table)
+                sample[name] = table[t].clone()
+                sample[f"{name}_is_pad"] = torch.tensor(t + offset >= table.shape[0])
         return sample
 
 
@@ -331,6 +346,107 @@ def _precompute_robot_features(
     return _encode_once(encoder, cache_dir, key, sources, samples.robot_frames, device, "robot video")
 
 
+def _label_table(
+    dataset: LeRobotV3Dataset,
+    camera: str,
+    episode: int,
+    request: FramePairLabels,
+    labeller: torch.nn.Module,
+    device: torch.device | str,
+    progress: Any,
+) -> torch.Tensor:
+    """``(T, ...)`` float32: ``labeller(o_t, o_{min(t + offset, T - 1)})`` for every frame ``t``."""
+    from framework.data.samples import _resize
+
+    length = dataset.episode(episode).length
+    rows = []
+    for start in range(0, length, request.batch_size):
+        first = np.arange(start, min(start + request.batch_size, length))
+        last = np.minimum(first + request.offset, length - 1)  # the past-the-end clamp of the data layer
+        needed = np.unique(np.concatenate([first, last]))
+        frames = _resize(dataset.read_frames(camera, episode, needed), request.image_size)
+        pick = (
+            torch.from_numpy(np.searchsorted(needed, first)),
+            torch.from_numpy(np.searchsorted(needed, last)),
+        )
+        with torch.no_grad():
+            labels = labeller(frames[pick[0]].to(device), frames[pick[1]].to(device))
+        if labels.shape[0] != len(first) or not labels.is_floating_point():
+            raise ValueError(
+                f"frame labeller {request.name!r} returned {labels.dtype} {tuple(labels.shape)} for "
+                f"{len(first)} frame pairs; expected float (B, ...)"
+            )
+        rows.append(labels.detach().float().cpu())
+        progress.update(len(first))
+    return torch.cat(rows)
+
+
+def _precompute_frame_labels(
+    samples: TrainingSamples,
+    request: FramePairLabels,
+    labeller: torch.nn.Module,
+    cache_dir: Path | None,
+    device: torch.device | str,
+) -> dict[int, Path | torch.Tensor]:
+    """Label every frame of every robot episode of ``samples`` once (see :class:`FramePairLabels`).
+
+    Args:
+        samples: The training samples (their dataset, episodes and cameras).
+        request: What to label.
+        labeller: The method's frozen labeller (:meth:`~framework.method.Method.frame_labeller`).
+        cache_dir: The feature cache root; tables are read from and written to it (atomically, float32).
+            None: computed for this run and kept in memory.
+        device: Where the labeller runs.
+
+    Returns:
+        ``{robot episode: table file}`` (with a cache) or ``{robot episode: (T, ...) float32 table}``.
+    """
+    from tqdm.auto import tqdm
+
+    from framework.data.demo_cache import DemoFeatureCache, frame_label_key
+
+    dataset = samples.dataset
+    camera = request.camera if request.camera is not None else samples.cameras[0]
+    if camera not in dataset.camera_keys:
+        from framework.errors import did_you_mean
+
+        raise InvalidInputError(
+            f"{dataset.root}: no camera {camera!r} for the frame labels {request.name!r}"
+            f"{did_you_mean(camera, dataset.camera_keys)}; cameras: {', '.join(dataset.camera_keys)}"
+        )
+    if request.offset < 0 or request.batch_size < 1:
+        raise ValueError(f"FramePairLabels {request.name!r}: offset must be >= 0 and batch_size >= 1")
+    cache = DemoFeatureCache(cache_dir) if cache_dir is not None else None
+    key = frame_label_key(labeller.cache_key(), camera, request.offset, request.image_size)
+    tables: dict[int, Path | torch.Tensor] = {}
+    todo = []
+    for episode in samples.episode_indices:
+        if cache is not None:
+            hit = cache.load(dataset.root, episode, key)
+            if hit is not None and hit.shape[0] == dataset.episode(episode).length:
+                tables[episode] = cache.path(dataset.root, episode, key)
+                continue
+        todo.append(episode)
+    if not todo:
+        return tables
+    frames = sum(dataset.episode(e).length for e in todo)
+    where = (
+        f"cached under {cache.root}" if cache is not None else "kept in memory (data.cache_demo_features off)"
+    )
+    log.info("labelling %d frames of %d episode(s) once for %r; %s", frames, len(todo), request.name, where)
+    labeller.to(device)
+    began = time.perf_counter()
+    with tqdm(total=frames, desc=f"{request.name} labels", unit="frame") as progress:
+        for episode in todo:
+            table = _label_table(dataset, camera, episode, request, labeller, device, progress)
+            if cache is not None:
+                tables[episode] = cache.save(dataset.root, episode, key, table, half=False)
+            else:
+                tables[episode] = table
+    log.info("labelled %d frames for %r in %.1f s", frames, request.name, time.perf_counter() - began)
+    return tables
+
+
 def make_samples(
     data: TrainingData,
     requirements: DataRequirements,
@@ -342,10 +458,13 @@ def make_samples(
     When the method has a cacheable (frozen) demo encoder and ``data.cache_demo_features`` is on, every
     demo is encoded once before training, its features are cached on disk and the samples carry
     ``demo_features`` instead of ``demo_frames``; a requested robot video likewise becomes
-    ``robot_features`` instead of ``robot_frames``.
+    ``robot_features`` instead of ``robot_frames``. Requested frame labels
+    (:class:`~framework.method.FramePairLabels`) are computed once per robot episode before training
+    (cached on disk with ``data.cache_demo_features``, else in memory) and looked up per sample.
     """
     from framework.data.normalize import Normalizer
     from framework.data.samples import (
+        SAMPLE_KEYS,
         DemoPairRequest,
         DemoRequest,
         ExtraKey,
@@ -395,6 +514,13 @@ def make_samples(
             data.normalizer = Normalizer(data.dataset.stats, modes)
         except KeyError as exc:
             raise InvalidInputError(f"{data.dataset.root / 'meta' / 'stats.json'}: {exc.args[0]}") from exc
+    label_names = [r.name for r in requirements.frame_labels]
+    taken = {*SAMPLE_KEYS, *(n for x in requirements.extra for n in (x.name, f"{x.name}_is_pad"))}
+    clash = sorted({n for n in label_names if n in taken or label_names.count(n) > 1})
+    if clash:
+        raise InvalidInputError(f"frame-label keys {clash} collide with other sample keys")
+    if requirements.frame_labels and method is None:
+        raise ValueError("frame labels need the method (its frame_labeller)")
     encoder = method.cacheable_demo_encoder() if method is not None else None
     use_cache = demo is not None and encoder is not None and cfg.data.cache_demo_features
     use_robot_cache = robot is not None and encoder is not None and cfg.data.cache_demo_features
@@ -419,11 +545,11 @@ def make_samples(
             message = exc.args[0] if exc.args else str(exc)
             raise InvalidInputError(f"data: {message}") from exc
 
+    from framework.data.demo_cache import default_cache_dir
+
+    cache_dir = Path(cfg.data.demo_cache_dir) if cfg.data.demo_cache_dir else default_cache_dir()
     feature_files = robot_files = None
     if use_cache or use_robot_cache:
-        from framework.data.demo_cache import default_cache_dir
-
-        cache_dir = Path(cfg.data.demo_cache_dir) if cfg.data.demo_cache_dir else default_cache_dir()
         full = build(demo, robot)
         if use_cache:
             feature_files = _precompute_demo_features(full, encoder, cache_dir, device)
@@ -432,6 +558,16 @@ def make_samples(
         base = build(None if use_cache else demo, None if use_robot_cache else robot)
     else:
         base = build(demo, robot)
-    if not normalized and feature_files is None and robot_files is None:
+    labels: dict[str, tuple[int, dict[int, Path | torch.Tensor]]] = {}
+    for request in requirements.frame_labels:
+        assert method is not None
+        label_cache = cache_dir if cfg.data.cache_demo_features else None
+        tables = _precompute_frame_labels(
+            base, request, method.frame_labeller(request.name), label_cache, device
+        )
+        labels[request.name] = (request.offset, tables)
+    if not normalized and feature_files is None and robot_files is None and not labels:
         return base
-    return MethodSamples(base, data.normalizer, normalized, feature_files, robot_feature_files=robot_files)
+    return MethodSamples(
+        base, data.normalizer, normalized, feature_files, robot_feature_files=robot_files, frame_labels=labels
+    )

@@ -76,6 +76,28 @@ class DemoFramePair:
 
 
 @dataclass(frozen=True)
+class FramePairLabels:
+    """Per-frame labels of every robot episode from a frozen labeller of frame pairs, computed once.
+
+    For robot episode ``e`` of ``T`` frames the data pipeline computes, before training, the table
+    ``labels[t] = labeller(o_t, o_{min(t + offset, T - 1)})`` for every ``t`` in ``[0, T)`` (past the
+    episode end the second frame is clamped to the last one, as for :class:`ExtraFeature`), with the
+    labeller of :meth:`Method.frame_labeller`. With ``data.cache_demo_features`` the tables are cached on
+    disk next to the demo features (keyed by the labeller's ``cache_key()``, ``camera``, ``offset`` and
+    ``image_size``), else kept in memory for the run. A sample then holds row ``t``: ``name``
+    ``label_shape`` float32 (the table is stored in float32, so values are exact) and ``name + "_is_pad"``
+    a bool scalar, True where ``t + offset >= T``. No frame is decoded and the labeller never runs
+    during training. List both keys in ``DataRequirements.training_only`` when inference lacks them.
+    """
+
+    name: str  # batch key of the labels
+    offset: int  # frames between the pair's two frames (>= 0)
+    camera: str | None = None  # robot camera (None: the first of data.cameras)
+    image_size: int | None = None  # square resize before the labeller (None: the dataset's resolution)
+    batch_size: int = 64  # frame pairs per labeller call while precomputing
+
+
+@dataclass(frozen=True)
 class DataRequirements:
     """What a method needs from the data pipeline beyond images, state, actions and instruction."""
 
@@ -87,6 +109,8 @@ class DataRequirements:
     # ``training_only``: inference never has them.
     robot_video: DemoVideo | None = None
     demo_pair: DemoFramePair | None = None  # two demo frames at indices mapped from t (None: not needed)
+    # per-frame labels of frame pairs, precomputed once per dataset (see FramePairLabels)
+    frame_labels: tuple[FramePairLabels, ...] = ()
     training_only: tuple[str, ...] = field(default=())  # batch keys used only by auxiliary losses
 
 
@@ -162,6 +186,15 @@ class Method(nn.Module, ABC):
         of ``robot_frames``.
         """
         return None
+
+    def frame_labeller(self, name: str) -> nn.Module:
+        """The frozen labeller of the :class:`FramePairLabels` request ``name`` (no default).
+
+        An ``nn.Module`` mapping two uint8 frame batches ``(B, 3, h, w)`` (``o_t`` and the frame
+        ``offset`` later) to float labels ``(B, *label_shape)``, with a ``cache_key()`` that changes with
+        its weights and configuration (the data pipeline folds in the camera, offset and image size).
+        """
+        raise NotImplementedError(f"{type(self).__name__} requests frame labels {name!r} but has no labeller")
 
     def prepare_demo(self, demo_frames: torch.Tensor) -> dict[str, torch.Tensor]:
         """Batch entries derived once per demonstration and reused at every control step of an episode.

@@ -15,6 +15,10 @@ hash), or when a file under ``data/`` or ``videos/`` changes size or modificatio
 (:meth:`backbones.video.encoders.DemoVideoEncoder.cache_key`) changes with the encoder's config,
 preprocessing and weights. Anything else that selects the features (the demo camera) is folded into the
 key with :func:`feature_key`.
+
+The same files also hold per-frame label tables of robot episodes (``(T, ...)`` float32, written with
+``half=False``; :class:`framework.method.FramePairLabels`), under a key that folds the labeller's key with
+the camera, the frame offset and the resize (:func:`frame_label_key`).
 """
 
 from __future__ import annotations
@@ -68,6 +72,23 @@ def demo_feature_key(encoder_key: str, camera: str, image_size: int | None) -> s
     both use it, so a demo encoded for one is found by the other.
     """
     return feature_key(encoder_key, camera=camera, image_size=image_size)
+
+
+def frame_label_key(labeller_key: str, camera: str, offset: int, image_size: int | None) -> str:
+    """The cache key of a robot episode's per-frame label table (:class:`framework.method.FramePairLabels`).
+
+    A ``table="frame_pair"`` marker keeps it apart from the demo and robot-video features of the same
+    dataset and episode.
+
+    Args:
+        labeller_key: The labeller's ``cache_key()`` (e.g. the frozen LAQ's dims and weights digest).
+        camera: Robot camera of the frame pairs.
+        offset: Frames between the pair's two frames (e.g. the action horizon H).
+        image_size: The resize before the labeller (None: the dataset's resolution).
+    """
+    return feature_key(
+        labeller_key, camera=camera, offset=int(offset), image_size=image_size, table="frame_pair"
+    )
 
 
 def _stamp(root: Path, path: Path) -> tuple[str, int, int]:
@@ -169,14 +190,17 @@ class DemoFeatureCache:
             log.warning("demo feature cache: cannot read %s (%s); ignored", path, error)
             return None
 
-    def save(self, dataset_root: Path, episode: int, encoder_key: str, features: torch.Tensor) -> Path:
-        """Write one episode's features atomically (float16 unless a value does not fit).
+    def save(
+        self, dataset_root: Path, episode: int, encoder_key: str, features: torch.Tensor, half: bool = True
+    ) -> Path:
+        """Write one episode's features atomically (float16 unless a value does not fit, or ``half`` off).
 
         Args:
             dataset_root: The demo dataset folder.
             episode: Episode index.
             encoder_key: The encoder's ``cache_key()`` (or a :func:`feature_key` of it).
             features: Any-shape floating tensor, e.g. ``(N, C)``; must be finite.
+            half: Store float16 where every value fits; False: always float32 (exact, e.g. label tables).
 
         Returns:
             The file written.
@@ -186,7 +210,8 @@ class DemoFeatureCache:
         data = features.detach().to("cpu", torch.float32).contiguous()
         if not torch.isfinite(data).all():
             raise ValueError(f"features of episode {episode} are not finite; not cached")
-        stored = data.half() if data.abs().max().item() <= FP16_MAX else data
+        fits = data.numel() == 0 or data.abs().max().item() <= FP16_MAX
+        stored = data.half() if half and fits else data
         fingerprint = self.dataset_fingerprint(dataset_root)
         path = self._path(fingerprint, episode, encoder_key)
         metadata = {
