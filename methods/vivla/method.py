@@ -11,10 +11,11 @@ import torch.nn.functional as F
 from torch import nn
 
 from framework.hooks import BackboneOutput, HookInputs
-from framework.method import DataRequirements, DemoVideo, ExtraFeature, Method
+from framework.method import DataRequirements, DemoVideo, FramePairLabels, Method
 from methods.vivla.config import ViVLAConfig
 
-ROBOT_FRAMES = "lact_robot_frames"  # batch key of (o_t, o_{t+H}) from the LACT camera (training only)
+# batch key of the robot token's precomputed label row (B, L, 1 [+ Q]) (training only): LACTRobotLabeller
+ROBOT_LABELS = "lact_robot_labels"
 DEMO_LOSS, ROBOT_LOSS = "lact_demo", "lact_robot"
 
 
@@ -79,7 +80,7 @@ class LACTDemoEncoder(nn.Module):
         width = max(self.code_len, self.quant_dim if latents else 0)
         if video.out_dim < width:
             raise ValueError(f"video width {video.out_dim} < {width} (LAQ code length / latent width)")
-        self._laq_fingerprint: str | None = None
+        self._laq_fingerprint: tuple[tuple, str] | None = None  # (weights signature, digest)
 
     @property
     def num_frames(self) -> int:
@@ -162,17 +163,71 @@ class LACTDemoEncoder(nn.Module):
         self._laq_fingerprint = None
         super()._load_from_state_dict(*args, **kwargs)
 
-    def cache_key(self) -> str:
-        """Digest of the video encoder's key, the LAQ (dims, dtype, weights) and the segment boundaries."""
+    def laq_fingerprint(self) -> str:
+        """Digest of the LAQ's weights.
+
+        Memoized while no LAQ tensor is replaced, moved or written in place (each tensor's storage and
+        version counter are checked, so ``laq.load_state_dict``, an in-place edit or a ``.to()`` rehash).
+        """
         from backbones.video.encoders import weights_fingerprint
 
-        if self._laq_fingerprint is None:
-            self._laq_fingerprint = weights_fingerprint(self.laq.state_dict())
+        state = self.laq.state_dict(keep_vars=True)
+        signature = tuple((k, v.data_ptr(), v._version, v.dtype, str(v.device)) for k, v in state.items())
+        if self._laq_fingerprint is None or self._laq_fingerprint[0] != signature:
+            self._laq_fingerprint = signature, weights_fingerprint(self.laq.state_dict())
+        return self._laq_fingerprint[1]
+
+    def cache_key(self) -> str:
+        """Digest of the video encoder's key, the LAQ (dims, dtype, weights) and the segment boundaries."""
         payload = {
             "video": self.video.cache_key(),
             "laq_dims": self.laq.dims.model_dump(),
-            "laq_weights": self._laq_fingerprint,
+            "laq_weights": self.laq_fingerprint(),
             "boundaries": list(self.boundaries),
+            "latents": self.latents,
+        }
+        return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
+
+
+class LACTRobotLabeller(nn.Module):
+    """The frozen labeller of the robot LACT token: ``LAQ(o_t, o_{t+H})`` of a batch of frame pairs.
+
+    The data pipeline runs it once per dataset over every frame of every robot episode
+    (:class:`framework.method.FramePairLabels`) and caches the per-frame tables, so training only looks
+    rows up. Output ``(B, L, 1)``: the ``L`` codes as floats (exact in the float32 table); with
+    ``latents``, ``(B, L, 1 + Q)``: the code, then the continuous latent ``latent_delta`` of each position.
+    :meth:`ViVLAMethod.lact_labels` undoes the layout. The LAQ runs in float32 (autocast off).
+
+    It is built on demand by :meth:`ViVLAMethod.frame_labeller` around the method's demo encoder (whose
+    LAQ it shares; never a submodule of the method, so the state dict has one copy of the LAQ).
+
+    Args:
+        encoder: The method's :class:`LACTDemoEncoder` (its LAQ and memoized LAQ fingerprint).
+        latents: Also emit the continuous latents (``lact_loss: regression``).
+    """
+
+    def __init__(self, encoder: LACTDemoEncoder, latents: bool = False) -> None:
+        super().__init__()
+        self.encoder = encoder
+        self.latents = latents
+
+    def forward(self, first: torch.Tensor, last: torch.Tensor) -> torch.Tensor:
+        """``(B, 3, h, w)`` uint8 ``o_t`` and ``o_{t+H}`` -> ``(B, L, 1 [+ Q])`` float32."""
+        laq = self.encoder.laq
+        with torch.no_grad(), _fp32(first.device):
+            codes, _ = laq.encode(first, last)
+            parts = [codes.float().unsqueeze(-1)]
+            if self.latents:
+                parts.append(laq.latent_delta(first, last).float())
+        return torch.cat(parts, dim=-1)
+
+    def cache_key(self) -> str:
+        """Digest of the LAQ (dims, weights) and the row layout (the pipeline adds camera, H and resize)."""
+        laq = self.encoder.laq
+        payload = {
+            "labeller": "vivla-lact-robot-1",
+            "laq_dims": laq.dims.model_dump(),
+            "laq_weights": self.encoder.laq_fingerprint(),
             "latents": self.latents,
         }
         return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
@@ -189,7 +244,8 @@ class ViVLAMethod(Method):
 
     Batch keys read: ``demo_features`` ``(B, N + S, C)`` (cached: video tokens + segment-code rows, see
     :class:`LACTDemoEncoder`; ``(B, N, C)`` from :meth:`prepare_demo`) or ``demo_frames``
-    ``(B, T, 3, H, W)`` uint8; in training ``lact_robot_frames`` ``(B, 2, 3, H, W)`` uint8 (o_t, o_{t+H}).
+    ``(B, T, 3, H, W)`` uint8; in training ``lact_robot_labels`` ``(B, L, 1 [+ Q])`` float32, the row ``t``
+    of the episode's precomputed ``LAQ(o_t, o_{min(t+H, T-1)})`` table (:class:`LACTRobotLabeller`).
     """
 
     config_class = ViVLAConfig
@@ -241,13 +297,19 @@ class ViVLAMethod(Method):
     # data
     # ----------------------------------------------------------------------------------------------------
     def data_requirements(self) -> DataRequirements:
-        """The demo video and, for the robot label, the LACT camera at ``t`` and ``t + H``."""
-        robot = ExtraFeature(self.config.lact_camera, (0, self.horizon), ROBOT_FRAMES)
+        """The demo video and the robot label table ``LAQ(o_t, o_{t+H})`` of the LACT camera, precomputed."""
+        robot = FramePairLabels(ROBOT_LABELS, offset=self.horizon, camera=self.config.lact_camera)
         return DataRequirements(
-            extra=(robot,),
             demo=DemoVideo(num_frames=self.config.num_frames),
-            training_only=(ROBOT_FRAMES, f"{ROBOT_FRAMES}_is_pad"),
+            frame_labels=(robot,),
+            training_only=(ROBOT_LABELS, f"{ROBOT_LABELS}_is_pad"),
         )
+
+    def frame_labeller(self, name: str) -> nn.Module:
+        """The frozen LAQ labeller of the robot token (:class:`LACTRobotLabeller`)."""
+        if name != ROBOT_LABELS:
+            return super().frame_labeller(name)
+        return LACTRobotLabeller(self.demo_encoder, latents=self.config.lact_loss == "regression")
 
     def cacheable_demo_encoder(self) -> nn.Module:
         """V-JEPA 2 + frozen LAQ: features and segment codes are computed once per demo and cached."""
@@ -290,9 +352,10 @@ class ViVLAMethod(Method):
 
         ``lact_loss: ce``: codes, long ``(B, S, L)`` and ``(B, L)``; ``regression``: the continuous
         latents ``latent_delta``, float ``(B, S, L, Q)`` and ``(B, L, Q)``. The demo labels come from the
-        cached feature rows, or from the LAQ on ``demo_frames``; the robot's from ``LAQ(o_t, o_{t+H})`` on
-        ``lact_robot_frames`` (past the episode end, ``o_{t+H}`` is the episode's last frame, as the data
-        layer clamps it). The LAQ runs in float32 (autocast off).
+        cached feature rows, or from the LAQ (float32, autocast off) on ``demo_frames``; the robot's are
+        looked up: ``lact_robot_labels``, the precomputed ``LAQ(o_t, o_{min(t+H, T-1)})`` row of the
+        sample's frame (past the episode end ``o_{t+H}`` is the episode's last frame). The LAQ never runs
+        on robot frames here.
         """
         regression = self.config.lact_loss == "regression"
         demo = None
@@ -302,12 +365,13 @@ class ViVLAMethod(Method):
         if demo is None:
             encode = self.demo_encoder.segment_latents if regression else self.demo_encoder.segment_codes
             demo = encode(batch["demo_frames"])
-        frames = batch[ROBOT_FRAMES]
-        with torch.no_grad(), _fp32(frames.device):
-            if regression:
-                robot = self.laq.latent_delta(frames[:, 0], frames[:, 1]).float()
-            else:
-                robot, _ = self.laq.encode(frames[:, 0], frames[:, 1])
+        rows = batch.get(ROBOT_LABELS)
+        if rows is None:
+            raise KeyError(
+                f"vivla: the batch has no {ROBOT_LABELS!r} (the robot token's LAQ labels, precomputed by the "
+                "data pipeline from data_requirements().frame_labels)"
+            )
+        robot = rows[..., 1:].float() if regression else rows[..., 0].round().long()
         return demo, robot
 
     def auxiliary_losses(self, batch: dict[str, Any], vl: BackboneOutput) -> dict[str, torch.Tensor]:

@@ -14,9 +14,11 @@ from safetensors.torch import load_file
 from backbones.lapa.config import LAQConfig
 from framework.cli import main
 from framework.config.loader import load_experiment
+from framework.data.demo_cache import frame_label_key, read_feature_file
+from framework.data.loader import collate
 from framework.train import train
 from methods.vivla.config import ViVLAConfig
-from methods.vivla.method import ROBOT_FRAMES, lact_cross_entropy
+from methods.vivla.method import ROBOT_LABELS, lact_cross_entropy
 from tests.helpers import build_tiny_policy, write_experiment
 
 TINY_METHOD = {"type": "vivla", **ViVLAConfig.tiny_overrides}
@@ -27,7 +29,22 @@ def _build(datasets, tmp_path, cache: bool = True):
 
 
 def _infer(batch):
-    return {k: v for k, v in batch.items() if not k.startswith(ROBOT_FRAMES) and not k.startswith("action")}
+    return {k: v for k, v in batch.items() if not k.startswith(ROBOT_LABELS) and not k.startswith("action")}
+
+
+def _robot_pairs(robot_root, method, batch):
+    """``(o_t, o_{min(t+H, T-1)})`` of each batch row, read straight from the dataset (uint8 (B, 3, h, w))."""
+    from framework.data.lerobot_v3 import LeRobotV3Dataset
+
+    dataset = LeRobotV3Dataset(robot_root)
+    camera, firsts, lasts = method.config.lact_camera, [], []
+    for episode, t in zip(batch["episode_index"].tolist(), batch["frame_index"].tolist(), strict=True):
+        end = dataset.episode(episode).length - 1
+        frames = dataset.read_frames(camera, episode, [t, min(t + method.horizon, end)])
+        pair = torch.from_numpy(frames).permute(0, 3, 1, 2).contiguous()
+        firsts.append(pair[0])
+        lasts.append(pair[1])
+    return torch.stack(firsts), torch.stack(lasts)
 
 
 def test_lact_cross_entropy_by_hand() -> None:
@@ -71,7 +88,7 @@ def test_labels_are_frozen_deterministic_and_cached_equal_computed(tiny_datasets
     cached, batch_c, _ = _build(tiny_datasets, tmp_path, cache=True)
     uncached, batch_u, _ = _build(tiny_datasets, tmp_path, cache=False)
     assert batch_c["demo_features"].shape[1] == cached.method.demo_encoder.video.num_tokens + 8
-    assert batch_c[ROBOT_FRAMES].shape[1:3] == (2, 3) and batch_c[ROBOT_FRAMES].dtype == torch.uint8
+    assert batch_c[ROBOT_LABELS].shape == (3, 4, 1) and batch_c[ROBOT_LABELS].dtype == torch.float32
     uncached.load_state_dict(cached.state_dict())
     demo_c, robot_c = cached.method.lact_labels(batch_c)
     demo_u, robot_u = uncached.method.lact_labels(batch_u)
@@ -80,13 +97,14 @@ def test_labels_are_frozen_deterministic_and_cached_equal_computed(tiny_datasets
     assert int(demo_c.min()) >= 0 and int(demo_c.max()) < 8
     assert torch.equal(demo_c, demo_u) and torch.equal(robot_c, robot_u)
     assert torch.equal(demo_c, again_demo) and torch.equal(robot_c, again_robot)
-    # under mixed precision the LAQ still runs in float32 (autocast off), so labels match the cache's
+    # under mixed precision the LAQ still runs in float32 (autocast off), so labels match the cache's;
+    # it runs on the demo frames only (the robot labels are precomputed rows)
     laq_u, autocast_seen = uncached.method.laq, []
     encode = laq_u.encode
     laq_u.encode = lambda *a: autocast_seen.append(torch.is_autocast_enabled("cpu")) or encode(*a)
     with torch.autocast("cpu", dtype=torch.bfloat16):
         mixed_demo, mixed_robot = uncached.method.lact_labels(batch_u)
-    assert autocast_seen == [False, False]
+    assert autocast_seen == [False]
     assert torch.equal(mixed_demo, demo_c) and torch.equal(mixed_robot, robot_c)
 
     laq = cached.method.laq
@@ -127,10 +145,10 @@ def test_inference_runs_neither_the_lact_head_nor_the_laq(tiny_datasets, tmp_pat
         method.lact_head.weight.add_(1.0)
     c = policy.predict_actions(infer, generator=torch.Generator().manual_seed(1))
     torch.testing.assert_close(a, c, rtol=0, atol=0)
-    # training does run both
+    # training runs the head; the LAQ labels are all cached (demo rows and the robot table)
     policy.train()
     policy(batch, generator=torch.Generator().manual_seed(0))
-    assert calls.count("head") == 1 and calls.count("laq") == 1
+    assert calls.count("head") == 1 and calls.count("laq") == 0
 
 
 @pytest.mark.parametrize("lact_loss", ["ce", "regression"])
@@ -210,8 +228,8 @@ def test_regression_loss_targets_the_continuous_latents(tiny_datasets, tmp_path)
     assert demo_c.shape == (3, 8, 4, 16) and robot_c.shape == (3, 4, 16) and demo_c.dtype == torch.float32
     torch.testing.assert_close(demo_c, demo_u, rtol=2e-3, atol=2e-3)  # the cache stores float16
     torch.testing.assert_close(robot_c, robot_u, rtol=0, atol=0)
-    frames = batch_u[ROBOT_FRAMES]
-    torch.testing.assert_close(robot_c, method.laq.latent_delta(frames[:, 0], frames[:, 1]))
+    first, last = _robot_pairs(tiny_datasets[0], uncached.method, batch_u)
+    torch.testing.assert_close(robot_c, method.laq.latent_delta(first, last))
     # the cached codes are still the CE labels
     assert torch.equal(
         method.demo_encoder.split(batch_c["demo_features"])[1],
@@ -236,3 +254,115 @@ def test_regression_loss_targets_the_continuous_latents(tiny_datasets, tmp_path)
     out.total.backward()
     assert method.lact_head.weight.grad is not None
     assert all(p.grad is None for p in method.laq.parameters())
+
+
+@pytest.mark.parametrize("lact_loss", ["ce", "regression"])
+def test_robot_labels_come_from_the_precomputed_table(tiny_datasets, tmp_path, lact_loss) -> None:
+    """Every frame's row equals the LAQ on (o_t, o_{min(t+H, T-1)}), the clamped end included."""
+    method_cfg = {**TINY_METHOD, "lact_loss": lact_loss}
+    policy, _, data = build_tiny_policy(tiny_datasets, tmp_path, method_cfg, cache=True)
+    method, samples, dataset = policy.method, data.samples, data.dataset
+    h = method.horizon
+    assert h == 16
+    start = 0
+    for episode in samples.base.episode_indices[:2]:
+        length = dataset.episode(episode).length
+        assert length > h + 1  # some unclamped pairs, and the clamp from t = T - H on
+        picks = sorted({0, 1, length - h - 1, length - h, length - 2, length - 1})
+        batch = collate([samples[start + t] for t in picks])
+        assert batch["frame_index"].tolist() == picks and set(batch["episode_index"].tolist()) == {episode}
+        first, last = _robot_pairs(tiny_datasets[0], method, batch)
+        rows = batch[ROBOT_LABELS]
+        assert rows.shape == (len(picks), 4, 1 if lact_loss == "ce" else 17)
+        pad = batch[f"{ROBOT_LABELS}_is_pad"]
+        assert pad.tolist() == [t + h >= length for t in picks]
+        codes, _ = method.laq.encode(first, last)
+        assert torch.equal(rows[..., 0].long(), codes)
+        robot = method.lact_labels(batch)[1]
+        if lact_loss == "ce":
+            assert torch.equal(robot, codes)
+        else:
+            torch.testing.assert_close(robot, method.laq.latent_delta(first, last).float())
+        start += length
+    # the tables are in the cache, stored in float32
+    files = sorted((tmp_path / "cache").rglob("*.safetensors"))
+    stored = [read_feature_file(f) for f in files]
+    tables = [t for t in stored if t.shape[1:] == rows.shape[1:]]
+    assert len(tables) == len(samples.base.episode_indices)
+
+
+def test_training_step_neither_runs_the_laq_nor_reads_future_frames(tiny_datasets, tmp_path) -> None:
+    policy, _, data = _build(tiny_datasets, tmp_path)
+    method, samples = policy.method, data.samples
+    requirements = method.data_requirements()
+    assert requirements.extra == () and requirements.robot_video is None
+    assert [r.name for r in requirements.frame_labels] == [ROBOT_LABELS]
+    # fetching samples decodes only the VLM cameras at t (no o_{t+H}; the demo features are cached)
+    dataset, reads = samples.base.dataset, []
+    read_frames = dataset.read_frames
+    dataset.read_frames = lambda camera, episode, idx: (
+        reads.append(list(idx)) or read_frames(camera, episode, idx)
+    )
+    fetched = []
+    for index in (0, 5, len(samples) - 1):
+        reads.clear()
+        fetched.append(samples[index])
+        t = int(fetched[-1]["frame_index"])
+        assert reads and all(r == [t] for r in reads), (t, reads)
+    batch = collate(fetched)
+    assert {k for k in batch if k.startswith("lact")} == {ROBOT_LABELS, f"{ROBOT_LABELS}_is_pad"}
+
+    def boom(*_args):
+        raise AssertionError("the LAQ ran in a training step")
+
+    method.laq.encode = method.laq.latent_delta = boom
+    policy.train()
+    out = policy(batch, generator=torch.Generator().manual_seed(0))
+    out.total.backward()
+    assert {"lact_demo", "lact_robot"} <= set(out.terms) and torch.isfinite(out.total)
+
+
+def test_cached_rerun_trains_without_the_laq(tiny_datasets, tmp_path, monkeypatch) -> None:
+    exp = write_experiment(tmp_path / "exp.yaml", tiny_datasets, steps=2, warmup_steps=0, checkpoint_every=2)
+    overrides = [f"method.{k}={v}" for k, v in TINY_METHOD.items()]
+    (run,) = load_experiment(exp, [*overrides, f"data.demo_cache_dir={tmp_path / 'cache'}"])
+    train(run, tmp_path / "first", progress=False)  # fills the cache (demo rows and robot tables)
+    laq_class = type(LAQConfig(size="tiny").build())
+
+    def boom(*_args):
+        raise AssertionError("the LAQ ran although every label is cached")
+
+    monkeypatch.setattr(laq_class, "encode", boom)
+    monkeypatch.setattr(laq_class, "latent_delta", boom)
+    train(run, tmp_path / "second", progress=False)
+    records = [json.loads(x) for x in (tmp_path / "second" / "metrics.jsonl").read_text().splitlines()]
+    assert len([r for r in records if "loss/lact_robot" in r]) == 2
+
+
+def test_robot_label_cache_key_follows_the_laq_weights_horizon_camera_and_size(
+    tiny_datasets, tmp_path
+) -> None:
+    policy, _, data = _build(tiny_datasets, tmp_path)
+    method = policy.method
+    labeller = method.frame_labeller(ROBOT_LABELS)
+    camera = method.config.lact_camera
+    key = frame_label_key(labeller.cache_key(), camera, method.horizon, None)
+    assert key == frame_label_key(method.frame_labeller(ROBOT_LABELS).cache_key(), camera, 16, None)
+    others = {
+        frame_label_key(labeller.cache_key(), camera, 8, None),
+        frame_label_key(labeller.cache_key(), "observation.images.wrist", 16, None),
+        frame_label_key(labeller.cache_key(), camera, 16, 64),
+        frame_label_key(type(labeller)(method.demo_encoder, latents=True).cache_key(), camera, 16, None),
+    }
+    assert key not in others and len(others) == 4
+    # a changed LAQ weight (e.g. a retrained LAQ loaded into the method) changes the key and the files
+    before = {p for p in (tmp_path / "cache").rglob("*.safetensors")}
+    state = method.laq.state_dict()
+    name = next(k for k, v in state.items() if v.is_floating_point() and v.numel() > 1)
+    state[name] = state[name] + 0.5
+    method.laq.load_state_dict(state)
+    changed = frame_label_key(method.frame_labeller(ROBOT_LABELS).cache_key(), camera, 16, None)
+    assert changed != key
+    data.attach_method(method)  # relabels into new files, the old ones untouched
+    added = {p for p in (tmp_path / "cache").rglob("*.safetensors")} - before
+    assert {p.parent.name for p in added} >= {changed[:16]}
