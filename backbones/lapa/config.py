@@ -30,12 +30,17 @@ class LAQDims(StrictModel):
     temporal_depth: int = Field(ge=1)  # blocks of the encoder's causal temporal transformer
     heads: int = Field(ge=1)  # attention heads
     dim_head: int = Field(ge=1)  # width of one attention head
-    mlp_ratio: int = Field(4, ge=1)  # feed-forward hidden width = mlp_ratio * dim
+    mlp_ratio: int = Field(4, ge=1)  # feed-forward multiplier: GEGLU width int(mlp_ratio * 2/3 * dim)
 
     @property
     def grid(self) -> int:
         """Patches per side of a frame."""
         return self.image_size // self.patch_size
+
+    @property
+    def ff_inner(self) -> int:
+        """Hidden width of the GEGLU feed-forward (official ``int(mult * (2 / 3) * dim)``)."""
+        return int(self.mlp_ratio * (2 / 3) * self.dim)
 
     @property
     def code_side(self) -> int:
@@ -92,14 +97,14 @@ class LAQConfig(StrictModel):
     """The LAPA latent action quantizer: which size, which weights, trainable or frozen.
 
     ``pretrained`` is a ``.safetensors`` file written by
-    :meth:`~backbones.lapa.laq.LatentActionQuantizer.save` (this re-implementation's own layout; the official
-    ``laq_openx.pt`` maps only partly and is refused here; ``LatentActionQuantizer.load(path, strict=False)``
-    loads what maps, see ``backbones/lapa/README.md``). A frozen LAQ has no gradients and
+    :meth:`~backbones.lapa.laq.LatentActionQuantizer.save` (this re-implementation's own layout), or an
+    official LAPA LAQ checkpoint (``laq_openx.pt``, a ``torch.save`` state dict, for ``size="full"``), loaded
+    strictly: every tensor must map (see ``backbones/lapa/README.md``). A frozen LAQ has no gradients and
     stays in eval mode, so its codes are deterministic and can be pre-computed as labels.
     """
 
     size: Literal["tiny", "full"] = "full"  # dims preset: "full" = the official LAQ, "tiny" = tests
-    pretrained: str | None = None  # our own safetensors file of this size (None: random init)
+    pretrained: str | None = None  # our safetensors file of this size, or an official .pt (None: random init)
     frozen: bool = False  # no gradients, eval mode kept (set for label extraction)
     discarding_threshold: float = Field(0.01, ge=0.0)  # a code used < threshold*num_batches times is replaced
 

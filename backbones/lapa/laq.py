@@ -2,8 +2,11 @@
 
 Re-implemented from the description of the official LAPA code (``backbones/lapa/README.md`` marks what is
 read there and what is our choice). Two frames ``(o_t, o_{t+H})`` are cut into patch tokens; a spatial
-transformer (per frame, with a continuous relative position bias) and a causal temporal transformer (per
-patch, over the two frames) encode them; the NSVQ quantizer projects each frame's tokens to
+transformer (per frame, with a continuous relative position bias) and a temporal transformer (per patch,
+over the two frames; not masked, only its position convolution is causal) encode them; the blocks follow the
+official phenaki-style design (cosine-similarity attention with learned q/k gains, null key/values in the
+cross-attention, bias-free GEGLU feed-forwards, bias-free LayerNorms); the NSVQ quantizer projects each
+frame's tokens to
 ``quant_dim``, downsamples the patch grid with two convolutions to ``code_seq_len`` vectors and quantizes
 the **difference** (next minus first) against a small codebook; a spatial decoder whose queries are the
 first frame's (detached) patch embeddings cross-attends to the quantized action and predicts the pixels of
@@ -28,6 +31,9 @@ from framework.errors import InvalidInputError
 
 FORMAT = "dcvla-laq-v1"  # safetensors metadata "format" of files written by LatentActionQuantizer.save
 NSVQ_EPS = 1e-12  # added to the noise scale (as NSVQ does) and inside the perplexity log
+ATTN_SCALE = 8.0  # logit scale of the cosine-similarity attention (official ``scale = 8``)
+CROSS_NULL_KV = 2  # learned null key/value pairs of the decoder's cross-attention (official default)
+POS_BIAS_SLOPE = 0.1  # LeakyReLU slope of the position-bias MLP
 
 
 @dataclass
@@ -51,18 +57,42 @@ class LAQOutput:
     quant_error: torch.Tensor
 
 
+class BiasFreeLayerNorm(nn.Module):
+    """LayerNorm with a learned gain and a fixed zero shift (a persistent buffer, as the official one has).
+
+    Args:
+        dim: Normalised width.
+    """
+
+    def __init__(self, dim: int) -> None:
+        super().__init__()
+        self.weight = nn.Parameter(torch.ones(dim))
+        self.register_buffer("bias", torch.zeros(dim))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Normalise the last axis."""
+        return F.layer_norm(x, x.shape[-1:], self.weight, self.bias)
+
+
 class ContinuousPositionBias(nn.Module):
     """A per-head attention bias computed by an MLP from the relative 2-D position of two patches.
 
+    The offset ``(dy, dx)`` of query patch ``i`` from key patch ``j`` is log-scaled (``sign * log(|.| + 1)``)
+    and mapped by ``2 -> dim -> dim -> heads`` Linears with LeakyReLU(0.1) between them.
+
     Args:
+        dim: MLP width (the transformer width, as officially).
         heads: Attention heads (one bias per head).
-        hidden: MLP width.
     """
 
-    def __init__(self, heads: int, hidden: int) -> None:
+    def __init__(self, dim: int, heads: int) -> None:
         super().__init__()
         self.mlp = nn.Sequential(
-            nn.Linear(2, hidden), nn.SiLU(), nn.Linear(hidden, hidden), nn.SiLU(), nn.Linear(hidden, heads)
+            nn.Linear(2, dim),
+            nn.LeakyReLU(POS_BIAS_SLOPE),
+            nn.Linear(dim, dim),
+            nn.LeakyReLU(POS_BIAS_SLOPE),
+            nn.Linear(dim, heads),
         )
 
     def forward(self, h: int, w: int) -> torch.Tensor:
@@ -75,12 +105,14 @@ class ContinuousPositionBias(nn.Module):
         Returns:
             Float ``(heads, h*w, h*w)``: the bias added to the attention logits.
         """
-        device = self.mlp[0].weight.device
-        ys, xs = torch.meshgrid(torch.arange(h, device=device), torch.arange(w, device=device), indexing="ij")
-        pos = torch.stack([ys.flatten(), xs.flatten()], dim=-1).float()  # (N, 2)
-        rel = pos[:, None, :] - pos[None, :, :]  # (N, N, 2)
-        rel = torch.sign(rel) * torch.log1p(rel.abs())  # log-scaled offsets
-        return self.mlp(rel.to(self.mlp[0].weight.dtype)).permute(2, 0, 1)
+        weight = self.mlp[0].weight
+        ys, xs = torch.meshgrid(
+            torch.arange(h, device=weight.device), torch.arange(w, device=weight.device), indexing="ij"
+        )
+        pos = torch.stack([ys.flatten(), xs.flatten()], dim=-1).float()  # (N, 2): (row, column)
+        rel = pos[:, None, :] - pos[None, :, :]  # (N, N, 2): query minus key
+        rel = torch.sign(rel) * torch.log(rel.abs() + 1)
+        return self.mlp(rel.to(weight.dtype)).permute(2, 0, 1)
 
 
 class PEG(nn.Module):
@@ -95,13 +127,13 @@ class PEG(nn.Module):
         self.conv = nn.Conv3d(dim, dim, kernel_size=3, groups=dim)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """Add nothing; return the convolved tokens (the caller adds them as a residual).
+        """Return the convolved tokens (the caller adds them as a residual).
 
         Args:
             x: Tokens ``(B, T, h, w, D)``.
 
         Returns:
-            ``(B, T, h, w, D)``: frame ``t`` sees frames ``t-2..t`` only.
+            ``(B, T, h, w, D)``: position ``t`` sees ``t-2..t`` along the second axis only.
         """
         y = x.permute(0, 4, 1, 2, 3)  # (B, D, T, h, w)
         y = F.pad(y, (1, 1, 1, 1, 2, 0))  # columns, rows: same; time: causal
@@ -109,123 +141,164 @@ class PEG(nn.Module):
 
 
 class Attention(nn.Module):
-    """Multi-head attention (self or cross) with an optional additive bias or a causal mask.
+    """Cosine-similarity multi-head attention (self or cross), optionally with learned null key/values.
+
+    Queries and keys are l2-normalised per head, multiplied by learned per-channel gains (``q_scale``,
+    ``k_scale``) and their dot product by a fixed ``scale``. Keys/values of self-attention are computed
+    from the **un-normalised** input (only the queries pass ``norm``), as in the official forward; a
+    cross-attention context passes its own ``norm_context``. ``num_null_kv`` learned key/value pairs are
+    prepended to the keys (they get no position bias).
 
     Args:
         dim: Query width.
         heads: Heads.
         dim_head: Width of one head.
-        dim_context: Key/value input width (None: ``dim``).
+        dim_context: Context width for cross-attention (None: self-attention).
+        num_null_kv: Learned null key/value pairs.
+        scale: Logit scale of the cosine similarities.
     """
 
-    def __init__(self, dim: int, heads: int, dim_head: int, dim_context: int | None = None) -> None:
+    def __init__(
+        self,
+        dim: int,
+        heads: int,
+        dim_head: int,
+        dim_context: int | None = None,
+        num_null_kv: int = 0,
+        scale: float = ATTN_SCALE,
+    ) -> None:
         super().__init__()
-        self.heads = heads
+        self.heads, self.scale, self.num_null_kv = heads, scale, num_null_kv
         inner = heads * dim_head
-        self.norm = nn.LayerNorm(dim)
-        self.norm_context = nn.LayerNorm(dim_context) if dim_context is not None else None
+        self.norm = BiasFreeLayerNorm(dim)
+        self.norm_context = BiasFreeLayerNorm(dim_context) if dim_context is not None else None
+        # (heads, 2 * n, dim_head): pair k at rows 2k (key) and 2k + 1 (value)
+        self.null_kv = nn.Parameter(torch.randn(heads, 2 * num_null_kv, dim_head)) if num_null_kv else None
         self.to_q = nn.Linear(dim, inner, bias=False)
         self.to_kv = nn.Linear(dim_context or dim, 2 * inner, bias=False)
+        self.q_scale = nn.Parameter(torch.ones(dim_head))
+        self.k_scale = nn.Parameter(torch.ones(dim_head))
         self.to_out = nn.Linear(inner, dim, bias=False)
 
     def forward(
-        self,
-        x: torch.Tensor,
-        context: torch.Tensor | None = None,
-        bias: torch.Tensor | None = None,
-        causal: bool = False,
+        self, x: torch.Tensor, context: torch.Tensor | None = None, bias: torch.Tensor | None = None
     ) -> torch.Tensor:
         """Attend.
 
         Args:
             x: Queries ``(B, N, dim)`` (pre-norm applied here).
             context: Keys/values ``(B, M, dim_context)`` (None: self-attention over ``x``).
-            bias: Additive logits bias ``(heads, N, M)`` (self-attention only).
-            causal: Mask future positions (self-attention only).
+            bias: Additive logits bias ``(heads, N, M)`` (before the null keys are prepended).
 
         Returns:
             ``(B, N, dim)``.
         """
         b, n, _ = x.shape
-        x = self.norm(x)
-        kv_in = x if context is None else self.norm_context(context)
-        q = self.to_q(x)
+        if context is None:
+            kv_in = x
+        else:
+            if self.norm_context is None:
+                raise ValueError("this attention has no context norm: it is a self-attention")
+            kv_in = self.norm_context(context)
+        q = self.to_q(self.norm(x))
         k, v = self.to_kv(kv_in).chunk(2, dim=-1)
         q, k, v = (t.reshape(b, t.shape[1], self.heads, -1).transpose(1, 2) for t in (q, k, v))
-        mask = None if bias is None else bias.to(q.dtype).unsqueeze(0)
-        out = F.scaled_dot_product_attention(q, k, v, attn_mask=mask, is_causal=causal and mask is None)
+        if self.null_kv is not None:
+            null = self.null_kv.unsqueeze(0).expand(b, -1, -1, -1)  # (B, heads, 2n, dim_head)
+            k = torch.cat([null[:, :, 0::2], k], dim=2)
+            v = torch.cat([null[:, :, 1::2], v], dim=2)
+        q = F.normalize(q, dim=-1) * self.q_scale
+        k = F.normalize(k, dim=-1) * self.k_scale
+        mask = None
+        if bias is not None:
+            mask = F.pad(bias.to(q.dtype), (self.num_null_kv, 0)).unsqueeze(0)
+        out = F.scaled_dot_product_attention(q, k, v, attn_mask=mask, scale=self.scale)
         return self.to_out(out.transpose(1, 2).reshape(b, n, -1))
 
 
+class FeedForward(nn.Module):
+    """Pre-norm bias-free GEGLU feed-forward: ``out(a * gelu(g))`` with ``(a, g) = in(norm(x))``.
+
+    Args:
+        dim: Token width.
+        inner: Hidden width (official: ``int(mult * 2 / 3 * dim)``, :attr:`LAQDims.ff_inner`).
+    """
+
+    def __init__(self, dim: int, inner: int) -> None:
+        super().__init__()
+        self.norm = nn.LayerNorm(dim)
+        self.proj_in = nn.Linear(dim, 2 * inner, bias=False)
+        self.proj_out = nn.Linear(inner, dim, bias=False)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Apply (the caller adds the residual)."""
+        a, gate = self.proj_in(self.norm(x)).chunk(2, dim=-1)
+        return self.proj_out(a * F.gelu(gate))
+
+
 class Block(nn.Module):
-    """PEG, self-attention, optional cross-attention and a GELU MLP, each a pre-norm residual.
+    """PEG, self-attention, optional cross-attention and the feed-forward, each added as a residual.
 
     Args:
         dims: Network dimensions.
-        cross: Add cross-attention to a context of width ``dims.dim``.
+        cross: Add cross-attention (with :data:`CROSS_NULL_KV` null key/values) to a ``dims.dim`` context.
     """
 
     def __init__(self, dims: LAQDims, cross: bool = False) -> None:
         super().__init__()
         self.peg = PEG(dims.dim)
         self.attn = Attention(dims.dim, dims.heads, dims.dim_head)
-        self.cross = Attention(dims.dim, dims.heads, dims.dim_head, dims.dim) if cross else None
-        self.mlp = nn.Sequential(
-            nn.LayerNorm(dims.dim),
-            nn.Linear(dims.dim, dims.mlp_ratio * dims.dim),
-            nn.GELU(),
-            nn.Linear(dims.mlp_ratio * dims.dim, dims.dim),
-        )
+        self.cross = None
+        if cross:
+            self.cross = Attention(dims.dim, dims.heads, dims.dim_head, dims.dim, num_null_kv=CROSS_NULL_KV)
+        self.ff = FeedForward(dims.dim, dims.ff_inner)
 
 
 class STTransformer(nn.Module):
-    """A stack of :class:`Block` attending along one axis of ``(B, T, h, w, D)`` tokens.
+    """A stack of :class:`Block` over token sequences, then a bias-free LayerNorm.
+
+    The caller arranges the tokens of a ``(B, T, h, w)`` video into sequences: ``(B*T, h*w, D)`` to attend
+    over space, ``(B*h*w, T, D)`` to attend over time (no mask: attention is not causal). Each block's PEG
+    views the sequence tensor as ``(B, T, h, w, D)`` by a plain reshape, exactly as the official one does.
+    For the spatial layout that is the true video; for the temporal layout it is not (the official
+    temporal PEG convolves a reshuffled grid), and we reproduce that too so that official weights compute
+    the same function.
 
     Args:
         dims: Network dimensions.
         depth: Blocks.
-        axis: ``"spatial"`` (each frame's ``h*w`` patches, with the position bias) or ``"temporal"``
-            (each patch's ``T`` frames, causal).
-        cross: Blocks cross-attend to a context (spatial only).
+        cross: Blocks cross-attend to a context.
     """
 
-    def __init__(self, dims: LAQDims, depth: int, axis: str, cross: bool = False) -> None:
+    def __init__(self, dims: LAQDims, depth: int, cross: bool = False) -> None:
         super().__init__()
-        if axis not in ("spatial", "temporal"):
-            raise ValueError(f"axis must be 'spatial' or 'temporal', got {axis!r}")
-        self.axis = axis
         self.blocks = nn.ModuleList(Block(dims, cross) for _ in range(depth))
-        self.norm_out = nn.LayerNorm(dims.dim)
+        self.norm_out = BiasFreeLayerNorm(dims.dim)
 
     def forward(
-        self, x: torch.Tensor, bias: torch.Tensor | None = None, context: torch.Tensor | None = None
+        self,
+        x: torch.Tensor,
+        video_shape: tuple[int, int, int, int],
+        bias: torch.Tensor | None = None,
+        context: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """Run the blocks.
 
         Args:
-            x: Tokens ``(B, T, h, w, D)``.
-            bias: Spatial position bias ``(heads, h*w, h*w)`` (spatial axis).
-            context: Cross-attention context ``(B, M, D)``, shared by the ``T`` frames.
+            x: Token sequences ``(S, n, D)`` with ``S * n == B * T * h * w``.
+            video_shape: ``(B, T, h, w)`` of the video the tokens come from (the PEG's view).
+            bias: Self-attention logits bias ``(heads, n, n)`` (spatial position bias) or None.
+            context: Cross-attention context ``(S, M, D)`` (blocks without cross-attention ignore it).
 
         Returns:
-            ``(B, T, h, w, D)``, layer-normed.
+            ``(S, n, D)``, layer-normed.
         """
-        b, t, h, w, d = x.shape
         for block in self.blocks:
-            x = x + block.peg(x)
-            if self.axis == "spatial":
-                seq = x.reshape(b * t, h * w, d)
-                seq = seq + block.attn(seq, bias=bias)
-                if block.cross is not None:
-                    ctx = context.repeat_interleave(t, dim=0)
-                    seq = seq + block.cross(seq, context=ctx)
-                seq = seq + block.mlp(seq)
-                x = seq.reshape(b, t, h, w, d)
-            else:
-                seq = x.permute(0, 2, 3, 1, 4).reshape(b * h * w, t, d)
-                seq = seq + block.attn(seq, causal=True)
-                seq = seq + block.mlp(seq)
-                x = seq.reshape(b, h, w, t, d).permute(0, 3, 1, 2, 4)
+            x = x + block.peg(x.reshape(*video_shape, -1)).reshape(x.shape)
+            x = x + block.attn(x, bias=bias)
+            if block.cross is not None and context is not None:
+                x = x + block.cross(x, context=context)
+            x = x + block.ff(x)
         return self.norm_out(x)
 
 
@@ -323,7 +396,17 @@ class NSVQ(nn.Module):
             probs = torch.bincount(codes.flatten(), minlength=self.dims.codebook_size).float() / codes.numel()
             perplexity = torch.exp(-(probs * torch.log(probs + NSVQ_EPS)).sum())
             quant_error = (z - hard).pow(2).sum(-1).mean()
-        return self.project_out(quantized), codes, perplexity, quant_error
+        return self.decode(quantized), codes, perplexity, quant_error
+
+    def decode(self, quantized: torch.Tensor) -> torch.Tensor:
+        """Quantized vectors ``(B, L, quant_dim)`` -> decoder context ``(B, L, dim)``, as the official decode.
+
+        The official code views the row-major ``(B*L, quant_dim)`` vectors as ``(B, quant_dim, L)`` and
+        transposes to ``(B, L, quant_dim)`` before ``project_out``: for ``L > 1`` this is not the identity
+        (each context row mixes values of several codes). We reproduce that view exactly.
+        """
+        b, n, q = quantized.shape
+        return self.project_out(quantized.reshape(b, q, n).transpose(1, 2))
 
     @torch.no_grad()
     def replace_unused_codes(self, num_batches: int) -> int:
@@ -368,11 +451,11 @@ class LatentActionQuantizer(nn.Module):
         self.patch_embed = nn.Sequential(
             nn.LayerNorm(patch_in), nn.Linear(patch_in, dims.dim), nn.LayerNorm(dims.dim)
         )
-        self.pos_bias = ContinuousPositionBias(dims.heads, dims.dim // 4)
-        self.enc_spatial = STTransformer(dims, dims.spatial_depth, "spatial")
-        self.enc_temporal = STTransformer(dims, dims.temporal_depth, "temporal")
+        self.pos_bias = ContinuousPositionBias(dims.dim, dims.heads)
+        self.enc_spatial = STTransformer(dims, dims.spatial_depth)
+        self.enc_temporal = STTransformer(dims, dims.temporal_depth)
         self.vq = NSVQ(dims, discarding_threshold)
-        self.dec_spatial = STTransformer(dims, dims.spatial_depth, "spatial", cross=True)
+        self.dec_spatial = STTransformer(dims, dims.spatial_depth, cross=True)
         self.to_pixels = nn.Linear(dims.dim, patch_in)
         if frozen:
             self.requires_grad_(False)
@@ -452,16 +535,22 @@ class LatentActionQuantizer(nn.Module):
         """
         g = self.dims.grid
         emb = self.patch_embed(torch.stack([self._patchify(x_t), self._patchify(x_next)], dim=1))
-        tokens = self.enc_spatial(emb, bias=self.pos_bias(g, g))
-        tokens = self.enc_temporal(tokens)
-        b, d = tokens.shape[0], tokens.shape[-1]
-        return emb[:, :1], tokens[:, 0].reshape(b, g * g, d), tokens[:, 1].reshape(b, g * g, d)
+        b, t, _, _, d = emb.shape
+        shape = (b, t, g, g)
+        # spatial: each frame's g*g patches
+        x = self.enc_spatial(emb.reshape(b * t, g * g, d), shape, bias=self.pos_bias(g, g))
+        # temporal: each patch's t frames (no mask)
+        x = x.reshape(b, t, g * g, d).transpose(1, 2).reshape(b * g * g, t, d)
+        x = self.enc_temporal(x, shape).reshape(b, g * g, t, d)
+        return emb[:, :1], x[:, :, 0], x[:, :, 1]
 
     def _decode(self, first_emb: torch.Tensor, context: torch.Tensor) -> torch.Tensor:
         """Next-frame pixels ``(B, 3, S, S)`` from first-frame embeddings and the action context (B, L, D)."""
         g = self.dims.grid
-        out = self.dec_spatial(first_emb.detach(), bias=self.pos_bias(g, g), context=context)
-        return self._unpatchify(self.to_pixels(out[:, 0]))
+        b, d = first_emb.shape[0], first_emb.shape[-1]
+        x = first_emb.detach().reshape(b, g * g, d)
+        out = self.dec_spatial(x, (b, 1, g, g), bias=self.pos_bias(g, g), context=context)
+        return self._unpatchify(self.to_pixels(out.reshape(b, g, g, d)))
 
     def _grad_context(self) -> torch.set_grad_enabled:
         """No gradients if frozen (else the caller's grad mode)."""
@@ -509,7 +598,7 @@ class LatentActionQuantizer(nn.Module):
         """
         with self._grad_context():
             emb = self.patch_embed(self._patchify(self.preprocess(frame_t)))[:, None]
-            return self._decode(emb, self.vq.project_out(self.vq.codebook[codes]))
+            return self._decode(emb, self.vq.decode(self.vq.codebook[codes]))
 
     def forward(self, frame_t: torch.Tensor, frame_next: torch.Tensor) -> LAQOutput:
         """Reconstruct ``frame_next`` from ``frame_t`` and the quantized latent action.
@@ -552,9 +641,10 @@ class LatentActionQuantizer(nn.Module):
         Args:
             path: The weight file.
             expected_size: If set, the preset name a dcvla file must record (official files carry none).
-            strict: For an official file, raise unless every tensor maps (never the case for the real
-                checkpoint: our blocks differ, see the README); with ``strict=False`` the mapped tensors are
-                copied and the rest reported.
+            strict: For an official file, raise unless it maps fully (every official tensor mapped or
+                ignored as unused, none of ours left unfilled, no shape mismatch: true of a complete official
+                checkpoint of these dims); with ``strict=False`` the mapped tensors are copied and the rest
+                reported.
 
         Returns:
             The load report (clean for a dcvla file).
@@ -570,7 +660,11 @@ class LatentActionQuantizer(nn.Module):
         if path.suffix != ".safetensors" or self._is_official_safetensors(path):
             report = official.load_official_laq(self, path)
             if strict and not report.ok:
-                raise InvalidInputError(f"{path}: official LAQ checkpoint maps only partly ({report})")
+                d = self.dims
+                raise InvalidInputError(
+                    f"{path}: official LAQ checkpoint maps only partly onto this LAQ "
+                    f"(dim {d.dim}, depth {d.spatial_depth}/{d.temporal_depth}): {report}"
+                )
             return report
         from safetensors import safe_open
 

@@ -4,16 +4,13 @@ The official ``LatentActionQuantization`` state dict uses its own module names; 
 :class:`backbones.lapa.laq.LatentActionQuantizer`. The key names and shapes were derived from the official
 module definitions (``latent_action_quantization.py``, ``attention.py``, ``nsvq.py``); no code was copied.
 
-Our blocks differ from the official ones in a few places (``backbones/lapa/README.md``, "Official
-checkpoint"), so some official tensors have no counterpart and some of ours stay at their current values:
+Our blocks follow the official design, so every official tensor maps onto one of ours of the same shape
+(no reshape), except two kinds that the official forward never uses and that we do not keep (reported as
+``ignored``):
 
-- official attention has null key/values and learned q/k scales (cosine-sim attention): ``null_kv``,
-  ``q_scale``, ``k_scale`` are unmapped;
-- the official feed-forward is a bias-free GEGLU (``ff.1``: ``dim -> 2 * int(8 * dim / 3)``, ``ff.4``):
-  unmapped; our GELU MLP's two Linears stay unfilled;
-- the official continuous position bias is ``dim`` wide with LeakyReLU; ours is ``dim // 4`` wide with SiLU:
-  unmapped / unfilled;
-- the self-attention ``context_norm`` is unused by the official forward (no context): ignored.
+- ``layers.i.1.context_norm.{gamma,beta}``: the self-attention's context norm (self-attention has no context);
+- ``layers.i.1.null_kv``: the self-attention's null key/values, an empty ``(heads, 0, dim_head)`` tensor
+  (self-attention has no null keys); a non-empty one would be used, so it is reported as mis-shaped.
 """
 
 from __future__ import annotations
@@ -53,13 +50,14 @@ def _depth(dims: LAQDims, name: str) -> int:
 
 
 def official_key_map(dims: LAQDims) -> dict[str, str]:
-    """Official key -> our key, for every official tensor that has a counterpart of the same shape.
+    """Official key -> our key, for every official tensor that has a counterpart (always of the same shape).
 
     Args:
         dims: Network dimensions.
 
     Returns:
-        The map (official LayerNorms' ``gamma`` / ``beta`` go to our ``weight`` / ``bias``).
+        The map (official bias-free LayerNorms' ``gamma`` / zero ``beta`` buffer go to our ``weight`` /
+        ``bias`` buffer).
     """
     m = {
         "to_patch_emb_first_frame.1.weight": "patch_embed.0.weight",
@@ -68,6 +66,12 @@ def official_key_map(dims: LAQDims) -> dict[str, str]:
         "to_patch_emb_first_frame.2.bias": "patch_embed.1.bias",
         "to_patch_emb_first_frame.3.weight": "patch_embed.2.weight",
         "to_patch_emb_first_frame.3.bias": "patch_embed.2.bias",
+        "spatial_rel_pos_bias.net.0.0.weight": "pos_bias.mlp.0.weight",
+        "spatial_rel_pos_bias.net.0.0.bias": "pos_bias.mlp.0.bias",
+        "spatial_rel_pos_bias.net.1.0.weight": "pos_bias.mlp.2.weight",
+        "spatial_rel_pos_bias.net.1.0.bias": "pos_bias.mlp.2.bias",
+        "spatial_rel_pos_bias.net.2.weight": "pos_bias.mlp.4.weight",
+        "spatial_rel_pos_bias.net.2.bias": "pos_bias.mlp.4.bias",
         "to_pixels_first_frame.0.weight": "to_pixels.weight",
         "to_pixels_first_frame.0.bias": "to_pixels.bias",
         "vq.codebooks": "vq.codebook",
@@ -93,52 +97,37 @@ def official_key_map(dims: LAQDims) -> dict[str, str]:
                 m[f"{o}.{idx}.norm.beta"] = f"{b}.{name}.norm.bias"
                 for lin in ("to_q", "to_kv", "to_out"):
                     m[f"{o}.{idx}.{lin}.weight"] = f"{b}.{name}.{lin}.weight"
+                m[f"{o}.{idx}.q_scale"] = f"{b}.{name}.q_scale"
+                m[f"{o}.{idx}.k_scale"] = f"{b}.{name}.k_scale"
             if cross:
                 m[f"{o}.2.context_norm.gamma"] = f"{b}.cross.norm_context.weight"
                 m[f"{o}.2.context_norm.beta"] = f"{b}.cross.norm_context.bias"
-            m[f"{o}.3.0.weight"] = f"{b}.mlp.0.weight"  # the feed-forward's LayerNorm
-            m[f"{o}.3.0.bias"] = f"{b}.mlp.0.bias"
+                m[f"{o}.2.null_kv"] = f"{b}.cross.null_kv"
+            m[f"{o}.3.0.weight"] = f"{b}.ff.norm.weight"  # the feed-forward's (biased) LayerNorm
+            m[f"{o}.3.0.bias"] = f"{b}.ff.norm.bias"
+            m[f"{o}.3.1.weight"] = f"{b}.ff.proj_in.weight"  # GEGLU: (value, gate) halves
+            m[f"{o}.3.4.weight"] = f"{b}.ff.proj_out.weight"
     return m
 
 
-def official_unmapped_shapes(dims: LAQDims) -> dict[str, tuple[int, ...]]:
-    """Official tensors with no counterpart in our LAQ, with their official shapes.
+def official_ignored_shapes(dims: LAQDims) -> dict[str, tuple[int, ...]]:
+    """Official tensors the official forward never uses, with their shapes: skipped on load.
+
+    The self-attention's ``context_norm`` (no context) and its empty ``null_kv`` (no null keys).
 
     Args:
         dims: Network dimensions.
 
     Returns:
-        Official key -> shape (null key/values, q/k scales, GEGLU feed-forward, position-bias MLP).
+        Official key -> official shape. A tensor of another shape is reported as mis-shaped.
     """
-    d, h, dh = dims.dim, dims.heads, dims.dim_head
-    inner = int(dims.mlp_ratio * (2 / 3) * d)
-    out: dict[str, tuple[int, ...]] = {
-        "spatial_rel_pos_bias.net.0.0.weight": (d, 2),
-        "spatial_rel_pos_bias.net.0.0.bias": (d,),
-        "spatial_rel_pos_bias.net.1.0.weight": (d, d),
-        "spatial_rel_pos_bias.net.1.0.bias": (d,),
-        "spatial_rel_pos_bias.net.2.weight": (h, d),
-        "spatial_rel_pos_bias.net.2.bias": (h,),
-    }
-    for off, (_, cross) in _TRANSFORMERS.items():
-        for i in range(_depth(dims, off)):
-            o = f"{off}.layers.{i}"
-            for idx, null in [("1", 0)] + ([("2", 2)] if cross else []):
-                out[f"{o}.{idx}.null_kv"] = (h, 2 * null, dh)
-                out[f"{o}.{idx}.q_scale"] = (dh,)
-                out[f"{o}.{idx}.k_scale"] = (dh,)
-            out[f"{o}.3.1.weight"] = (2 * inner, d)
-            out[f"{o}.3.4.weight"] = (d, inner)
-    return out
-
-
-def official_ignored_shapes(dims: LAQDims) -> dict[str, tuple[int, ...]]:
-    """Official tensors the official forward never uses (self-attention ``context_norm``): skipped."""
     out: dict[str, tuple[int, ...]] = {}
     for off in _TRANSFORMERS:
         for i in range(_depth(dims, off)):
-            out[f"{off}.layers.{i}.1.context_norm.gamma"] = (dims.dim,)
-            out[f"{off}.layers.{i}.1.context_norm.beta"] = (dims.dim,)
+            o = f"{off}.layers.{i}.1"
+            out[f"{o}.context_norm.gamma"] = (dims.dim,)
+            out[f"{o}.context_norm.beta"] = (dims.dim,)
+            out[f"{o}.null_kv"] = (dims.heads, 0, dims.dim_head)
     return out
 
 
@@ -154,7 +143,8 @@ def convert_official_state_dict(
     Returns:
         ``(ours, report)``: our-key tensors of matching shape, and the report (``missing``: our keys not
         provided; ``unexpected``: official keys with no counterpart; ``ignored``: unused official tensors;
-        ``mismatched``: mapped tensors of another shape, skipped). ``report.loaded`` is ``len(ours)``.
+        ``mismatched``: mapped or ignored tensors of another shape, skipped). ``report.loaded`` is
+        ``len(ours)``. A complete official checkpoint of the same dims gives a clean report (``ok``).
     """
     state = strip_module_prefix(state)
     key_map, ignored_keys = official_key_map(model.dims), official_ignored_shapes(model.dims)
@@ -163,7 +153,10 @@ def convert_official_state_dict(
     unexpected, ignored, mismatched = [], [], []
     for key, tensor in state.items():
         if key in ignored_keys:
-            ignored.append(key)
+            if tuple(tensor.shape) == ignored_keys[key]:
+                ignored.append(key)
+            else:
+                mismatched.append(f"{key}: {tuple(tensor.shape)} vs {ignored_keys[key]} (unused)")
         elif key not in key_map:
             unexpected.append(key)
         elif tensor.shape != own[key_map[key]].shape:
@@ -222,13 +215,13 @@ def load_official_laq(model: LatentActionQuantizer, path: str | Path) -> LoadRep
 
 
 def to_official_state_dict(model: LatentActionQuantizer, seed: int = 0) -> dict[str, torch.Tensor]:
-    """Our weights in the official key layout (inverse map), with random official-only tensors.
+    """Our weights in the official key layout (inverse map), plus the official-only unused tensors.
 
     Used to write synthetic official-layout checkpoints in tests.
 
     Args:
         model: The source network.
-        seed: Seed of the official-only tensors (unmapped and ignored keys).
+        seed: Seed of the unused self-attention context norms (random; the empty ``null_kv`` are empty).
 
     Returns:
         Official key -> tensor (LayerNorm ``beta`` buffers included, as the official state dict has them).
@@ -236,7 +229,6 @@ def to_official_state_dict(model: LatentActionQuantizer, seed: int = 0) -> dict[
     own = model.state_dict()
     out = {off: own[ours].detach().clone() for off, ours in official_key_map(model.dims).items()}
     gen = torch.Generator().manual_seed(seed)
-    extra = {**official_unmapped_shapes(model.dims), **official_ignored_shapes(model.dims)}
-    for key, shape in extra.items():
+    for key, shape in official_ignored_shapes(model.dims).items():
         out[key] = torch.randn(shape, generator=gen)
     return out

@@ -67,6 +67,18 @@ def test_encode_forward_decode_shapes_and_code_range() -> None:
         model.encode(a.float(), b)
 
 
+def test_encoder_attends_over_time_without_a_causal_mask() -> None:
+    model = tiny().eval()
+    a, b = moving_squares(2, seed=7)
+    x_t, x_next = model.preprocess(a), model.preprocess(b)
+    with torch.no_grad():
+        emb, first, last = model._embed_and_encode(x_t, x_next)
+        emb2, first2, last2 = model._embed_and_encode(x_t, model.preprocess(b.flip(-1)))
+    assert torch.equal(emb, emb2)  # the decoder's queries: the first frame's patch embeddings only
+    assert not torch.allclose(first, first2)  # first-frame tokens see the next frame (official: no mask)
+    assert not torch.allclose(last, last2)
+
+
 def test_codes_cover_the_codebook_when_it_is_spread() -> None:
     model = tiny()
     with torch.no_grad():  # place codes so that different deltas land on different entries
@@ -99,13 +111,17 @@ def test_nsvq_noise_has_the_quantization_error_norm_and_passes_gradients() -> No
     z = torch.randn(5, 4, 16, requires_grad=True)
     out, codes, _, _ = vq(z, noise=True)
     hard = vq.codebook[codes]
-    torch.testing.assert_close((out - z).norm(dim=-1), (z - hard).norm(dim=-1), rtol=1e-4, atol=1e-5)
+    # the official decode views the (B*L, D) vectors as (B, D, L) and transposes: undo that view
+    quantized = out.transpose(1, 2).reshape(5, 4, 16)
+    torch.testing.assert_close((quantized - z).norm(dim=-1), (z - hard).norm(dim=-1), rtol=1e-4, atol=1e-5)
     out.sum().backward()
     assert z.grad is not None and z.grad.abs().sum() > 0
     assert vq.codebook.grad is not None and vq.codebook.grad[codes.unique()].abs().sum() > 0
     hard_out, hard_codes, _, _ = vq(z.detach(), noise=False)
     assert torch.equal(hard_codes, codes)
-    torch.testing.assert_close(hard_out, hard)
+    torch.testing.assert_close(hard_out, vq.decode(hard))
+    torch.testing.assert_close(hard_out, hard.reshape(5, 16, 4).transpose(1, 2))
+    assert not torch.allclose(hard_out, hard)  # not a plain transpose-free layout for L > 1
     assert int(vq.code_usage.sum()) == codes.numel()  # counted in training only
 
 
