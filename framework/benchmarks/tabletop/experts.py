@@ -44,6 +44,8 @@ def _axis_angle(rot: np.ndarray) -> np.ndarray:
 class Expert:
     """Follows a task plan with one robot's executor; ``act`` gives the next action, ``done`` the end."""
 
+    early_advance = True  # end a phase once within its tolerance (else always run its full budget)
+
     def __init__(self, env: TabletopEnv) -> None:
         self.env = env
         self.sim = env.scene.sim
@@ -116,7 +118,7 @@ class Expert:
             if phase.push is not None:
                 obj = np.array(self.env.scene.object_pose(phase.push.obj)[:2])
                 finished |= bool(np.linalg.norm(obj - np.array(phase.push.goal)) < phase.push.done_within)
-            elif phase.tol > 0 and self.count >= 3:
+            elif phase.tol > 0 and self.count >= 3 and self.early_advance:
                 finished |= bool(np.linalg.norm(err) < phase.tol)
             if finished:
                 self.index += 1
@@ -129,7 +131,13 @@ class PandaExpert(Expert):
 
 
 class GR1Expert(Expert):
-    """GR1ArmsOnly with the BASIC controller: right arm and hand, the stack.md recipes."""
+    """GR1ArmsOnly with the BASIC controller: right arm and hand, the stack.md recipes.
+
+    Phases run their full step budgets (the recipe's fixed durations): ending an approach on tolerance let
+    the hand descend while it still moved sideways and sweep the object away.
+    """
+
+    early_advance = False
 
     def offset(self, phase: Phase) -> np.ndarray:
         """Side-grasp offset (grasp) or fist offset (press / push)."""

@@ -1,9 +1,10 @@
 """Seeded object layouts on the tabletop: regions, placements and a rejection sampler (no robosuite needed).
 
-Objects a task manipulates are laid out inside :data:`REACH`, where the GR1's right arm tracks targets to
-about a millimetre (``shared/reference/stack.md``: within about 0.25 m in front of the shoulder and 0.35 m
-below it; presses land inside x in [-0.20, 0.00], y in [-0.30, 0.00]); the Panda reaches the whole table.
-Distractors may also use the rest of the table (:data:`TABLE`).
+Objects a task grasps are laid out inside :data:`REACH`, where the GR1's right hand grasps reliably: the
+side grasp puts the grip site 6.5 cm behind and 3.5 cm right of the object, and a block at x = -0.20 left
+the hand too close to the body to descend (stack.md's press region x in [-0.20, 0.00], y in [-0.30, 0.00]
+is the wider one buttons use). The Panda reaches the whole table. Distractors may also use the rest of the
+table (:data:`TABLE`).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from framework.benchmarks.tabletop.objects import SPECS
 TABLE_FULL_SIZE = (0.4, 0.6, 0.05)  # table extent x, y, z (m), the GR1 recipe
 TABLE_OFFSET = (-0.05, -0.15, 0.97)  # table top centre (m), the GR1 recipe
 TABLE_TOP = TABLE_OFFSET[2]  # height of the table surface
-REACH = (-0.20, 0.0, -0.30, -0.02)  # x_lo, x_hi, y_lo, y_hi: GR1 right-arm workspace on the table (world)
+REACH = (-0.15, 0.0, -0.30, -0.06)  # x_lo, x_hi, y_lo, y_hi: where the GR1 right hand grasps reliably (world)
 TABLE = (-0.22, 0.12, -0.42, 0.12)  # x_lo, x_hi, y_lo, y_hi: the usable table top (distractors)
 
 
