@@ -33,14 +33,27 @@ def test_panda_expert_succeeds(task):
     env.close()
 
 
-@pytest.mark.parametrize("task", sorted(TASKS))
-def test_gr1_expert_succeeds(task):
+FAST_GR1 = ("press_button", "pick_block", "push_block")  # one of each recipe, in the default run
+
+
+def _gr1_expert_succeeds(task: str) -> None:
     robot = "gr1" if TASKS[task].demo_robot is None else TASKS[task].demo_robot
     env = TabletopEnv(task, robot=robot, cameras=())
     for seed in SEEDS:
         result = run_expert(env, seed)
         assert result["success"], (task, robot, seed, result)
     env.close()
+
+
+@pytest.mark.parametrize("task", FAST_GR1)
+def test_gr1_expert_succeeds(task):
+    _gr1_expert_succeeds(task)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("task", sorted(set(TASKS) - set(FAST_GR1)))
+def test_gr1_expert_succeeds_slow(task):
+    _gr1_expert_succeeds(task)
 
 
 def test_expert_reports_done():

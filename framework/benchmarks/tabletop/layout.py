@@ -19,7 +19,7 @@ from framework.benchmarks.tabletop.objects import SPECS
 TABLE_FULL_SIZE = (0.4, 0.6, 0.05)  # table extent x, y, z (m), the GR1 recipe
 TABLE_OFFSET = (-0.05, -0.15, 0.97)  # table top centre (m), the GR1 recipe
 TABLE_TOP = TABLE_OFFSET[2]  # height of the table surface
-REACH = (-0.15, 0.0, -0.30, -0.06)  # x_lo, x_hi, y_lo, y_hi: where the GR1 right hand grasps reliably (world)
+REACH = (-0.13, 0.0, -0.25, -0.07)  # x_lo, x_hi, y_lo, y_hi: where the GR1 right hand grasps reliably (world)
 TABLE = (-0.22, 0.12, -0.42, 0.12)  # x_lo, x_hi, y_lo, y_hi: the usable table top (distractors)
 
 
