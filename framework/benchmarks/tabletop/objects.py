@@ -10,7 +10,7 @@ environment does. The articulated ones carry real MuJoCo joints: the button cap 
 joint (``<name>_press``), the laptop lid turns on a hinge (``<name>_hinge``).
 
 Cup choice: an open cup (a bottom disc plus a ring of 12 wall boxes), the same size for every colour, so a cup
-stacks by resting its bottom on another cup's rim. It is graspable by a parallel gripper from above (5.6 cm
+stacks by resting its bottom on another cup's rim. It is graspable by a parallel gripper from above (5 cm
 across) and by the GR1 hand from the side, like a block.
 """
 
@@ -28,7 +28,7 @@ if TYPE_CHECKING:
     from robosuite.models.objects import MujocoXMLObject
 
 BLOCK_HALF = 0.022  # half edge of every block (4.4 cm cubes)
-CUP_RADIUS = 0.028  # outer radius of a cup
+CUP_RADIUS = 0.025  # outer radius of a cup
 CUP_HEIGHT = 0.06  # outer height of a cup
 CUP_WALL = 0.005  # wall thickness of a cup
 CAN_RADIUS = 0.026  # coke can radius (a slim can that both the gripper and the GR1 hand close around)
