@@ -253,8 +253,8 @@ def _cmd_pretrain_isd(args: argparse.Namespace) -> int:
             def each(step: int, loss: float) -> None:
                 losses.append(loss)
                 bar.update(1)
-                bar.set_postfix(l1=f"{loss:.4f}")
-                on_step(step + 1, {"loss/fsd_l1": loss})
+                bar.set_postfix(mse=f"{loss:.5f}")
+                on_step(step + 1, {"loss/fsd_mse": loss})
 
             train_isd_fsd(
                 isd,
@@ -270,7 +270,7 @@ def _cmd_pretrain_isd(args: argparse.Namespace) -> int:
         run.run(train, args.steps)
     state = {k: v.detach().contiguous().cpu() for k, v in isd.state_dict().items()}
     weights = run.write_weights(lambda path: save_file(state, str(path)))
-    change = f"L1 {losses[0]:.4f} -> {losses[-1]:.4f}" if losses else "nothing left to train"
+    change = f"pixel MSE {losses[0]:.5f} -> {losses[-1]:.5f}" if losses else "nothing left to train"
     print(
         f"trained the UniSkill ISD ({args.size}) with the FSD objective on {len(samplers)} dataset(s), "
         f"pairs {args.interval} frames apart, for {args.steps} steps (from step {run.start_step}): "

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from typing import Any
 
 
@@ -30,7 +31,7 @@ def print_manifest(manifest: dict[str, Any], out: str) -> None:
     from rich.console import Console
     from rich.table import Table
 
-    console = Console()
+    console = Console(width=None if sys.stdout.isatty() else 160)
     table = Table("task", "Panda expert", "GR1 expert", title="scripted experts (successes / trials)")
     for task, counts in manifest["experts"].items():
         cells = []

@@ -136,6 +136,7 @@ class TabletopEnv(gym.Env):
             seed = int(self.np_random.integers(2**31 - 1))
         self.scene.layout_rng = np.random.default_rng(seed)
         self.scene.rng = np.random.default_rng([seed, 1])  # robosuite's robot initialisation noise
+        self._activate_gl()
         self._raw = self.scene.reset()
         if self.visual_randomization:
             self._randomize_visuals(np.random.default_rng([seed, 2]))
@@ -147,17 +148,31 @@ class TabletopEnv(gym.Env):
     def step(self, action: np.ndarray) -> tuple[dict[str, Any], float, bool, bool, dict[str, Any]]:
         """One control step: ``(obs, reward, terminated, truncated, info)``."""
         action = np.clip(np.asarray(action, np.float64), -1.0, 1.0)
+        self._activate_gl()
         self._raw, _, _, _ = self.scene.step(action)
         self._steps += 1
         success = self.success()
         truncated = self._steps >= self.spec_task.max_steps and not success
         return self._obs(), float(success), success, truncated, {"success": success, "steps": self._steps}
 
+    def _activate_gl(self) -> None:
+        """Make this env's GL context current before anything renders.
+
+        robosuite makes a render context current only when it is created, so with several envs in one
+        process (data generation, evaluation workers) the newest context would render every env's
+        cameras, with another scene's textures. Measured: without this, a Panda episode rendered after a
+        GR1 env was created differed in 92-99 % of its pixels from the same episode rendered alone.
+        """
+        context = getattr(self.scene.sim, "_render_context_offscreen", None)
+        if context is not None:
+            context.gl_ctx.make_current()
+
     def render(self) -> np.ndarray | None:
         """The first camera's upright image (``render_mode="rgb_array"``), else None."""
         if self.render_mode != "rgb_array":
             return None
         camera = self.cameras[0] if self.cameras else "front"
+        self._activate_gl()
         key = f"{self.sim_cameras[camera]}_image"
         if key in self._raw:
             return np.ascontiguousarray(self._raw[key][::-1])
@@ -221,6 +236,7 @@ class TabletopEnv(gym.Env):
                 sim.data.set_joint_qpos(obj.joints[0], value)
                 sim.data.set_joint_qvel(obj.joints[0], np.zeros(6))
         sim.forward()
+        self._activate_gl()
         self._raw = self.scene._get_observations(force_update=True)
 
     def eef_pos(self) -> np.ndarray:
@@ -244,6 +260,7 @@ class TabletopEnv(gym.Env):
         """(H, W) int32 geom ids seen by ``camera`` (upright; -1 where no geom)."""
         if not self.scene.has_offscreen_renderer:
             raise RuntimeError("segmentation needs rendering: construct the env with at least one camera")
+        self._activate_gl()
         seg = self.scene.sim.render(
             self.width, self.height, camera_name=self.sim_cameras[camera], segmentation=True
         )
@@ -287,4 +304,5 @@ class TabletopEnv(gym.Env):
         direction = base["light_dir"] + rng.uniform(-0.3, 0.3, base["light_dir"].shape)
         model.light_dir[:] = direction / np.linalg.norm(direction, axis=1, keepdims=True).clip(1e-6)
         self.scene.sim.forward()  # light directions reach the renderer through mj_kinematics
+        self._activate_gl()
         self._raw = self.scene._get_observations(force_update=True)

@@ -37,6 +37,7 @@ import multiprocessing
 import os
 import shutil
 import time
+import zipfile
 import zlib
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
@@ -155,15 +156,14 @@ def rollout(env: Any, seed: int, initial_state: Mapping[str, np.ndarray] | None 
     """
     from framework.benchmarks.tabletop.experts import make_expert
 
-    obs, info = env.reset(seed=seed)
-    if initial_state is not None:
-        obs = env.set_object_state(initial_state)
+    options = None if initial_state is None else {"object_state": initial_state}
+    obs, _ = env.reset(seed=seed, options=options)
     start = {k: np.array(v, copy=True) for k, v in env.object_state().items()}
     expert = make_expert(env)
     actions, states, eef, eef_base = [], [], [], []
     images: dict[str, list[np.ndarray]] = {cam: [] for cam in obs.get("images", {})}
     success = False
-    for _ in range(env.max_steps):
+    for _ in range(env.spec_task.max_steps):
         action = np.asarray(expert.act(obs), np.float32)
         states.append(np.asarray(obs["state"], np.float32))
         eef.append(np.asarray(env.eef_pos(), np.float32))
@@ -171,9 +171,9 @@ def rollout(env: Any, seed: int, initial_state: Mapping[str, np.ndarray] | None 
         for cam, frames in images.items():
             frames.append(obs["images"][cam])
         actions.append(action)
-        obs, _, _, truncated, info = env.step(action)
+        obs, _, terminated, truncated, info = env.step(action)
         success = bool(info["success"])
-        if expert.done or truncated:
+        if terminated or truncated or expert.done:  # episodes end at success, as in RoboCasa's datasets
             break
     return Rollout(
         success=success,
@@ -241,7 +241,7 @@ def make_slot(
 
     spec = TASKS[slot.task]
     demo_cam = spec.demo_camera
-    demo_robot = getattr(spec, "demo_robot", "gr1")
+    demo_robot = (spec.demo_robot or "gr1").lower()
     trials = {"panda": 0, "gr1": 0}
     successes = {"panda": 0, "gr1": 0}
     start = time.perf_counter()
@@ -332,7 +332,7 @@ def load_staged(out: Path, slot: Slot) -> tuple[SlotResult, dict[str, np.ndarray
         with np.load(path) as data:
             meta = json.loads(bytes(data["__meta__"]).decode())
             arrays = {k: data[k] for k in data.files if k != "__meta__"}
-    except (OSError, ValueError, KeyError, zlib.error) as exc:
+    except (OSError, ValueError, KeyError, EOFError, zlib.error, zipfile.BadZipFile) as exc:
         raise InvalidInputError(
             f"{path}: unreadable staged slot ({exc}); delete it to regenerate it"
         ) from exc
@@ -462,7 +462,7 @@ def assemble(
             features = {**_camera_features(prefix, arrays), **_vector_features(prefix, arrays)}
             if extra_features:
                 features.update(trace_features(static_cameras(calibration)))
-            robot_type = robot_types.get(name, getattr(spec, "demo_robot", "gr1"))
+            robot_type = robot_types.get(name, (spec.demo_robot or "gr1").lower())
             writers[name] = LeRobotV3Writer(
                 out / name, config.fps, features, robot_type, vcodec=_codec(config)
             ).__enter__()

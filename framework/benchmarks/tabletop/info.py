@@ -5,6 +5,7 @@ Reads the task registry and the committed TIR metadata only: no simulator is sta
 
 from __future__ import annotations
 
+import sys
 from typing import Any
 
 from framework.benchmarks.tabletop.splits import SPLITS
@@ -34,7 +35,7 @@ def benchmark_info() -> dict[str, Any]:
                 "instruction": spec.instruction,
                 "category": spec.category,
                 "demo_camera": spec.demo_camera,
-                "demo_robot": getattr(spec, "demo_robot", "gr1"),
+                "demo_robot": (spec.demo_robot or "gr1").lower(),
                 "max_steps": spec.max_steps,
                 "tir": tir.get(name),
                 "splits": membership,
@@ -58,7 +59,7 @@ def print_benchmark_info(info: dict[str, Any]) -> None:
         tir = "-" if task["tir"] is None else f"{100 * task['tir']:.2f}"
         cells = [task["splits"][s] or "" for s in split_names]
         table.add_row(task["name"], task["instruction"], task["category"], task["demo_camera"], tir, *cells)
-    console = Console()
+    console = Console(width=None if sys.stdout.isatty() else 160)
     console.print(table)
     for name, split in info["splits"].items():
         console.print(f"[bold]{name}[/bold]: {split['description']}; unseen: {', '.join(split['unseen'])}")

@@ -43,7 +43,7 @@ def _rest(unseen: tuple[str, ...]) -> tuple[str, ...]:
 
 _REAL_WORLD_UNSEEN = ("pick_block", "pick_cup", "press_button", "stack_blocks_swapped")
 _CATEGORY_UNSEEN = ("pick_cup", "stack_blocks_swapped", "press_button", "push_can")
-PRECISION_UNSEEN = ("press_button", "press_blue_button", "stack_blocks_swapped", "push_block")
+PRECISION_UNSEEN = ("pick_block", "press_blue_button", "pick_cup", "press_button")  # the 4 smallest TIRs
 SPLITS: dict[str, Split] = {
     "real_world": Split(
         "real_world",

@@ -50,7 +50,7 @@ def measure_tir(
         ratios = []
         for seed in seeds:
             env.reset(seed=seed)
-            ids = env.geom_ids(TASKS[task].target)
+            ids = set().union(*(env.geom_ids(prefix) for prefix in TASKS[task].target))
             if not ids:
                 raise ValueError(f"task {task}: no geom matches its target {TASKS[task].target!r}")
             mask = np.isin(env.segmentation(camera), list(ids))

@@ -1,0 +1,121 @@
+"""``dcvla data generate tabletop``: seeds, staging, resume after a kill, pairing, CLI and ``data info``."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from framework.benchmarks.tabletop import generate as gen
+from framework.benchmarks.tabletop.generate import GenerationConfig, Slot, candidate_seed, slots
+from framework.errors import InvalidInputError
+
+TASK = "press_button"
+
+
+def _config(**kw) -> GenerationConfig:
+    base = dict(tasks=(TASK,), episodes=2, eval_seeds=1, image_size=32, vcodec="h264")
+    return GenerationConfig(**{**base, **kw})
+
+
+def test_candidate_seeds_are_pure_and_distinct_per_split() -> None:
+    config = _config()
+    a = candidate_seed(config, Slot(TASK, "train", 0), 0)
+    assert a == candidate_seed(_config(), Slot(TASK, "train", 0), 0)
+    others = {
+        candidate_seed(config, Slot(TASK, "eval", 0), 0),
+        candidate_seed(config, Slot(TASK, "train", 1), 0),
+        candidate_seed(config, Slot(TASK, "train", 0), 1),
+        candidate_seed(_config(seed=1), Slot(TASK, "train", 0), 0),
+    }
+    assert a not in others and len(others) == 4
+
+
+def test_slots_order_and_bad_settings() -> None:
+    assert [s.name for s in slots(_config())] == [
+        "press_button-train-00000",
+        "press_button-train-00001",
+        "press_button-eval-00000",
+    ]
+    with pytest.raises(InvalidInputError, match="unknown task"):
+        GenerationConfig(tasks=("press_the_moon",))
+    with pytest.raises(InvalidInputError, match="--episodes"):
+        _config(episodes=-1)
+
+
+def test_staging_round_trip_and_corrupt_file(tmp_path: Path) -> None:
+    slot = Slot(TASK, "train", 3)
+    result = gen.SlotResult(slot, 42, {"panda": 1, "gr1": 1}, {"panda": 1, "gr1": 1}, {"robot": 5}, 0.1)
+    arrays = {"robot/action": np.arange(10, dtype=np.float32).reshape(5, 2)}
+    gen.stage(tmp_path, result, arrays)
+    loaded, back = gen.load_staged(tmp_path, slot)
+    assert loaded == result and np.array_equal(back["robot/action"], arrays["robot/action"])
+    assert gen.load_staged(tmp_path, Slot(TASK, "train", 4)) is None
+    path = tmp_path / gen.STAGING / f"{slot.name}.npz"
+    path.write_bytes(path.read_bytes()[:20])
+    with pytest.raises(InvalidInputError, match="unreadable staged slot"):
+        gen.load_staged(tmp_path, slot)
+
+
+def _read_dataset(root: Path) -> dict:
+    """Every data parquet table, every decoded video frame and the meta JSON files of a dataset."""
+    from framework.data.lerobot_v3 import LeRobotV3Dataset
+
+    ds = LeRobotV3Dataset(root)
+    tables = {
+        p.relative_to(root).as_posix(): pq.read_table(p) for p in sorted(root.glob("data/**/*.parquet"))
+    }
+    frames = {}
+    for episode in range(ds.num_episodes):
+        length = ds.episodes[episode].length
+        for cam in ds.camera_keys:
+            frames[(episode, cam)] = ds.read_frames(cam, episode, list(range(length)))
+    meta = {p.name: json.loads(p.read_text()) for p in sorted((root / "meta").glob("*.json"))}
+    return {"tables": tables, "frames": frames, "meta": meta, "cameras": ds.camera_keys}
+
+
+@pytest.mark.slow
+def test_killed_generation_resumes_to_the_same_datasets(tmp_path: Path, monkeypatch) -> None:
+    pytest.importorskip("robosuite")
+    config = _config()
+    whole = tmp_path / "whole"
+    gen.generate(config, whole, progress=False)
+
+    parts = tmp_path / "parts"
+    real = gen.make_slot
+    calls = {"n": 0}
+
+    def dies_after_one(*args, **kwargs):
+        if calls["n"] == 1:
+            raise KeyboardInterrupt  # the process is killed while making the second slot
+        calls["n"] += 1
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(gen, "make_slot", dies_after_one)
+    with pytest.raises(KeyboardInterrupt):
+        gen.generate(config, parts, progress=False)
+    staged = sorted(p.name for p in (parts / gen.STAGING).glob("*.npz"))
+    assert staged == ["press_button-train-00000.npz"]
+    assert not (parts / gen.ROBOT_SET).exists()  # nothing half-written is visible
+    monkeypatch.setattr(gen, "make_slot", real)
+    manifest = gen.generate(config, parts, progress=False)
+    assert manifest["throughput"]["slots_made"] == 2
+    for name in (gen.ROBOT_SET, gen.DEMO_SET, gen.EVAL_GR1_SET, gen.EVAL_PANDA_SET):
+        a, b = _read_dataset(whole / name), _read_dataset(parts / name)
+        assert a["tables"].keys() == b["tables"].keys()
+        for key in a["tables"]:
+            assert a["tables"][key].equals(b["tables"][key]), f"{name}/{key}"
+        for key in a["frames"]:
+            assert np.array_equal(a["frames"][key], b["frames"][key]), f"{name} {key}"
+        assert a["meta"] == b["meta"]
+    assert json.loads((whole / gen.SEEDS_FILE).read_text()) == json.loads(
+        (parts / gen.SEEDS_FILE).read_text()
+    )
+    assert not (parts / gen.STAGING).exists()
+    # a finished generation is reported, not redone; other settings are refused
+    assert gen.generate(config, parts, progress=False)["episodes"] == manifest["episodes"]
+    with pytest.raises(InvalidInputError, match="episodes"):
+        gen.generate(_config(episodes=3), parts, progress=False)
