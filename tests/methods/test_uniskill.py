@@ -155,7 +155,8 @@ def test_pretrain_uniskill_isd_cli(tiny_datasets, tmp_path, capsys) -> None:
     assert weights.is_file() and not list(out.glob(".*tmp*"))
     assert "wrote" in capsys.readouterr().out
     records = [json.loads(x) for x in (out / "metrics.jsonl").read_text().splitlines()]
-    assert [r["step"] for r in records] == [1, 2, 3] and all(math.isfinite(r["loss/fsd_l1"]) for r in records)
+    assert [r["step"] for r in records] == [1, 2, 3]
+    assert all(math.isfinite(r["loss/fsd_mse"]) for r in records)
     trained = build_isd(ISDConfig(size="tiny", pretrained=str(weights)))
     fresh = build_isd(ISDConfig(size="tiny"))
     pairs = zip(trained.state_dict().values(), fresh.state_dict().values(), strict=True)
