@@ -1,6 +1,7 @@
 """A robosuite tabletop benchmark: 12 demo-conditioned tasks for the Panda and the GR1 humanoid.
 
-Importing this package sets ``MUJOCO_GL=egl`` (unless already set) so robosuite renders offscreen, and
+Importing this package picks MuJoCo's offscreen GL backend (``MUJOCO_GL``: egl, else osmesa, unless already
+set; :mod:`framework.benchmarks.gl`), and
 filters robosuite's INFO/WARNING chatter (its import-time warnings included) out of its logger. The
 robosuite-dependent modules (``objects``, ``scene``, ``env``, ``experts``) import it through that function;
 ``tasks`` and ``plans`` import nothing heavy.
@@ -9,10 +10,11 @@ robosuite-dependent modules (``objects``, ``scene``, ``env``, ``experts``) impor
 from __future__ import annotations
 
 import logging
-import os
 from types import ModuleType
 
-os.environ.setdefault("MUJOCO_GL", "egl")
+from framework.benchmarks.gl import select_gl_backend
+
+select_gl_backend()
 
 ROBOSUITE_LOGGER = "robosuite_logs"  # robosuite's logger name (robosuite.utils.log_utils)
 

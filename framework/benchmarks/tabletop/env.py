@@ -10,6 +10,10 @@ copy between robots, end-effector positions, camera calibrations in the OpenCV c
 
 from __future__ import annotations
 
+from framework.benchmarks.tabletop import import_robosuite
+
+import_robosuite()  # before robosuite's own imports below: quiet logs, a clear error when it is missing
+
 from collections.abc import Sequence
 from typing import Any, ClassVar
 
