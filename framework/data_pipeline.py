@@ -28,11 +28,50 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 
+def _generate_tabletop(config: ExperimentConfig) -> None:
+    """Generate the tabletop benchmark into the parent of ``data.dataset`` (which must be ``<dir>/robot``)."""
+    from framework.benchmarks.tabletop.generate import ROBOT_SET, GenerationConfig, generate
+    from framework.benchmarks.tabletop.splits import get_split
+    from framework.benchmarks.tabletop.tasks import TASKS
+
+    data, spec = config.data, config.data.tabletop
+    assert spec is not None
+    root = Path(data.dataset)
+    if root.name != ROBOT_SET:
+        raise InvalidInputError(
+            f"data.dataset: with data.tabletop it must be <dir>/{ROBOT_SET} (the benchmark's Panda training "
+            f"set), got {data.dataset!r}"
+        )
+    if spec.tasks:
+        tasks = tuple(spec.tasks)
+    elif spec.split is not None:
+        split = get_split(spec.split)
+        tasks = tuple(t for t in TASKS if t in split.seen or t in split.unseen)
+    else:
+        tasks = tuple(TASKS)
+    generation = GenerationConfig(
+        tasks=tasks,
+        split=spec.split,
+        episodes=spec.episodes,
+        eval_seeds=spec.eval_seeds,
+        image_size=spec.image_size,
+        seed=spec.seed,
+        vcodec=spec.vcodec,
+    )
+    log.info("generating the tabletop benchmark (%s) in %s", spec.split or "all tasks", root.parent)
+    generate(generation, root.parent, workers=spec.workers)
+
+
 def ensure_dataset(config: ExperimentConfig) -> None:
-    """Write the synthetic dataset (and its paired demos) when ``data.synthetic`` is set and it is missing."""
+    """Generate the dataset when it is missing and ``data.tabletop`` or ``data.synthetic`` says how."""
     data = config.data
     root = Path(data.dataset)
-    if (root / "meta" / "info.json").is_file() or data.synthetic is None:
+    if (root / "meta" / "info.json").is_file():
+        return
+    if data.tabletop is not None:
+        _generate_tabletop(config)
+        return
+    if data.synthetic is None:
         return
     from framework.data.synthetic import write_synthetic_dataset
 

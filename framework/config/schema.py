@@ -39,12 +39,43 @@ class SyntheticDataConfig(StrictModel):
         return self
 
 
+class TabletopDataConfig(StrictModel):
+    """The simulated tabletop benchmark, generated when ``data.dataset`` does not exist yet.
+
+    ``data.dataset`` must then be ``<dir>/robot`` (the Panda training set); the whole benchmark (paired GR1
+    demos in ``<dir>/demos_gr1``, evaluation seeds and their demos in ``<dir>/eval``) is written to
+    ``<dir>`` by ``dcvla data generate tabletop`` (``framework.benchmarks.tabletop.generate``).
+    """
+
+    split: str | None = "real_world"  # train on its seen tasks, eval seeds for its unseen ones (None: all)
+    tasks: list[str] | None = None  # restrict to these tasks (None: every task of the split)
+    episodes: int = Field(10, ge=1)  # Panda training episodes per training task (each with a GR1 demo)
+    eval_seeds: int = Field(5, ge=0)  # evaluation seeds per evaluation task
+    image_size: int = Field(128, ge=16)  # square camera images, pixels
+    seed: int = 0  # generation seed: same seed, same datasets
+    workers: int = Field(1, ge=1)  # parallel generation processes (rendering dominates; 2 give ~1.5x)
+    vcodec: Literal["libsvtav1", "h264"] = "libsvtav1"  # video codec of the datasets
+
+    @model_validator(mode="after")
+    def _known(self) -> TabletopDataConfig:
+        from framework.benchmarks.tabletop.splits import SPLITS
+        from framework.benchmarks.tabletop.tasks import TASKS
+
+        if self.split is not None and self.split not in SPLITS:
+            raise ValueError(f"unknown split {self.split!r}; known: {', '.join(SPLITS)}")
+        unknown = [t for t in self.tasks or [] if t not in TASKS]
+        if unknown:
+            raise ValueError(f"unknown tasks {unknown}; known: {', '.join(TASKS)}")
+        return self
+
+
 class DataConfig(StrictModel):
     """Where the training episodes come from and how samples are built."""
 
     dataset: str  # LeRobot v3.0 dataset root of the policy embodiment (relative to the experiment file)
     demo_dataset: str | None = None  # dataset holding the paired demonstration videos (None: `dataset`)
     synthetic: SyntheticDataConfig | None = None  # generate `dataset` (and its demos) if it is missing
+    tabletop: TabletopDataConfig | None = None  # generate the tabletop benchmark into dataset's parent
     cameras: list[str] | None = None  # image feature keys fed to the VLM, in order (None: all, sorted)
     state_key: str = "observation.state"  # proprioceptive state feature
     action_key: str = "action"  # action feature
@@ -55,6 +86,12 @@ class DataConfig(StrictModel):
     demo_cache_dir: str | None = None  # feature cache root (None: $DCVLA_CACHE_DIR or ~/.cache/dcvla/...)
     num_workers: int = Field(2, ge=0)  # DataLoader worker processes (0: load in the main process)
     prefetch_factor: int = Field(2, ge=1)  # batches prefetched per worker
+
+    @model_validator(mode="after")
+    def _one_generator(self) -> DataConfig:
+        if self.synthetic is not None and self.tabletop is not None:
+            raise ValueError("set at most one of data.synthetic and data.tabletop (both generate `dataset`)")
+        return self
 
 
 class TrainConfig(StrictModel):

@@ -12,8 +12,16 @@ def _cmd_generate(args: argparse.Namespace) -> int:
     from framework.benchmarks.tabletop.generate import GenerationConfig, generate
     from framework.benchmarks.tabletop.tasks import TASKS
 
+    if args.split and not args.tasks:
+        from framework.benchmarks.tabletop.splits import get_split
+
+        split = get_split(args.split)
+        tasks = tuple(t for t in TASKS if t in split.seen or t in split.unseen)
+    else:
+        tasks = tuple(args.tasks) if args.tasks else tuple(TASKS)
     config = GenerationConfig(
-        tasks=tuple(args.tasks) if args.tasks else tuple(TASKS),
+        tasks=tasks,
+        split=args.split,
         episodes=args.episodes,
         eval_seeds=args.eval_seeds,
         image_size=args.image_size,
@@ -78,6 +86,11 @@ def add_generate_command(data: Any) -> None:
     )
     p.add_argument(
         "--tasks", nargs="+", help="task names (default: all; see `dcvla benchmark info tabletop`)"
+    )
+    p.add_argument(
+        "--split",
+        help="training episodes for this split's seen tasks, evaluation seeds for its unseen ones "
+        "(real_world, category_balanced, precision_sensitive; default: both for every task)",
     )
     p.add_argument("--episodes", type=int, default=10, help="Panda training episodes per task")
     p.add_argument("--eval-seeds", type=int, default=5, help="evaluation seeds per task")

@@ -67,6 +67,8 @@ class GenerationConfig:
     """What ``dcvla data generate tabletop`` writes."""
 
     tasks: tuple[str, ...]  # task names (``framework.benchmarks.tabletop.tasks.TASKS``), in output order
+    split: str | None = None  # a split (splits.SPLITS): training episodes only for its seen tasks, eval
+    # seeds only for its unseen ones (None: both for every task)
     episodes: int = 10  # Panda training episodes per task, each paired with a GR1 demo
     eval_seeds: int = 5  # evaluation seeds per task, each with a GR1 and a Panda demo
     image_size: int = 128  # square camera images, pixels
@@ -83,6 +85,10 @@ class GenerationConfig:
             raise InvalidInputError(
                 f"--tasks: unknown task(s) {unknown or '(none given)'}; known: {', '.join(TASKS)}"
             )
+        if self.split is not None:
+            from framework.benchmarks.tabletop.splits import get_split
+
+            get_split(self.split)
         if len(set(self.tasks)) != len(self.tasks):
             raise InvalidInputError(f"--tasks: duplicates in {list(self.tasks)}")
         for name in ("episodes", "eval_seeds"):
@@ -123,8 +129,15 @@ def candidate_seed(config: GenerationConfig, slot: Slot, attempt: int) -> int:
 
 def slots(config: GenerationConfig) -> list[Slot]:
     """Every slot of a generation, in output order (task-major, training then evaluation)."""
-    out = [Slot(t, "train", i) for t in config.tasks for i in range(config.episodes)]
-    return out + [Slot(t, "eval", i) for t in config.tasks for i in range(config.eval_seeds)]
+    train, evaluate = list(config.tasks), list(config.tasks)
+    if config.split is not None:
+        from framework.benchmarks.tabletop.splits import get_split
+
+        split = get_split(config.split)
+        train = [t for t in train if t in split.seen]
+        evaluate = [t for t in evaluate if t in split.unseen]
+    out = [Slot(t, "train", i) for t in train for i in range(config.episodes)]
+    return out + [Slot(t, "eval", i) for t in evaluate for i in range(config.eval_seeds)]
 
 
 # ----------------------------------------------------------------------------------------- rollouts
