@@ -106,7 +106,7 @@ class LAQConfig(StrictModel):
     size: Literal["tiny", "full"] = "full"  # dims preset: "full" = the official LAQ, "tiny" = tests
     pretrained: str | None = None  # our safetensors file of this size, or an official .pt (None: random init)
     frozen: bool = False  # no gradients, eval mode kept (set for label extraction)
-    discarding_threshold: float = Field(0.01, ge=0.0)  # a code used < threshold*num_batches times is replaced
+    discarding_threshold: float = Field(0.1, ge=0.0)  # a code used < threshold*num_batches times is replaced
 
     @property
     def dims(self) -> LAQDims:

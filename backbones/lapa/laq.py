@@ -317,7 +317,7 @@ class NSVQ(nn.Module):
             ``threshold * num_batches`` times since the last replacement.
     """
 
-    def __init__(self, dims: LAQDims, discarding_threshold: float = 0.01) -> None:
+    def __init__(self, dims: LAQDims, discarding_threshold: float = 0.1) -> None:
         super().__init__()
         self.dims = dims
         self.discarding_threshold = discarding_threshold
@@ -443,7 +443,7 @@ class LatentActionQuantizer(nn.Module):
         discarding_threshold: See :class:`NSVQ`.
     """
 
-    def __init__(self, dims: LAQDims, frozen: bool = False, discarding_threshold: float = 0.01) -> None:
+    def __init__(self, dims: LAQDims, frozen: bool = False, discarding_threshold: float = 0.1) -> None:
         super().__init__()
         self.dims = dims
         self.frozen = frozen

@@ -2,7 +2,7 @@
 
 The official LAQ trains with lr 1e-4, batch 64 and 100k steps on frame pairs 30 frames apart; this loop
 takes any iterable of ``(frame_t, frame_next)`` uint8 batches and re-seeds unused codebook entries on the
-official schedule (:func:`replace_codes_now`).
+official schedule (:func:`replace_codes_now`, ``LatentActionPretraining/LAPA`` @ 46aca51).
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import torch
 from backbones.lapa.laq import LatentActionQuantizer
 from framework.errors import InvalidInputError
 
-REPLACE_NUM_BATCHES = 896  # usage-count normaliser of the official replacement (224 * 4)
+OPTIM_BETAS = (0.9, 0.99)  # the official LAQ trainer's Adam betas
 
 
 def replace_codes_now(step: int) -> bool:
@@ -25,10 +25,16 @@ def replace_codes_now(step: int) -> bool:
         step: Optimizer steps taken before the current batch (0, 1, 2, ...).
 
     Returns:
-        True at 1, 101, 201, ..., 901 and 1001, 1501, ..., 4501: in 1-based terms after the 2nd, 102nd, ...
-        batch, never after step 5000.
+        True at 10, 20, ..., 90, then 100, 200, ..., 900, then 1000, 1500, ..., 4500: in 1-based terms with
+        the 11th, 21st, ... batch; never at step 0 or from step 5000 on.
     """
-    return (step % 100 == 1 and step < 1000) or (step % 500 == 1 and step < 5000)
+    if step <= 0:
+        return False
+    return (
+        (step % 10 == 0 and step < 100)
+        or (step % 100 == 0 and step < 1000)
+        or (step % 500 == 0 and step < 5000)
+    )
 
 
 @dataclass
@@ -62,13 +68,20 @@ def laq_optimizer(
 ) -> torch.optim.Optimizer:
     """AdamW over the LAQ's trainable parameters (what :func:`train_laq` builds by default).
 
+    The official trainer's optimizer: betas ``(0.9, 0.99)``, eps 1e-8; with its weight decay of 0 that is
+    Adam (AdamW with ``weight_decay=0`` is the same update).
+
     Args:
         model: The LAQ.
         lr: Learning rate.
         weight_decay: Weight decay.
     """
     return torch.optim.AdamW(
-        [p for p in model.parameters() if p.requires_grad], lr=lr, weight_decay=weight_decay
+        [p for p in model.parameters() if p.requires_grad],
+        lr=lr,
+        betas=OPTIM_BETAS,
+        eps=1e-8,
+        weight_decay=weight_decay,
     )
 
 
@@ -80,7 +93,7 @@ def train_laq(
     weight_decay: float = 0.0,
     grad_clip: float | None = 0.5,
     replace_codes: bool = True,
-    replace_num_batches: int = REPLACE_NUM_BATCHES,
+    replace_num_batches: int | None = None,
     on_step: Callable[[int, float], None] | None = None,
     optimizer: torch.optim.Optimizer | None = None,
     start_step: int = 0,
@@ -95,7 +108,8 @@ def train_laq(
         weight_decay: AdamW weight decay.
         grad_clip: Global gradient-norm clip (None: off; official trainer default: 0.5).
         replace_codes: Re-seed unused codebook entries on :func:`replace_codes_now`'s schedule.
-        replace_num_batches: Usage-count normaliser passed to ``NSVQ.replace_unused_codes``.
+        replace_num_batches: Usage-count normaliser passed to ``NSVQ.replace_unused_codes`` (None: that
+            step's batch size, as the official code passes).
         on_step: Called as ``on_step(step, recon_loss)`` after each step (1-based).
         optimizer: The optimizer to step (default: a new :func:`laq_optimizer`); pass one to resume.
         start_step: Steps already taken (resume): trains steps ``start_step + 1 .. steps``.
@@ -122,7 +136,8 @@ def train_laq(
             torch.nn.utils.clip_grad_norm_(params, grad_clip)
         optim.step()
         if replace_codes and replace_codes_now(step - 1):
-            log.replaced.append((step, model.vq.replace_unused_codes(replace_num_batches)))
+            norm = replace_num_batches if replace_num_batches is not None else int(frame_t.shape[0])
+            log.replaced.append((step, model.vq.replace_unused_codes(norm)))
         loss = float(out.recon_loss.detach())
         log.recon_loss.append(loss)
         log.perplexity.append(float(out.perplexity))

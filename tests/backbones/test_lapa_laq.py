@@ -136,8 +136,9 @@ def test_replace_unused_codes_copies_used_entries_and_resets_counts() -> None:
         nearest = torch.cdist(after[i : i + 1], before[[0, 3]]).min()
         assert nearest < 1e-6
     assert int(vq.code_usage.sum()) == 0
-    assert [s for s in range(1, 5001) if replace_codes_now(s)][:3] == [1, 101, 201]
-    assert not replace_codes_now(1100) and replace_codes_now(1501) and not replace_codes_now(5001)
+    schedule = [s for s in range(0, 6000) if replace_codes_now(s)]
+    assert schedule[:11] == [10, 20, 30, 40, 50, 60, 70, 80, 90, 100, 200]
+    assert schedule[-3:] == [3500, 4000, 4500] and len(schedule) == 9 + 9 + 8
 
 
 def test_frozen_has_no_grads_and_stays_in_eval() -> None:
@@ -168,7 +169,7 @@ def test_reconstruction_loss_falls_in_a_short_training() -> None:
     start = sum(log.recon_loss[:4]) / 4
     end = sum(log.recon_loss[-8:]) / 8
     assert end <= start / 2, (start, end)
-    assert [step for step, _ in log.replaced] == [2, 102]
+    assert [step for step, _ in log.replaced] == list(range(11, 102, 10))  # 0-based 10, 20, ..., 100
     model.eval()
     with torch.no_grad():
         loss = model(first, nxt).recon_loss.item()
