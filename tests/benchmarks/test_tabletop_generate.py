@@ -77,12 +77,39 @@ def _read_dataset(root: Path) -> dict:
     return {"tables": tables, "frames": frames, "meta": meta, "cameras": ds.camera_keys}
 
 
-@pytest.mark.slow
-def test_killed_generation_resumes_to_the_same_datasets(tmp_path: Path, monkeypatch) -> None:
+def test_cli_generation_killed_midway_resumes_to_the_same_datasets(
+    tmp_path: Path, monkeypatch, capsys
+) -> None:
+    """The README command (at 32 px) succeeds and ``data info`` shows the sets; a killed run resumes equal."""
     pytest.importorskip("robosuite")
-    config = _config()
+    from framework.cli import main
+
+    config = _config(episodes=1, eval_seeds=1)
     whole = tmp_path / "whole"
-    gen.generate(config, whole, progress=False)
+    argv = ["data", "generate", "tabletop", "--tasks", TASK, "--episodes", "1", "--eval-seeds", "1"]
+    argv += ["--image-size", "32", "--vcodec", "h264", "--no-progress", "--out", str(whole)]
+    assert main(argv) == 0
+    printed = capsys.readouterr().out
+    assert "press_button" in printed and "demos_gr1" in printed
+    assert main(["data", "info", str(whole)]) == 0
+    info = json.loads(capsys.readouterr().out)["datasets"]
+    assert set(info) == {gen.ROBOT_SET, gen.DEMO_SET, gen.EVAL_GR1_SET, gen.EVAL_PANDA_SET}
+    robot, demos = info[gen.ROBOT_SET], info[gen.DEMO_SET]
+    assert robot["robot_type"] == "panda" and demos["robot_type"] == "gr1" and demos["has_pairing"]
+    assert robot["cameras"] == [f"observation.images.{c}" for c in ("front", "side", "wrist")]
+    assert demos["cameras"] == [gen.DEMO_KEY]
+    assert set(robot["trace_columns"]) == {
+        f"observation.{kind}.{cam}" for kind in ("trace", "trace_valid") for cam in ("front", "side")
+    }
+    # paired episodes start from identical object states, each read back from its own simulator
+    robot_meta = json.loads((whole / gen.ROBOT_SET / "meta" / "benchmark.json").read_text())["episodes"]
+    demo_meta = json.loads((whole / gen.DEMO_SET / "meta" / "benchmark.json").read_text())["episodes"]
+    pairs = json.loads((whole / gen.DEMO_SET / "meta" / "pairing.json").read_text())["pairs"]
+    for demo, episode in pairs:
+        a, b = robot_meta[episode]["initial_state"], demo_meta[demo]["initial_state"]
+        assert a.keys() == b.keys()
+        for name in a:
+            np.testing.assert_allclose(a[name], b[name], atol=1e-9, err_msg=name)
 
     parts = tmp_path / "parts"
     real = gen.make_slot
@@ -98,11 +125,11 @@ def test_killed_generation_resumes_to_the_same_datasets(tmp_path: Path, monkeypa
     with pytest.raises(KeyboardInterrupt):
         gen.generate(config, parts, progress=False)
     staged = sorted(p.name for p in (parts / gen.STAGING).glob("*.npz"))
-    assert staged == ["press_button-train-00000.npz"]
+    assert staged == [f"{TASK}-train-00000.npz"]
     assert not (parts / gen.ROBOT_SET).exists()  # nothing half-written is visible
     monkeypatch.setattr(gen, "make_slot", real)
     manifest = gen.generate(config, parts, progress=False)
-    assert manifest["throughput"]["slots_made"] == 2
+    assert manifest["throughput"]["slots_made"] == 1
     for name in (gen.ROBOT_SET, gen.DEMO_SET, gen.EVAL_GR1_SET, gen.EVAL_PANDA_SET):
         a, b = _read_dataset(whole / name), _read_dataset(parts / name)
         assert a["tables"].keys() == b["tables"].keys()
@@ -111,9 +138,8 @@ def test_killed_generation_resumes_to_the_same_datasets(tmp_path: Path, monkeypa
         for key in a["frames"]:
             assert np.array_equal(a["frames"][key], b["frames"][key]), f"{name} {key}"
         assert a["meta"] == b["meta"]
-    assert json.loads((whole / gen.SEEDS_FILE).read_text()) == json.loads(
-        (parts / gen.SEEDS_FILE).read_text()
-    )
+    seeds = [json.loads((d / gen.SEEDS_FILE).read_text()) for d in (whole, parts)]
+    assert seeds[0] == seeds[1]
     assert not (parts / gen.STAGING).exists()
     # a finished generation is reported, not redone; other settings are refused
     assert gen.generate(config, parts, progress=False)["episodes"] == manifest["episodes"]

@@ -1,0 +1,76 @@
+"""Splits, TIR metadata and ``dcvla benchmark info tabletop``."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from framework.benchmarks.tabletop.splits import SPLITS, get_split
+from framework.benchmarks.tabletop.tasks import TASKS
+from framework.benchmarks.tabletop.tir import TIR_SEEDS, load_tir, measure_tir
+from framework.errors import InvalidInputError
+
+
+def test_the_paper_real_world_split() -> None:
+    split = get_split("real_world")
+    assert split.seen == ("pick_coke", "stack_blocks", "stack_cups", "close_laptop")
+    assert split.unseen == ("pick_block", "pick_cup", "press_button", "stack_blocks_swapped")
+    instructions = {t: TASKS[t].instruction for t in (*split.seen, *split.unseen)}
+    assert instructions["pick_coke"] == "Grab the coke can and lift it up"
+    assert instructions["stack_blocks_swapped"] == "Stack the green block on top of the blue block"
+    assert instructions["press_button"] == "Press the pink button"
+
+
+def test_robocasa_style_splits_cover_every_task() -> None:
+    for name in ("category_balanced", "precision_sensitive"):
+        split = SPLITS[name]
+        assert set(split.seen) | set(split.unseen) == set(TASKS)
+        assert not set(split.seen) & set(split.unseen)
+    balanced = SPLITS["category_balanced"]
+    categories = [TASKS[t].category for t in balanced.unseen]
+    assert len(set(categories)) == len(categories) == len({s.category for s in TASKS.values()})
+    with pytest.raises(InvalidInputError, match="unknown tabletop split"):
+        get_split("kitchen")
+
+
+def test_precision_split_holds_out_the_smallest_tir_tasks() -> None:
+    tir = load_tir()
+    assert set(tir) == set(TASKS)
+    assert all(0.0 < v < 0.2 for v in tir.values())
+    unseen = SPLITS["precision_sensitive"].unseen
+    smallest = sorted(tir, key=tir.get)[: len(unseen)]
+    assert set(unseen) == set(smallest)
+    assert max(tir[t] for t in unseen) < min(tir[t] for t in TASKS if t not in unseen)
+
+
+def test_stored_tir_matches_the_simulator() -> None:
+    """The committed metadata is what the segmentation gives now (one task here; -m slow: all)."""
+    pytest.importorskip("robosuite")
+    assert measure_tir("press_button", TIR_SEEDS) == pytest.approx(load_tir()["press_button"], abs=1e-6)
+
+
+@pytest.mark.slow
+def test_stored_tir_matches_the_simulator_for_every_task() -> None:
+    pytest.importorskip("robosuite")
+    stored = load_tir()
+    for task in TASKS:
+        assert measure_tir(task, TIR_SEEDS) == pytest.approx(stored[task], abs=1e-6), task
+
+
+def test_benchmark_info_cli(capsys) -> None:
+    from framework.cli import main
+
+    assert main(["benchmark", "info", "tabletop", "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert [t["name"] for t in info["tasks"]] == list(TASKS)
+    press = next(t for t in info["tasks"] if t["name"] == "press_button")
+    assert press["instruction"] == "Press the pink button" and press["tir"] == load_tir()["press_button"]
+    assert press["splits"] == {
+        "real_world": "unseen",
+        "category_balanced": "unseen",
+        "precision_sensitive": "unseen",
+    }
+    assert set(info["splits"]) == set(SPLITS)
+    assert main(["benchmark", "info", "tabletop"]) == 0
+    assert "precision_sensitive" in capsys.readouterr().out
