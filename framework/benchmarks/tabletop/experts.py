@@ -58,6 +58,7 @@ class Expert:
         bid = self.sim.model.body_name2id(env.scene.robots[0].robot_model.root_body)
         self.base_rot = self.sim.data.body_xmat[bid].reshape(3, 3).copy()
         self.action_dim = env.action_space.shape[0]
+        self._anchor: np.ndarray | None = None  # working point at the start of a relative phase
 
     @property
     def done(self) -> bool:
@@ -93,7 +94,7 @@ class Expert:
         d[2] = 0.0
         dist = np.linalg.norm(d)
         d = d / max(dist, 1e-6)
-        start = np.array(self.plan[0].point)
+        start = np.array(next(q.point for q in self.plan if not q.relative))
         line = np.array([*p.goal, 0.0]) - np.array([start[0], start[1], 0.0])
         line /= max(np.linalg.norm(line), 1e-6)
         rel = obj - goal
@@ -102,10 +103,21 @@ class Expert:
         aim = obj + p.lead * line - p.gain * lateral
         return np.array([aim[0], aim[1], p.height])
 
+    def eef_target(self, phase: Phase) -> np.ndarray:
+        """Where the end effector should go in ``phase``."""
+        eef = self.sim.data.site_xpos[self._site].copy()
+        if phase.relative:
+            if self._anchor is None:
+                self._anchor = eef - self.offset(phase)
+                if phase.rise_to is not None:
+                    self._anchor[2] = max(self._anchor[2], phase.rise_to)
+            return self._anchor + np.array(phase.point) + self.offset(phase)
+        return self.working_target(phase) + self.offset(phase)
+
     def act(self, obs: Any = None) -> np.ndarray:
         """The next action (holds still once the plan is done)."""
         phase = self.phase
-        target = self.working_target(phase) + self.offset(phase)
+        target = self.eef_target(phase)
         eef = self.sim.data.site_xpos[self._site]
         err = target - eef
         move = np.clip(POS_GAIN * err, -1.0, 1.0)
@@ -123,6 +135,7 @@ class Expert:
             if finished:
                 self.index += 1
                 self.count = 0
+                self._anchor = None
         return action.astype(np.float32)
 
 

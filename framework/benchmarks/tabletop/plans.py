@@ -20,6 +20,7 @@ from framework.benchmarks.tabletop.objects import (
     BLOCK_HALF,
     BUTTON_BASE_HALF,
     BUTTON_CAP_RISE,
+    CAN_HEIGHT,
     CAN_RADIUS,
     CUP_HEIGHT,
     CUP_RADIUS,
@@ -59,6 +60,8 @@ class Phase:
     tol: float = 0.0  # end early once the working point is within tol of the target (0: never)
     radius: float = BLOCK_HALF  # half width of the grasped object (the GR1 offsets its hand by it)
     push: Push | None = None  # live push steering instead of a fixed point
+    relative: bool = False  # ``point`` is an offset from where the working point was when the phase began
+    rise_to: float | None = None  # relative phases: go straight up to at least this height (world z)
 
 
 def _p(
@@ -124,16 +127,23 @@ def press(cap_top: np.ndarray) -> list[Phase]:
     ]
 
 
-def push(obj: str, pos: np.ndarray, goal: np.ndarray) -> list[Phase]:
-    """Start behind ``obj`` (away from ``goal``) and above it, lower, push it onto ``goal``, rise."""
+def push(obj: str, pos: np.ndarray, goal: np.ndarray, top: float) -> list[Phase]:
+    """Rise, go above a point behind ``obj`` (away from ``goal``), lower, push it onto ``goal``, rise.
+
+    ``top`` is the height of the tallest object in the way: the hand first rises in place and travels
+    above it, so it cannot sweep an object away on its way behind the pushed one.
+    """
     d = goal[:2] - pos[:2]
     d /= np.linalg.norm(d)
     height = TABLE_TOP + 0.02
-    start = np.array([pos[0] - 0.11 * d[0], pos[1] - 0.11 * d[1], height + 0.06])
+    behind = 0.085  # start this far behind the object's centre (the fist's touching point)
+    clear = max(top, TABLE_TOP) + 0.05
+    start = np.array([pos[0] - behind * d[0], pos[1] - behind * d[1], clear])
     low = np.array([start[0], start[1], height])
     steer = Push(obj, (float(goal[0]), float(goal[1])), height)
     return [
-        Phase("behind", _p(start), "fist", True, 70, 0.01),
+        Phase("up", (0.0, 0.0, 0.0), "fist", True, 25, 0.0, relative=True, rise_to=clear),
+        Phase("behind", _p(start), "fist", True, 50, 0.01),
         Phase("lower", _p(low), "fist", True, 40, 0.006),
         Phase("push", _p(low), "fist", True, 150, 0.0, push=steer),
         Phase("rise", _p(low, dz=0.08), "fist", True, 30, 0.015),
@@ -195,7 +205,8 @@ def make_plan(task: str, scene: Any) -> list[Phase]:
         obj = "red_block" if task == "push_block" else "coke"
         p = pos(obj)
         p[2] = rest_height(obj)
-        return push(obj, p, pos("target_square"))
+        top = TABLE_TOP + CAN_HEIGHT  # travel above both pushable objects (the can is the taller)
+        return push(obj, p, pos("target_square"), top)
     if task == "close_laptop":
         return close_lid(pos("laptop"), float(scene.sim.data.get_joint_qpos("laptop_hinge")))
     raise KeyError(f"no plan for task {task!r}")

@@ -160,12 +160,14 @@ BUTTONS = (
     _table("orange_cup"),
 )
 LAPTOP = (Placement("laptop", (-0.16, -0.10, -0.22, -0.12)), _table("blue_block"), _table("orange_cup"))
-# Push: the square sits 12 cm in front (+x) of two pushable objects, one on each side (random order), so
-# the layout does not tell which one the task pushes.
+# Push: the square sits 10 cm in front (+x) of two pushable objects, one on each side (random order), so
+# the layout does not tell which one the task pushes. The square is far enough forward that the GR1's fist
+# can get behind the objects (at 12 cm behind a square at x in [-0.08, -0.03] the start point lay at the
+# robot's body and the hand knocked the can off the table).
 PUSH = (
-    Placement("target_square", (-0.08, -0.03, -0.22, -0.10)),
-    Placement("red_block", (-0.125, -0.115, -0.055, 0.055), YAW, relative_to="target_square"),
-    Placement("coke", (-0.125, -0.115, -0.055, 0.055), (0.0, 0.0), relative_to="target_square"),
+    Placement("target_square", (-0.01, 0.03, -0.22, -0.10)),
+    Placement("red_block", (-0.105, -0.095, -0.055, 0.055), YAW, relative_to="target_square"),
+    Placement("coke", (-0.105, -0.095, -0.055, 0.055), (0.0, 0.0), relative_to="target_square"),
     _table("green_block"),
 )
 PLATE = (Placement("plate", (-0.12, -0.02, -0.26, -0.08)), _reach("red_block"), _table("blue_block"))
@@ -178,7 +180,7 @@ TASKS: dict[str, TaskSpec] = {
         TaskSpec("stack_blocks", "Stack the blue block on top of the green block", "stack", "seen", BLOCKS,
                  ("blue_block", "green_block"), "side", 700, stacked("blue_block", "green_block")),
         TaskSpec("stack_cups", "Stack the orange cup onto the green cup", "stack", "seen", CUPS,
-                 ("orange_cup", "green_cup"), "side", 700, stacked("orange_cup", "green_cup")),
+                 ("orange_cup", "green_cup"), "side", 700, stacked("orange_cup", "green_cup"), "sawyer"),
         TaskSpec("close_laptop", "Close the laptop lid fully", "articulated", "seen", LAPTOP,
                  ("laptop",), "side", 500, lid_closed),
         TaskSpec("pick_block", "Grab the green block and lift it up", "pick_place", "unseen", BLOCKS,
@@ -188,7 +190,8 @@ TASKS: dict[str, TaskSpec] = {
         TaskSpec("press_button", "Press the pink button", "articulated", "unseen", BUTTONS,
                  ("pink_button",), "front", 200, pressed("pink_button")),
         TaskSpec("stack_blocks_swapped", "Stack the green block on top of the blue block", "stack", "unseen",
-                 BLOCKS, ("green_block", "blue_block"), "side", 700, stacked("green_block", "blue_block")),
+                 BLOCKS, ("green_block", "blue_block"), "side", 700, stacked("green_block", "blue_block"),
+                 "sawyer"),
         TaskSpec("press_blue_button", "Press the blue button", "articulated", "extra", BUTTONS,
                  ("blue_button",), "front", 200, pressed("blue_button")),
         TaskSpec("push_block", "Push the red block onto the yellow square", "push", "extra", PUSH,
