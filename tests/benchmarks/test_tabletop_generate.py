@@ -93,7 +93,13 @@ def test_cli_generation_killed_midway_resumes_to_the_same_datasets(
     assert "press_button" in printed and "demos_gr1" in printed
     assert main(["data", "info", str(whole)]) == 0
     info = json.loads(capsys.readouterr().out)["datasets"]
-    assert set(info) == {gen.ROBOT_SET, gen.DEMO_SET, gen.EVAL_GR1_SET, gen.EVAL_PANDA_SET}
+    assert set(info) == {
+        gen.ROBOT_SET,
+        gen.DEMO_SET,
+        gen.DEMO_PANDA_SET,
+        gen.EVAL_GR1_SET,
+        gen.EVAL_PANDA_SET,
+    }
     robot, demos = info[gen.ROBOT_SET], info[gen.DEMO_SET]
     assert robot["robot_type"] == "panda" and demos["robot_type"] == "gr1" and demos["has_pairing"]
     assert robot["cameras"] == [f"observation.images.{c}" for c in ("front", "side", "wrist")]
@@ -130,7 +136,7 @@ def test_cli_generation_killed_midway_resumes_to_the_same_datasets(
     monkeypatch.setattr(gen, "make_slot", real)
     manifest = gen.generate(config, parts, progress=False)
     assert manifest["throughput"]["slots_made"] == 1
-    for name in (gen.ROBOT_SET, gen.DEMO_SET, gen.EVAL_GR1_SET, gen.EVAL_PANDA_SET):
+    for name in (gen.ROBOT_SET, gen.DEMO_SET, gen.DEMO_PANDA_SET, gen.EVAL_GR1_SET, gen.EVAL_PANDA_SET):
         a, b = _read_dataset(whole / name), _read_dataset(parts / name)
         assert a["tables"].keys() == b["tables"].keys()
         for key in a["tables"]:

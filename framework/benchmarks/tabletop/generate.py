@@ -8,6 +8,8 @@ Output layout (``out``)::
     demos_gr1/           one GR1 humanoid demonstration per robot episode, from the same initial object
                          state, seen by the task's demo camera (``observation.images.demo``);
                          meta/pairing.json pairs each with its robot episode
+    demos_panda/         the same-embodiment demos of the robot episodes: each episode itself, seen by
+                         its task's demo camera (a copy of that camera's frames, no extra rendering)
     eval/seeds.json      the evaluation seeds per task, each with its initial object state and the episode
                          index of its paired demos below
     eval/demos_gr1/      the cross-embodiment demo of each evaluation seed (GR1)
@@ -51,6 +53,7 @@ log = logging.getLogger(__name__)
 
 ROBOT_SET = "robot"  # Panda training episodes
 DEMO_SET = "demos_gr1"  # their paired GR1 demonstrations
+DEMO_PANDA_SET = "demos_panda"  # same-embodiment demos: each robot episode seen by its task's demo camera
 EVAL_DIR = "eval"  # evaluation seeds and their demos
 EVAL_GR1_SET = f"{EVAL_DIR}/demos_gr1"  # cross-embodiment demos of the evaluation seeds
 EVAL_PANDA_SET = f"{EVAL_DIR}/demos_panda"  # same-embodiment demos of the evaluation seeds
@@ -275,6 +278,9 @@ def make_slot(
             robot = rollout(envs.get(slot.task, "panda", ROBOT_CAMERAS), seed)
             _check_replay(slot, seed, "panda", panda, robot)
             arrays.update(_pack("robot", robot))
+            # the same-embodiment demo: the episode itself, seen by the task's demo camera (no new render)
+            own = dataclasses.replace(robot, images={demo_cam: robot.images[demo_cam]})
+            arrays.update(_pack("panda_demo", own, {demo_cam: DEMO_KEY}))
         else:
             same = rollout(envs.get(slot.task, "panda", (demo_cam,), randomize=True), seed)
             _check_replay(slot, seed, "panda", panda, same)
@@ -451,10 +457,17 @@ def assemble(
 
     calibration = _robot_calibration(config)
     writers: dict[str, LeRobotV3Writer] = {}
-    episodes: dict[str, list[dict]] = {ROBOT_SET: [], DEMO_SET: [], EVAL_GR1_SET: [], EVAL_PANDA_SET: []}
+    episodes: dict[str, list[dict]] = {
+        ROBOT_SET: [],
+        DEMO_SET: [],
+        DEMO_PANDA_SET: [],
+        EVAL_GR1_SET: [],
+        EVAL_PANDA_SET: [],
+    }
     pairs: list[list[int]] = []
+    own_pairs: list[list[int]] = []
     seeds: list[dict] = []
-    robot_types = {ROBOT_SET: "panda", EVAL_PANDA_SET: "panda"}
+    robot_types = {ROBOT_SET: "panda", DEMO_PANDA_SET: "panda", EVAL_PANDA_SET: "panda"}
     pending = {name for name in episodes if not (out / name / "meta" / "info.json").is_file()}
 
     def add(
@@ -492,6 +505,7 @@ def assemble(
                 robot_index = add(ROBOT_SET, "robot", arrays, slot, result.seed, traces)
                 demo_index = add(DEMO_SET, "gr1", arrays, slot, result.seed)
                 pairs.append([demo_index, robot_index])
+                own_pairs.append([add(DEMO_PANDA_SET, "panda_demo", arrays, slot, result.seed), robot_index])
             else:
                 gr1 = add(EVAL_GR1_SET, "gr1", arrays, slot, result.seed)
                 panda = add(EVAL_PANDA_SET, "panda_demo", arrays, slot, result.seed)
@@ -511,8 +525,9 @@ def assemble(
             writer.write_meta_json("benchmark.json", meta)
             if name == ROBOT_SET:
                 writer.write_meta_json("cameras.json", {k: c.to_json() for k, c in calibration.items()})
-            if name == DEMO_SET:
-                writer.write_meta_json("pairing.json", {"paired_with": ROBOT_SET, "pairs": pairs})
+            if name in (DEMO_SET, DEMO_PANDA_SET):
+                linked = pairs if name == DEMO_SET else own_pairs
+                writer.write_meta_json("pairing.json", {"paired_with": ROBOT_SET, "pairs": linked})
             writer.finalize()
     except BaseException:
         for writer in writers.values():
@@ -633,6 +648,7 @@ def generate(
         "datasets": {
             "robot": ROBOT_SET,
             "demos_gr1": DEMO_SET,
+            "demos_panda": DEMO_PANDA_SET,
             "eval_demos_gr1": EVAL_GR1_SET,
             "eval_demos_panda": EVAL_PANDA_SET,
             "eval_seeds": SEEDS_FILE,
