@@ -1,4 +1,8 @@
-"""Scripted experts: every task's Panda and GR1 expert succeeds on fixed seeds (no cameras)."""
+"""Scripted experts: every task's Panda and GR1 (or substitute demonstrator) expert succeeds on fixed seeds.
+
+The default run checks seed 0 of every task for both embodiments (physics only, no cameras); seed 1 is in
+the ``slow`` run.
+"""
 
 from __future__ import annotations
 
@@ -11,7 +15,7 @@ from framework.benchmarks.tabletop.experts import make_expert, run_expert
 from framework.benchmarks.tabletop.plans import make_plan
 from framework.benchmarks.tabletop.tasks import TASKS
 
-SEEDS = (0, 1)
+SEEDS = (pytest.param(0, id="seed0"), pytest.param(1, id="seed1", marks=pytest.mark.slow))
 
 
 def test_every_task_has_a_plan():
@@ -23,37 +27,24 @@ def test_every_task_has_a_plan():
     env.close()
 
 
-@pytest.mark.parametrize("task", sorted(TASKS))
-def test_panda_expert_succeeds(task):
-    env = TabletopEnv(task, cameras=())
-    for seed in SEEDS:
-        result = run_expert(env, seed)
-        assert result["success"], (task, seed, result)
-        assert result["steps"] <= TASKS[task].max_steps
-    env.close()
-
-
-FAST_GR1 = ("press_button", "pick_block", "push_block")  # one of each recipe, in the default run
-
-
-def _gr1_expert_succeeds(task: str) -> None:
-    robot = "gr1" if TASKS[task].demo_robot is None else TASKS[task].demo_robot
+def _succeeds(task: str, robot: str, seed: int) -> None:
     env = TabletopEnv(task, robot=robot, cameras=())
-    for seed in SEEDS:
-        result = run_expert(env, seed)
-        assert result["success"], (task, robot, seed, result)
+    result = run_expert(env, seed)
     env.close()
+    assert result["success"], (task, robot, seed, result)
+    assert result["steps"] <= TASKS[task].max_steps
 
 
-@pytest.mark.parametrize("task", FAST_GR1)
-def test_gr1_expert_succeeds(task):
-    _gr1_expert_succeeds(task)
+@pytest.mark.parametrize("seed", SEEDS)
+@pytest.mark.parametrize("task", sorted(TASKS))
+def test_panda_expert_succeeds(task, seed):
+    _succeeds(task, "panda", seed)
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("task", sorted(set(TASKS) - set(FAST_GR1)))
-def test_gr1_expert_succeeds_slow(task):
-    _gr1_expert_succeeds(task)
+@pytest.mark.parametrize("seed", SEEDS)
+@pytest.mark.parametrize("task", sorted(TASKS))
+def test_gr1_or_substitute_expert_succeeds(task, seed):
+    _succeeds(task, TASKS[task].demo_robot or "gr1", seed)
 
 
 def test_expert_reports_done():
