@@ -62,6 +62,12 @@ def look_at_quat(pos: Sequence[float], target: Sequence[float]) -> np.ndarray:
     return quat / np.linalg.norm(quat)
 
 
+# No multisampling and no mirror reflections in offscreen images: on a CPU (Mesa llvmpipe) this roughly
+# halves the cost of a camera image (side by side: `python -m framework.benchmarks.tabletop.bench_render`),
+# which dominates data generation and evaluation. Physics is untouched.
+FAST_RENDERING = True
+
+
 class TabletopScene(ManipulationEnv):
     """The raised short table with our objects and cameras, for one robot (Panda or GR1).
 
@@ -79,6 +85,20 @@ class TabletopScene(ManipulationEnv):
         self.layout: dict[str, tuple[float, float, float]] = {}
         self.objects: dict = {}
         super().__init__(robots=robots, **kwargs)
+
+    def _initialize_sim(self, xml_string: str | None = None) -> None:
+        """Build the simulation, then turn off offscreen multisampling (see ``FAST_RENDERING``)."""
+        super()._initialize_sim(xml_string)
+        if FAST_RENDERING:
+            self.sim.model.vis.quality.offsamples = 0  # read when the render context is created
+
+    def _reset_internal(self) -> None:
+        super()._reset_internal()  # creates the offscreen render context on the first reset
+        context = self.sim._render_context_offscreen
+        if FAST_RENDERING and context is not None:
+            import mujoco
+
+            context.scn.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
 
     def reward(self, action: np.ndarray | None = None) -> float:
         """Unused: the gymnasium wrapper scores tasks (see tasks.py)."""
