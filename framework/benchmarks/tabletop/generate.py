@@ -203,7 +203,11 @@ def rollout(env: Any, seed: int, initial_state: Mapping[str, np.ndarray] | None 
 
 
 class EnvPool:
-    """Environments of one worker, made once per (task, robot, cameras, randomization) and reused."""
+    """Environments of one worker, made once per (task, robot, cameras, randomization) and reused.
+
+    Only the current task's environments are kept: a robosuite env with an offscreen renderer holds a few
+    hundred MB, and slots come task by task, so switching tasks closes the previous task's envs.
+    """
 
     def __init__(self, image_size: int) -> None:
         self.image_size = image_size
@@ -212,6 +216,8 @@ class EnvPool:
     def get(self, task: str, robot: str, cameras: Sequence[str], randomize: bool = False) -> Any:
         """The cached environment (built on first use)."""
         key = (task, robot, tuple(cameras), randomize)
+        if any(k[0] != task for k in self._envs):
+            self.close()
         if key not in self._envs:
             from framework.benchmarks.tabletop.env import TabletopEnv
 
