@@ -48,7 +48,7 @@ def test_slots_order_and_bad_settings() -> None:
 
 def test_staging_round_trip_and_corrupt_file(tmp_path: Path) -> None:
     slot = Slot(TASK, "train", 3)
-    result = gen.SlotResult(slot, 42, {"panda": 1, "gr1": 1}, {"panda": 1, "gr1": 1}, {"robot": 5}, 0.1)
+    result = gen.SlotResult(slot, 42, {"panda": 1, "demo": 1}, {"panda": 1, "demo": 1}, {"robot": 5}, 0.1)
     arrays = {"robot/action": np.arange(10, dtype=np.float32).reshape(5, 2)}
     gen.stage(tmp_path, result, arrays)
     loaded, back = gen.load_staged(tmp_path, slot)

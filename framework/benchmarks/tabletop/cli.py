@@ -40,14 +40,16 @@ def print_manifest(manifest: dict[str, Any], out: str) -> None:
     from rich.table import Table
 
     console = Console(width=None if sys.stdout.isatty() else 160)
-    table = Table("task", "Panda expert", "GR1 expert", title="scripted experts (successes / trials)")
+    table = Table(
+        "task", "Panda expert", "demonstrator", "demo expert", title="scripted experts (successes / trials)"
+    )
     for task, counts in manifest["experts"].items():
         cells = []
-        for robot in ("panda", "gr1"):
+        for robot in ("panda", "demo"):
             c = counts.get(robot, {"trials": 0, "successes": 0})
             rate = f" ({100 * c['successes'] / c['trials']:.0f} %)" if c["trials"] else ""
             cells.append(f"{c['successes']}/{c['trials']}{rate}")
-        table.add_row(task, *cells)
+        table.add_row(task, cells[0], counts["demonstrator"], cells[1])
     console.print(table)
     for key, path in manifest["datasets"].items():
         count = manifest["episodes"].get(path)

@@ -243,7 +243,7 @@ class SlotResult:
 
     slot: Slot  # which slot
     seed: int | None  # the seed that worked (None: every attempt failed)
-    trials: dict[str, int]  # expert runs per embodiment ("panda", "gr1")
+    trials: dict[str, int]  # expert runs per embodiment ("panda", "demo": the cross-embodiment demonstrator)
     successes: dict[str, int]  # successful expert runs per embodiment
     lengths: dict[str, int]  # frames of the written episodes per dataset
     seconds: float  # wall time of the slot
@@ -263,9 +263,9 @@ def make_slot(
 
     spec = TASKS[slot.task]
     demo_cam = spec.demo_camera
-    demo_robot = (spec.demo_robot or "gr1").lower()
-    trials = {"panda": 0, "gr1": 0}
-    successes = {"panda": 0, "gr1": 0}
+    demo_robot = _demonstrator(slot.task)
+    trials = {"panda": 0, "demo": 0}  # "demo": the cross-embodiment demonstrator (GR1 or a substitute)
+    successes = {"panda": 0, "demo": 0}
     start = time.perf_counter()
     for attempt in range(config.max_attempts):
         seed = candidate_seed(config, slot, attempt)
@@ -274,11 +274,11 @@ def make_slot(
         if not panda.success:
             continue
         successes["panda"] += 1
-        trials["gr1"] += 1
+        trials["demo"] += 1
         human = rollout(envs.get(slot.task, demo_robot, ()), seed, panda.initial_state)
         if not human.success:
             continue
-        successes["gr1"] += 1
+        successes["demo"] += 1
         arrays: dict[str, np.ndarray] = {}
         if slot.split == "train":
             robot = rollout(envs.get(slot.task, "panda", ROBOT_CAMERAS), seed)
@@ -293,8 +293,8 @@ def make_slot(
             arrays.update(_pack("panda_demo", same, {demo_cam: DEMO_KEY}))
         demo = rollout(envs.get(slot.task, demo_robot, (demo_cam,)), seed, panda.initial_state)
         _check_replay(slot, seed, demo_robot, human, demo)
-        arrays.update(_pack("gr1", demo, {demo_cam: DEMO_KEY}))
-        lengths = {k.split("/")[0]: len(v) for k, v in arrays.items() if k.endswith("/action")}
+        arrays.update(_pack("gr1", demo, {demo_cam: DEMO_KEY}, video_only=True))
+        lengths = {k.split("/")[0]: len(v) for k, v in arrays.items() if k.endswith(f"/{DEMO_KEY}")}
         return SlotResult(slot, seed, trials, successes, lengths, time.perf_counter() - start), arrays
     return SlotResult(slot, None, trials, successes, {}, time.perf_counter() - start), {}
 
@@ -308,14 +308,21 @@ def _check_replay(slot: Slot, seed: int, robot: str, probe: Rollout, rendered: R
         )
 
 
-def _pack(prefix: str, run: Rollout, rename: Mapping[str, str] | None = None) -> dict[str, np.ndarray]:
+def _pack(
+    prefix: str, run: Rollout, rename: Mapping[str, str] | None = None, video_only: bool = False
+) -> dict[str, np.ndarray]:
+    """The arrays of one episode under ``prefix/``.
+
+    ``video_only`` drops state and action: a cross-embodiment demo is a video (with the end-effector
+    path), and a substitute demonstrator's state/action spaces differ from the GR1's.
+    """
     out = {f"initial_state.{prefix}/{name}": np.asarray(v) for name, v in run.initial_state.items()}
     out |= {
-        f"{prefix}/action": run.actions,
-        f"{prefix}/observation.state": run.states,
         f"{prefix}/observation.eef_pos": run.eef_pos,
         f"{prefix}/observation.eef_pos_base": run.eef_pos_base,
     }
+    if not video_only:
+        out |= {f"{prefix}/action": run.actions, f"{prefix}/observation.state": run.states}
     for cam, frames in run.images.items():
         key = (rename or {}).get(cam, f"observation.images.{cam}")
         out[f"{prefix}/{key}"] = frames
@@ -486,6 +493,7 @@ def assemble(
         record = {"task": slot.task, "split": slot.split, "slot": slot.index, "seed": seed}
         if name != ROBOT_SET:
             record["demo_camera"] = spec.demo_camera
+            record["demonstrator"] = "panda" if prefix == "panda_demo" else _demonstrator(slot.task)
         record["initial_state"] = _initial_state(arrays, prefix)
         episodes[name].append(record)
         if name not in pending:
@@ -494,7 +502,7 @@ def assemble(
             features = {**_camera_features(prefix, arrays), **_vector_features(prefix, arrays)}
             if extra_features:
                 features.update(trace_features(static_cameras(calibration)))
-            robot_type = robot_types.get(name, (spec.demo_robot or "gr1").lower())
+            robot_type = robot_types.get(name, "+".join(sorted({_demonstrator(t) for t in config.tasks})))
             writers[name] = LeRobotV3Writer(
                 out / name, config.fps, features, robot_type, vcodec=_codec(config)
             ).__enter__()
@@ -541,6 +549,13 @@ def assemble(
         raise
     _write_json(out / SEEDS_FILE, {"benchmark": "tabletop", "generation": config.to_json(), "seeds": seeds})
     return {"episodes": {name: len(records) for name, records in episodes.items()}, "seeds": len(seeds)}
+
+
+def _demonstrator(task: str) -> str:
+    """The cross-embodiment demonstrator of ``task``: the GR1, or the substitute arm its spec names."""
+    from framework.benchmarks.tabletop.tasks import TASKS
+
+    return (TASKS[task].demo_robot or "gr1").lower()
 
 
 def _codec(config: GenerationConfig) -> str:
@@ -675,11 +690,11 @@ def generate(
     return manifest
 
 
-def expert_counts(results: Sequence[SlotResult]) -> dict[str, dict[str, dict[str, int]]]:
-    """``{task: {embodiment: {"trials", "successes"}}}`` summed over slots."""
-    out: dict[str, dict[str, dict[str, int]]] = {}
+def expert_counts(results: Sequence[SlotResult]) -> dict[str, dict[str, Any]]:
+    """``{task: {"panda": {"trials", "successes"}, "demo": {...}, "demonstrator": name}}`` over slots."""
+    out: dict[str, dict[str, Any]] = {}
     for result in results:
-        per_task = out.setdefault(result.slot.task, {})
+        per_task = out.setdefault(result.slot.task, {"demonstrator": _demonstrator(result.slot.task)})
         for robot, trials in result.trials.items():
             counts = per_task.setdefault(robot, {"trials": 0, "successes": 0})
             counts["trials"] += trials
