@@ -117,22 +117,39 @@ def test_images_are_upright_and_objects_project_onto_their_masks(camera_env):
 
 @pytest.mark.parametrize("robot", ["panda", "gr1"])
 def test_projected_eef_lands_on_the_gripper(robot):
+    """Over an expert episode, the projected grip site lies inside the gripper's silhouette.
+
+    The silhouette is the convex hull of the gripper's (or hand's) segmentation pixels: the grip site sits
+    between the fingers, where the mask itself has a gap.
+    """
+    from scipy.spatial import Delaunay
+
+    from framework.benchmarks.tabletop.experts import make_expert
+
     env = TabletopEnv("pick_block", robot=robot, cameras=("front", "side"), image_size=64)
-    env.reset(seed=1)
+    obs, _ = env.reset(seed=1)
     calibration = env.calibration()
     gripper = list(env.geom_ids(GRIPPER_PREFIX))
-    seen = 0
-    for camera in ("front", "side"):
-        mask = np.isin(env.segmentation(camera), gripper)
-        uv, valid, _ = calibration[camera].project(env.eef_pos())
-        if not valid or not mask.any():
-            continue
-        seen += 1
-        col, row = uv * 64 - 0.5
-        rows, cols = np.nonzero(mask)
-        # the grip site sits between the open fingers: within 3 px of the gripper's pixels
-        assert np.min(np.hypot(rows - row, cols - col)) <= 3.0, (robot, camera)
-    assert seen >= 1
+    expert = make_expert(env)
+    checked, inside = 0, 0
+    for step in range(120):
+        if step % 8 == 0:
+            for camera in ("front", "side"):
+                mask = np.isin(env.segmentation(camera), gripper)
+                uv, valid, _ = calibration[camera].project(env.eef_pos())
+                if not valid or mask.sum() < 12:
+                    continue
+                col, row = uv * 64 - 0.5
+                rows, cols = np.nonzero(mask)
+                pixels = np.stack([rows, cols], 1).astype(float)
+                checked += 1
+                inside += bool(Delaunay(pixels).find_simplex([row, col]) >= 0)
+                assert np.min(np.hypot(rows - row, cols - col)) <= 3.0, (robot, camera, step)
+        obs, _, terminated, _, _ = env.step(expert.act(obs))
+        if terminated:
+            break
+    assert checked >= 6
+    assert inside >= 0.9 * checked, (robot, inside, checked)
     env.close()
 
 
