@@ -142,7 +142,9 @@ def test_cli_generation_killed_midway_resumes_to_the_same_datasets(
         for key in a["tables"]:
             assert a["tables"][key].equals(b["tables"][key]), f"{name}/{key}"
         for key in a["frames"]:
-            assert np.array_equal(a["frames"][key], b["frames"][key]), f"{name} {key}"
+            fa, fb = a["frames"][key].astype(int), b["frames"][key].astype(int)
+            differ = [t for t in range(len(fa)) if not np.array_equal(fa[t], fb[t])]
+            assert not differ, f"{name} {key}: frames {differ} differ, max {np.abs(fa - fb).max()}"
         assert a["meta"] == b["meta"]
     seeds = [json.loads((d / gen.SEEDS_FILE).read_text()) for d in (whole, parts)]
     assert seeds[0] == seeds[1]
