@@ -26,6 +26,7 @@ class _OnlyErrors(logging.Filter):
 
 def quiet_robosuite_log() -> None:
     """Drop robosuite's log records below ERROR (works before and after robosuite is imported)."""
+    logging.getLogger("OpenGL").setLevel(logging.WARNING)  # PyOpenGL's "No OpenGL_accelerate" INFO line
     logger = logging.getLogger(ROBOSUITE_LOGGER)
     if not any(isinstance(f, _OnlyErrors) for f in logger.filters):
         logger.addFilter(_OnlyErrors())
