@@ -31,8 +31,7 @@ log = logging.getLogger(__name__)
 def _generate_tabletop(config: ExperimentConfig) -> None:
     """Generate the tabletop benchmark into the parent of ``data.dataset`` (which must be ``<dir>/robot``)."""
     from framework.benchmarks.tabletop.generate import ROBOT_SET, GenerationConfig, generate
-    from framework.benchmarks.tabletop.splits import get_split
-    from framework.benchmarks.tabletop.tasks import TASKS
+    from framework.benchmarks.tabletop.splits import generation_tasks
 
     data, spec = config.data, config.data.tabletop
     assert spec is not None
@@ -42,15 +41,8 @@ def _generate_tabletop(config: ExperimentConfig) -> None:
             f"data.dataset: with data.tabletop it must be <dir>/{ROBOT_SET} (the benchmark's Panda training "
             f"set), got {data.dataset!r}"
         )
-    if spec.tasks:
-        tasks = tuple(spec.tasks)
-    elif spec.split is not None:
-        split = get_split(spec.split)
-        tasks = tuple(t for t in TASKS if t in split.seen or t in split.unseen)
-    else:
-        tasks = tuple(TASKS)
     generation = GenerationConfig(
-        tasks=tasks,
+        tasks=generation_tasks(spec.split, spec.tasks),
         split=spec.split,
         episodes=spec.episodes,
         eval_seeds=spec.eval_seeds,

@@ -74,3 +74,17 @@ def test_benchmark_info_cli(capsys) -> None:
     assert set(info["splits"]) == set(SPLITS)
     assert main(["benchmark", "info", "tabletop"]) == 0
     assert "precision_sensitive" in capsys.readouterr().out
+
+
+def test_generation_covers_a_split_and_makes_eval_seeds_only_for_unseen_tasks() -> None:
+    from framework.benchmarks.tabletop.generate import GenerationConfig, slots
+    from framework.benchmarks.tabletop.splits import generation_tasks
+
+    tasks = generation_tasks("real_world", None)
+    assert set(tasks) == set(SPLITS["real_world"].seen) | set(SPLITS["real_world"].unseen)
+    assert generation_tasks(None, ["push_can"]) == ("push_can",)
+    assert generation_tasks(None, None) == tuple(TASKS)
+    made = slots(GenerationConfig(tasks=tasks, split="real_world", episodes=2, eval_seeds=1))
+    assert {s.task for s in made if s.split == "train"} == set(SPLITS["real_world"].seen)
+    assert {s.task for s in made if s.split == "eval"} == set(SPLITS["real_world"].unseen)
+    assert len(made) == 4 * 2 + 4 * 1

@@ -10,15 +10,9 @@ from typing import Any
 
 def _cmd_generate(args: argparse.Namespace) -> int:
     from framework.benchmarks.tabletop.generate import GenerationConfig, generate
-    from framework.benchmarks.tabletop.tasks import TASKS
+    from framework.benchmarks.tabletop.splits import generation_tasks
 
-    if args.split and not args.tasks:
-        from framework.benchmarks.tabletop.splits import get_split
-
-        split = get_split(args.split)
-        tasks = tuple(t for t in TASKS if t in split.seen or t in split.unseen)
-    else:
-        tasks = tuple(args.tasks) if args.tasks else tuple(TASKS)
+    tasks = generation_tasks(args.split, args.tasks)
     config = GenerationConfig(
         tasks=tasks,
         split=args.split,

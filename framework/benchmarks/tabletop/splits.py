@@ -75,3 +75,13 @@ def get_split(name: str) -> Split:
     if name not in SPLITS:
         raise InvalidInputError(f"unknown tabletop split {name!r}; known: {', '.join(SPLITS)}")
     return SPLITS[name]
+
+
+def generation_tasks(split: str | None, tasks: list[str] | tuple[str, ...] | None) -> tuple[str, ...]:
+    """The tasks a generation covers: ``tasks`` if given, else every task of ``split``, else all tasks."""
+    if tasks:
+        return tuple(tasks)
+    if split is not None:
+        chosen = get_split(split)
+        return tuple(t for t in TASKS if t in chosen.seen or t in chosen.unseen)
+    return tuple(TASKS)
