@@ -98,7 +98,7 @@ class TabletopEnv(gym.Env):
             controller_configs=load_composite_controller_config(controller="BASIC", robot=self.robot_name),
             has_renderer=False,
             has_offscreen_renderer=rendering,
-            use_camera_obs=bool(self.cameras),
+            use_camera_obs=False,  # we render after the step ourselves, see _render
             camera_names=[self.sim_cameras[c] for c in self.cameras] or None,
             camera_heights=self.height,
             camera_widths=self.width,
@@ -175,11 +175,16 @@ class TabletopEnv(gym.Env):
         """The first camera's upright image (``render_mode="rgb_array"``), else None."""
         if self.render_mode != "rgb_array":
             return None
-        camera = self.cameras[0] if self.cameras else "front"
+        return self._render(self.cameras[0] if self.cameras else "front")
+
+    def _render(self, camera: str) -> np.ndarray:
+        """``camera``'s upright (H, W, 3) uint8 image of the current state.
+
+        Rendered here rather than by robosuite's camera observables: those sample at the first physics
+        substep of a control step (the image lagged the state by one step) and keep a sampling timer and
+        flag across resets, so an episode's images depended on what the env had run before.
+        """
         self._activate_gl()
-        key = f"{self.sim_cameras[camera]}_image"
-        if key in self._raw:
-            return np.ascontiguousarray(self._raw[key][::-1])
         image = self.scene.sim.render(self.width, self.height, camera_name=self.sim_cameras[camera])
         return np.ascontiguousarray(image[::-1])
 
@@ -197,9 +202,7 @@ class TabletopEnv(gym.Env):
     def _obs(self) -> dict[str, Any]:
         obs: dict[str, Any] = {"state": self._state(self._raw)}
         if self.cameras:
-            obs["images"] = {
-                c: np.ascontiguousarray(self._raw[f"{self.sim_cameras[c]}_image"][::-1]) for c in self.cameras
-            }
+            obs["images"] = {c: self._render(c) for c in self.cameras}
         if self.segmentation_obs and self.cameras:
             obs["segmentation"] = {c: self.segmentation(c) for c in self.cameras}
         return obs
