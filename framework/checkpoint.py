@@ -18,7 +18,6 @@ import os
 import random
 import shutil
 import tempfile
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -27,6 +26,7 @@ import numpy as np
 import torch
 from safetensors.torch import load_file, save_file
 
+from framework.atomic import atomic_write_text
 from framework.errors import InvalidInputError
 
 MODEL_FILE = "model.safetensors"
@@ -38,37 +38,6 @@ LATEST = "latest"
 def checkpoint_dir(run_dir: Path) -> Path:
     """``run_dir/checkpoints``."""
     return Path(run_dir) / "checkpoints"
-
-
-def atomic_write_text(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file and ``os.replace``."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as handle:
-            handle.write(text)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def atomic_write_file(path: Path, write: Callable[[Path], None]) -> None:
-    """Write ``path`` by calling ``write(tmp)`` on a temporary sibling, then ``os.replace``.
-
-    The temporary name keeps ``path``'s suffix (writers such as safetensors may look at it).
-    """
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=f".tmp{path.suffix}")
-    os.close(fd)
-    try:
-        write(Path(tmp))
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def rng_state() -> dict[str, Any]:

@@ -22,8 +22,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from framework.atomic import atomic_write_file
 from framework.checkpoint import (
-    atomic_write_file,
     latest_checkpoint,
     load_checkpoint,
     rng_state,

@@ -26,8 +26,8 @@ from typing import Any
 import numpy as np
 import torch
 
+from framework.atomic import atomic_write_text
 from framework.checkpoint import (
-    atomic_write_text,
     latest_checkpoint,
     load_checkpoint,
     rng_state,

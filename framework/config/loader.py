@@ -26,7 +26,6 @@ import json
 import os
 import shlex
 import subprocess
-import tempfile
 import types
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
@@ -35,6 +34,7 @@ from typing import Annotated, Any, Literal, Union, get_args, get_origin
 
 from pydantic import BaseModel, ValidationError
 
+from framework.atomic import atomic_write_text
 from framework.config.base import RegisteredConfig
 from framework.config.grid import expand_grid, overlaps, parse_grid
 from framework.config.overrides import (
@@ -567,17 +567,6 @@ def _version() -> str | None:
         return None
 
 
-def _atomic_write(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as handle:
-            handle.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def write_run_files(run_dir: str | Path, run: Run, command: str) -> None:
     """Write ``config.yaml`` (the resolved config) and ``run.json`` (provenance) into ``run_dir``, atomically.
 
@@ -595,7 +584,7 @@ def write_run_files(run_dir: str | Path, run: Run, command: str) -> None:
     """
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
-    _atomic_write(run_dir / "config.yaml", dump_config(run.config))
+    atomic_write_text(run_dir / "config.yaml", dump_config(run.config))
     commit, dirty = _git_state(run.source)
     info = {
         "name": run.name,
@@ -607,7 +596,7 @@ def write_run_files(run_dir: str | Path, run: Run, command: str) -> None:
         "created": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
         "dcvla_version": _version(),
     }
-    _atomic_write(run_dir / "run.json", json.dumps(info, indent=2, default=str) + "\n")
+    atomic_write_text(run_dir / "run.json", json.dumps(info, indent=2, default=str) + "\n")
 
 
 def rerun_command(run_dir: str | Path) -> str:

@@ -36,7 +36,6 @@ import dataclasses
 import json
 import logging
 import multiprocessing
-import os
 import shutil
 import time
 import zipfile
@@ -47,6 +46,7 @@ from typing import Any
 
 import numpy as np
 
+from framework.atomic import atomic_write_file, atomic_write_text
 from framework.errors import InvalidInputError
 
 log = logging.getLogger(__name__)
@@ -174,7 +174,7 @@ def rollout(env: Any, seed: int, initial_state: Mapping[str, np.ndarray] | None 
 
     options = None if initial_state is None else {"object_state": initial_state}
     obs, _ = env.reset(seed=seed, options=options)
-    start = {k: np.array(v, copy=True) for k, v in env.object_state().items()}
+    start = env.object_state()  # copies, taken before the first step
     expert = make_expert(env)
     actions, states, eef, eef_base = [], [], [], []
     images: dict[str, list[np.ndarray]] = {cam: [] for cam in obs.get("images", {})}
@@ -339,7 +339,6 @@ def _staged_path(out: Path, slot: Slot) -> Path:
 def stage(out: Path, result: SlotResult, arrays: Mapping[str, np.ndarray]) -> Path:
     """Write a slot atomically (a temporary file renamed into place)."""
     path = _staged_path(out, result.slot)
-    path.parent.mkdir(parents=True, exist_ok=True)
     meta = {
         "slot": dataclasses.asdict(result.slot),
         "seed": result.seed,
@@ -348,10 +347,13 @@ def stage(out: Path, result: SlotResult, arrays: Mapping[str, np.ndarray]) -> Pa
         "lengths": result.lengths,
         "seconds": result.seconds,
     }
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "wb") as f:
-        np.savez_compressed(f, __meta__=np.frombuffer(json.dumps(meta).encode(), np.uint8), **arrays)
-    os.replace(tmp, path)
+    header = np.frombuffer(json.dumps(meta).encode(), np.uint8)
+
+    def write(tmp: Path) -> None:
+        with open(tmp, "wb") as f:  # a file object: np.savez would append ".npz" to a bare path
+            np.savez_compressed(f, __meta__=header, **arrays)
+
+    atomic_write_file(path, write)
     return path
 
 
@@ -583,10 +585,7 @@ def _robot_calibration(config: GenerationConfig) -> dict[str, Any]:
 
 
 def _write_json(path: Path, data: Any) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(data, indent=2) + "\n")
-    os.replace(tmp, path)
+    atomic_write_text(path, json.dumps(data, indent=2) + "\n")
 
 
 # --------------------------------------------------------------------------------------------- entry

@@ -15,12 +15,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from framework.atomic import atomic_write_text
 
 TIR_FILE = Path(__file__).with_name("tir.json")  # the measured TIR of every task (committed metadata)
 TIR_CAMERA = "front"  # the static view TIR is measured in
@@ -89,9 +90,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     for task, value in sorted(data["tir"].items(), key=lambda kv: kv[1]):
         print(f"{task:24s} {100 * value:6.2f} %")
     if args.write:
-        tmp = TIR_FILE.with_name(f".{TIR_FILE.name}.{os.getpid()}.tmp")
-        tmp.write_text(json.dumps(data, indent=2) + "\n")
-        os.replace(tmp, TIR_FILE)
+        atomic_write_text(TIR_FILE, json.dumps(data, indent=2) + "\n")
         print(f"wrote {TIR_FILE}")
     return 0
 
