@@ -28,11 +28,10 @@ def _env(task: str, robot: str, size: int, fast: bool):
     return env
 
 
-def _time(env, size: int, renders: int) -> float:
-    env._activate_gl()
+def _time(env, renders: int) -> float:
     start = time.perf_counter()
     for _ in range(renders):
-        env.scene.sim.render(size, size, camera_name="front")
+        env._render("front")
     return (time.perf_counter() - start) / renders
 
 
@@ -49,7 +48,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         times: dict[bool, list[float]] = {False: [], True: []}
         for _ in range(args.rounds):
             for fast, env in envs.items():
-                times[fast].append(_time(env, args.size, 10))
+                times[fast].append(_time(env, 10))
         slow, quick = float(np.median(times[False])), float(np.median(times[True]))
         print(f"{robot:6s} {1000 * slow:11.1f} {1000 * quick:8.1f} {slow / quick:7.2f}x")
         for env in envs.values():

@@ -140,7 +140,6 @@ class TabletopEnv(gym.Env):
             seed = int(self.np_random.integers(2**31 - 1))
         self.scene.layout_rng = np.random.default_rng(seed)
         self.scene.rng = np.random.default_rng([seed, 1])  # robosuite's robot initialisation noise
-        self._activate_gl()
         self._raw = self.scene.reset()
         if self.visual_randomization:
             self._randomize_visuals(np.random.default_rng([seed, 2]))
@@ -152,7 +151,6 @@ class TabletopEnv(gym.Env):
     def step(self, action: np.ndarray) -> tuple[dict[str, Any], float, bool, bool, dict[str, Any]]:
         """One control step: ``(obs, reward, terminated, truncated, info)``."""
         action = np.clip(np.asarray(action, np.float64), -1.0, 1.0)
-        self._activate_gl()
         self._raw, _, _, _ = self.scene.step(action)
         self._steps += 1
         success = self.success()
@@ -160,7 +158,7 @@ class TabletopEnv(gym.Env):
         return self._obs(), float(success), success, truncated, {"success": success, "steps": self._steps}
 
     def _activate_gl(self) -> None:
-        """Make this env's GL context current before anything renders.
+        """Make this env's GL context current; ``_render`` and ``segmentation`` call it before drawing.
 
         robosuite makes a render context current only when it is created, so with several envs in one
         process (data generation, evaluation workers) the newest context would render every env's
@@ -243,7 +241,6 @@ class TabletopEnv(gym.Env):
                 sim.data.set_joint_qpos(obj.joints[0], value)
                 sim.data.set_joint_qvel(obj.joints[0], np.zeros(6))
         sim.forward()
-        self._activate_gl()
         self._raw = self.scene._get_observations(force_update=True)
 
     def eef_pos(self) -> np.ndarray:
@@ -311,5 +308,4 @@ class TabletopEnv(gym.Env):
         direction = base["light_dir"] + rng.uniform(-0.3, 0.3, base["light_dir"].shape)
         model.light_dir[:] = direction / np.linalg.norm(direction, axis=1, keepdims=True).clip(1e-6)
         self.scene.sim.forward()  # light directions reach the renderer through mj_kinematics
-        self._activate_gl()
         self._raw = self.scene._get_observations(force_update=True)
