@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 import torch
+import yaml
 
 from framework.atomic import atomic_write_text
 from framework.checkpoint import (
@@ -135,9 +136,20 @@ def _make_optimizer(policy: Policy, config: Any) -> torch.optim.Optimizer:
         return torch.optim.AdamW(params, **kwargs)
 
 
+NOT_TRAINING_KEYS = ("eval", "table", "description")  # config sections that do not change the trained model
+
+
 def _same_config(run: Run, run_dir: Path) -> bool:
+    """Whether ``run_dir`` was trained with ``run``'s config (evaluation and table settings may differ)."""
     saved = run_dir / "config.yaml"
-    return not saved.is_file() or saved.read_text() == dump_config(run.config)
+    if not saved.is_file():
+        return True
+    if saved.read_text() == dump_config(run.config):
+        return True
+    old, new = yaml.safe_load(saved.read_text()), yaml.safe_load(dump_config(run.config))
+    for key in NOT_TRAINING_KEYS:
+        old.pop(key, None), new.pop(key, None)
+    return old == new
 
 
 def _finished_result(run: Run, run_dir: Path) -> TrainResult | None:

@@ -108,6 +108,14 @@ class Run:
     point: dict[str, Any]
     source: str
 
+    @property
+    def labels(self) -> dict[str, str]:
+        """The grid point as ``{axis: label}`` (read from the name's last segment; empty without a grid)."""
+        if not self.point:
+            return {}
+        last = self.name.rsplit("/", 1)[-1]
+        return dict(part.split("=", 1) for part in last.split(","))
+
 
 # ----------------------------------------------------------------------------------------------- raw files
 

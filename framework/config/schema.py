@@ -8,7 +8,8 @@ registered config class, whose own fields are validated next.
 
 from __future__ import annotations
 
-from typing import Literal
+import os
+from typing import Any, Literal
 
 from pydantic import Field, SerializeAsAny, model_validator
 
@@ -55,6 +56,24 @@ class TabletopDataConfig(StrictModel):
     seed: int = 0  # generation seed: same seed, same datasets
     workers: int = Field(1, ge=1)  # parallel generation processes (rendering dominates; 2 give ~1.5x)
     vcodec: Literal["libsvtav1", "h264"] = "libsvtav1"  # video codec of the datasets
+    demos: Literal["cross", "same"] = "cross"  # training demos: the GR1's (cross) or the Panda's own (same)
+
+    def default_root(self, output_dir: str) -> str:
+        """Where these settings generate the benchmark unless ``data.dataset`` says otherwise.
+
+        One directory per generation setting (split, tasks, episodes, eval seeds, image size, seed, codec),
+        so that experiments with different settings never share (and never refuse) a directory.
+        """
+        import hashlib
+
+        parts = [self.split or "all", f"{self.episodes}ep", f"{self.eval_seeds}eval", f"{self.image_size}px"]
+        if self.seed:
+            parts.append(f"seed{self.seed}")
+        if self.vcodec != "libsvtav1":
+            parts.append(self.vcodec)
+        if self.tasks:
+            parts.append(hashlib.sha1(",".join(self.tasks).encode()).hexdigest()[:8])
+        return f"{output_dir}/datasets/tabletop_{'_'.join(parts)}"
 
     @model_validator(mode="after")
     def _known(self) -> TabletopDataConfig:
@@ -72,8 +91,8 @@ class TabletopDataConfig(StrictModel):
 class DataConfig(StrictModel):
     """Where the training episodes come from and how samples are built."""
 
-    dataset: str  # LeRobot v3.0 dataset root of the policy embodiment (relative to the experiment file)
-    demo_dataset: str | None = None  # dataset holding the paired demonstration videos (None: `dataset`)
+    dataset: str | None = None  # LeRobot v3.0 dataset root of the policy embodiment (None: from `tabletop`)
+    demo_dataset: str | None = None  # paired demonstration videos (None: `tabletop`'s demos, else `dataset`)
     synthetic: SyntheticDataConfig | None = None  # generate `dataset` (and its demos) if it is missing
     tabletop: TabletopDataConfig | None = None  # generate the tabletop benchmark into dataset's parent
     cameras: list[str] | None = None  # image feature keys fed to the VLM, in order (None: all, sorted)
@@ -89,6 +108,8 @@ class DataConfig(StrictModel):
 
     @model_validator(mode="after")
     def _one_generator(self) -> DataConfig:
+        if self.dataset is None:
+            raise ValueError("dataset: required unless data.tabletop generates the benchmark")
         if self.synthetic is not None and self.tabletop is not None:
             raise ValueError("set at most one of data.synthetic and data.tabletop (both generate `dataset`)")
         return self
@@ -120,6 +141,44 @@ class TrainConfig(StrictModel):
         return self
 
 
+class EvalConfig(StrictModel):
+    """How ``dcvla eval`` (and ``dcvla run``) roll a trained run out on the benchmark's evaluation seeds.
+
+    Each episode is conditioned on its seed's paired demo (the tabletop generator writes a GR1 and a Panda
+    demo per evaluation seed, ``<benchmark>/eval``); the policy plans H-step chunks and executes the first
+    ``executed_steps`` of each before planning again.
+    """
+
+    demos: Literal["cross", "same"] | None = None  # conditioning demos (None: data.tabletop.demos)
+    tasks: list[str] | None = None  # evaluation tasks (None: every task with evaluation seeds)
+    episodes: int | None = Field(None, ge=1)  # evaluation seeds per task (None: every generated seed)
+    executed_steps: int = Field(8, ge=1)  # actions of each chunk executed before re-planning (<= H)
+    max_steps: int | None = Field(None, ge=1)  # step limit of every episode (None: each task's own limit)
+    workers: int = Field(1, ge=1)  # environment processes (policy inference is batched across them)
+    videos_per_task: int = Field(0, ge=0)  # rollout videos (mp4) of each task's first episodes
+    draw_traces: bool = True  # draw the method's predicted traces in the videos (methods that predict any)
+    seed: int = 0  # seed of the policy's sampling noise
+    device: Literal["auto", "cpu", "cuda"] = "auto"  # where the policy runs (auto: cuda when available)
+
+
+class TableConfig(StrictModel):
+    """How ``dcvla table`` arranges a grid's evaluation results (the paper's Tables 1-3).
+
+    ``kind: main``: rows are the points of the ``rows`` axis, columns the crossed points of ``columns``
+    (Table 1: method x split x demos); a cell is the success rate over the split's evaluation tasks.
+    ``kind: ablation``: one success column, averaged over the ``average`` axes (Table 2).
+    ``kind: per_task``: rows are tasks (with their TIR), columns the ``rows`` axis points (Table 3).
+    """
+
+    kind: Literal["main", "ablation", "per_task"]  # table shape (Table 1 / 2 / 3)
+    rows: str  # grid axis whose points are the methods / ablation rows
+    columns: list[str] = Field(default_factory=list)  # grid axes crossed into columns (kind main)
+    average: list[str] = Field(default_factory=list)  # grid axes pooled into one number (kind ablation)
+    labels: dict[str, str] = Field(default_factory=dict)  # display names of axis labels
+    ours: str | None = None  # rows label of the proposed method (per-task gain vs TIR; marked in plots)
+    title: str = ""  # table caption
+
+
 class ExperimentConfig(StrictModel):
     """One fully resolved run: what to train, on which data, how."""
 
@@ -130,3 +189,37 @@ class ExperimentConfig(StrictModel):
     method: SerializeAsAny[RegisteredConfig]  # `type:` selects a registered method config
     data: DataConfig
     train: TrainConfig = Field(default_factory=TrainConfig)
+    eval: EvalConfig = Field(default_factory=EvalConfig)  # evaluation of the trained policy
+    table: TableConfig | None = None  # how `dcvla table` arranges this file's grid (None: a flat list)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _derived_paths(cls, raw: Any) -> Any:
+        """Fill ``data.dataset``, ``data.demo_dataset`` and ``eval.demos`` from ``data.tabletop``."""
+        if not isinstance(raw, dict):
+            return raw
+        raw = dict(raw)
+        data = raw.get("data")
+        data = data.model_dump() if isinstance(data, DataConfig) else data
+        if not isinstance(data, dict):
+            return raw
+        data = dict(data)
+        raw["data"] = data
+        spec = data.get("tabletop")
+        if spec is None:
+            return raw  # DataConfig reports a missing dataset
+        try:
+            spec = spec if isinstance(spec, TabletopDataConfig) else TabletopDataConfig.model_validate(spec)
+        except ValueError:
+            return raw  # reported with its key path by the normal validation
+        if data.get("dataset") is None:
+            data["dataset"] = f"{spec.default_root(raw.get('output_dir', 'outputs'))}/robot"
+        if data.get("demo_dataset") is None:
+            demos = {"cross": "demos_gr1", "same": "demos_panda"}[spec.demos]
+            data["demo_dataset"] = os.path.join(os.path.dirname(str(data["dataset"]).rstrip("/")), demos)
+        evaluation = raw.get("eval")
+        evaluation = evaluation.model_dump() if isinstance(evaluation, EvalConfig) else dict(evaluation or {})
+        if evaluation.get("demos") is None:
+            evaluation["demos"] = spec.demos
+        raw["eval"] = evaluation
+        return raw
