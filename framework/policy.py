@@ -76,7 +76,11 @@ class Policy(nn.Module):
 
     @torch.no_grad()
     def predict_actions(
-        self, batch: dict[str, Any], num_steps: int | None = None, generator: torch.Generator | None = None
+        self,
+        batch: dict[str, Any],
+        num_steps: int | None = None,
+        generator: torch.Generator | None = None,
+        noise: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """One action chunk per sample, in normalized action space.
 
@@ -87,6 +91,7 @@ class Policy(nn.Module):
             batch: As in :meth:`forward`, without ``actions`` / ``action_is_pad`` / training-only keys.
             num_steps: Euler steps K.
             generator: Source of the initial noise.
+            noise: ``(B, H, max_action_dim)`` initial noise overriding ``generator``.
 
         Returns:
             ``(B, H, action_dim)`` normalized actions.
@@ -100,6 +105,7 @@ class Policy(nn.Module):
             self.action_dim,
             num_steps=num_steps,
             generator=generator,
+            noise=noise,
         )
 
 
