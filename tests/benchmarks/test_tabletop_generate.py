@@ -142,14 +142,7 @@ def test_cli_generation_killed_midway_resumes_to_the_same_datasets(
         for key in a["tables"]:
             assert a["tables"][key].equals(b["tables"][key]), f"{name}/{key}"
         for key in a["frames"]:
-            # Trajectories, labels and metadata above are bit-identical. Pixels: in about 4 runs of 10 a
-            # few frames of one camera differ slightly (seen: 2-6 frames, max 21 / 255) between two
-            # processes' renders of the same state; an open defect (see the tabletop README), bounded here.
-            fa, fb = a["frames"][key].astype(int), b["frames"][key].astype(int)
-            assert fa.shape == fb.shape, f"{name} {key}"
-            differ = [t for t in range(len(fa)) if not np.array_equal(fa[t], fb[t])]
-            assert len(differ) <= max(6, len(fa) // 4), f"{name} {key}: frames {differ} differ"
-            assert np.abs(fa - fb).max() <= 32, f"{name} {key}: frames {differ}, max {np.abs(fa - fb).max()}"
+            np.testing.assert_array_equal(a["frames"][key], b["frames"][key], err_msg=f"{name} {key}")
         assert a["meta"] == b["meta"]
     seeds = [json.loads((d / gen.SEEDS_FILE).read_text()) for d in (whole, parts)]
     assert seeds[0] == seeds[1]
