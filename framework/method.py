@@ -31,6 +31,7 @@ from framework.hooks import BackboneOutput, HookInputs
 
 if TYPE_CHECKING:
     from backbones.gr00t_n15.model import Gr00tN15
+    from framework.config.schema import DataConfig
 
 
 @dataclass(frozen=True)
@@ -127,6 +128,14 @@ class MethodConfig(RegisteredConfig):
     @abstractmethod
     def build(self, backbone: Gr00tN15) -> Method:
         """Create the method for ``backbone`` (its ``hidden_size`` is the width of hook tokens)."""
+
+    def resolve_for(self, data: DataConfig) -> MethodConfig:
+        """This config with its data-dependent ``None`` defaults filled in (default: unchanged).
+
+        Called once when the experiment config is validated, so the resolved values are what the run
+        directory's ``config.yaml`` records (e.g. Vid2Robot drops VVCL for same-embodiment demos).
+        """
+        return self
 
 
 class Method(nn.Module, ABC):

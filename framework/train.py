@@ -152,6 +152,13 @@ def _same_config(run: Run, run_dir: Path) -> bool:
     return old == new
 
 
+def _refresh_config(run: Run, run_dir: Path) -> None:
+    """Rewrite ``config.yaml`` when only its evaluation/table settings changed (``dcvla eval`` reads them)."""
+    text = dump_config(run.config)
+    if (run_dir / "config.yaml").read_text() != text:
+        atomic_write_text(run_dir / "config.yaml", text)
+
+
 def _finished_result(run: Run, run_dir: Path) -> TrainResult | None:
     """The result of an already finished run with the same config, or None."""
     status = read_status(run_dir) if run_dir.exists() else None
@@ -179,6 +186,7 @@ def _prepare_run_dir(run: Run, run_dir: Path, resume: bool, command: str) -> Pat
                 f"{run_dir / 'config.yaml'}: the resolved config differs from the one this run was started "
                 "with; resume with the same file and --set values, or start a new run with --out"
             )
+        _refresh_config(run, run_dir)
         return existing
     run_dir.mkdir(parents=True, exist_ok=True)
     write_run_files(run_dir, run, command)
@@ -212,6 +220,7 @@ def train(
     run_dir = Path(run_dir)
     finished = _finished_result(run, run_dir)
     if finished is not None:
+        _refresh_config(run, run_dir)
         log.info(
             "%s already finished (%d steps); use --out to train it again elsewhere", run_dir, finished.step
         )

@@ -15,9 +15,10 @@ need lists of equal length. An axis whose value is ``null`` is dropped (``--set 
 
 Run names are ``<name>/<axis>=<label>,<axis>=<label>,...``; the label is the axis's first key's value:
 ``true``/``false`` for booleans, ``format(v, "g")`` for numbers (``1e-4`` -> ``0.0001``), strings as they
-are, with characters outside ``[A-Za-z0-9_.-]`` replaced by ``_``. When an axis has a value that is not a
-scalar (list, mapping, null), an empty string, or two values with the same label, the whole axis is
-labelled by index (``0``, ``1``, ...) instead.
+are, a mapping with a ``type`` key (a whole ``method:`` section) by that type, with characters outside
+``[A-Za-z0-9_.-]`` replaced by ``_``. When an axis has another value that is not a scalar (list, mapping,
+null), an empty string, or two values with the same label, the whole axis is labelled by index (``0``,
+``1``, ...) instead.
 """
 
 from __future__ import annotations
@@ -128,6 +129,8 @@ def _label(value: Any) -> str | None:
         text = format(value, "g").replace("e+", "e")
     elif isinstance(value, str):
         text = value
+    elif isinstance(value, dict) and isinstance(value.get("type"), str):
+        text = value["type"]  # a whole method/backbone section: labelled by its registered type
     else:
         return None
     return _LABEL_INVALID.sub("_", text) or None

@@ -91,6 +91,13 @@ class TabletopDataConfig(StrictModel):
 class DataConfig(StrictModel):
     """Where the training episodes come from and how samples are built."""
 
+    @property
+    def same_embodiment_demos(self) -> bool:
+        """Whether the demos are the robot's own episodes (``tabletop.demos: same``, or no demo dataset)."""
+        if self.tabletop is not None:
+            return self.tabletop.demos == "same"
+        return self.demo_dataset is None or self.demo_dataset == self.dataset
+
     dataset: str | None = None  # LeRobot v3.0 dataset root of the policy embodiment (None: from `tabletop`)
     demo_dataset: str | None = None  # paired demonstration videos (None: `tabletop`'s demos, else `dataset`)
     synthetic: SyntheticDataConfig | None = None  # generate `dataset` (and its demos) if it is missing
@@ -191,6 +198,12 @@ class ExperimentConfig(StrictModel):
     train: TrainConfig = Field(default_factory=TrainConfig)
     eval: EvalConfig = Field(default_factory=EvalConfig)  # evaluation of the trained policy
     table: TableConfig | None = None  # how `dcvla table` arranges this file's grid (None: a flat list)
+
+    @model_validator(mode="after")
+    def _method_for_data(self) -> ExperimentConfig:
+        resolve = getattr(self.method, "resolve_for", None)
+        resolved = resolve(self.data) if resolve is not None else self.method
+        return self if resolved is self.method else self.model_copy(update={"method": resolved})
 
     @model_validator(mode="before")
     @classmethod

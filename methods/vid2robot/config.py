@@ -12,6 +12,7 @@ from framework.registry import METHODS
 
 if TYPE_CHECKING:
     from backbones.gr00t_n15.model import Gr00tN15
+    from framework.config.schema import DataConfig
     from methods.vid2robot.method import Vid2RobotMethod
 
 
@@ -20,9 +21,10 @@ class Vid2RobotConfig(MethodConfig):
     """Vid2Robot: SigLIP demo tokens via a Perceiver Resampler, plus VVCL and VTCL sigmoid contrastive losses.
 
     Defaults follow the paper (App. B): 64 demo frames at 224x224 through the backbone's SigLIP (frozen
-    copy), 32 video tokens; ``L = L_act + lambda_vvcl L_VVCL + lambda_vtcl L_VTCL``. ``vvcl: false`` for
-    the same-embodiment setting (the demo is a robot video of the same kind: VVCL is already at its
-    minimum). ``text_encoder`` names a local SigLIP checkpoint at full scale; None is a tiny random tower.
+    copy), 32 video tokens; ``L = L_act + lambda_vvcl L_VVCL + lambda_vtcl L_VTCL``. VVCL is dropped in the
+    same-embodiment setting (the demo is the robot's own video: VVCL is already at its minimum): ``vvcl``
+    left unset resolves to ``not data.same_embodiment_demos``. ``text_encoder`` names a local SigLIP
+    checkpoint at full scale; None is a tiny random tower.
     """
 
     tiny_overrides: ClassVar[dict[str, Any]] = {
@@ -42,7 +44,7 @@ class Vid2RobotConfig(MethodConfig):
     perceiver_heads: int = Field(8, ge=1)  # resampler attention heads
     perceiver_head_dim: int = Field(64, ge=8)  # resampler head width
     # --- contrastive losses (hook 3, training only) ---
-    vvcl: bool = True  # prompt-robot video contrastive loss; False for same-embodiment demos
+    vvcl: bool | None = None  # prompt-robot video contrastive loss (None: off for same-embodiment demos)
     robot_camera: str | None = None  # camera of the robot's own video for VVCL (None: first of data.cameras)
     pool_heads: int = Field(8, ge=1)  # heads of the one-query attention pools (must divide the VLM width)
     embed_dim: int = Field(512, ge=1)  # shared width of the projected video / text embeddings
@@ -53,6 +55,12 @@ class Vid2RobotConfig(MethodConfig):
     init_bias: float = -10.0  # b, the learnable logit bias, initial value (SigLIP: -10)
     lambda_vvcl: float = Field(1.0, ge=0)  # weight of L_VVCL in L_total
     lambda_vtcl: float = Field(1.0, ge=0)  # weight of L_VTCL in L_total
+
+    def resolve_for(self, data: DataConfig) -> Vid2RobotConfig:
+        """Fill ``vvcl`` from the demo setting when unset (the paper's App. B)."""
+        if self.vvcl is not None:
+            return self
+        return self.model_copy(update={"vvcl": not data.same_embodiment_demos})
 
     @property
     def init_logit_scale(self) -> float:

@@ -60,7 +60,7 @@ class Vid2RobotMethod(Method):
             text_dim=self.text_encoder.out_dim,
             embed_dim=config.embed_dim,
             heads=config.pool_heads,
-            vvcl=config.vvcl,
+            vvcl=config.vvcl is not False,  # unresolved (no data context): on, as cross-embodiment
             init_logit_scale=config.init_logit_scale,
             init_bias=config.init_bias,
         )
@@ -74,7 +74,7 @@ class Vid2RobotMethod(Method):
         """The demo video and, with VVCL, the robot episode's own video (training only)."""
         cfg = self.config
         video = DemoVideo(num_frames=cfg.num_frames)
-        if not cfg.vvcl:
+        if cfg.vvcl is False:
             return DataRequirements(demo=video)
         return DataRequirements(
             demo=video,
@@ -125,7 +125,7 @@ class Vid2RobotMethod(Method):
             prompt = self.encode_video(batch, "demo_features", "demo_frames")[1]
         text = self.text_encoder(list(batch["instruction"]))
         text_positives = same_value_positives(list(batch["instruction"])).to(prompt.device)
-        if not self.config.vvcl:
+        if self.config.vvcl is False:
             return self.contrastive(prompt, text, text_positives)
         robot = self.encode_video(batch, "robot_features", "robot_frames")[1]
         pair_positives = same_value_positives(batch["episode_index"]).to(prompt.device)

@@ -51,6 +51,9 @@ def test_no_grid_is_one_run():
         (["a/b", "a_b"], ["0", "1"]),  # labels collide after sanitizing
         ([0.1234567, 0.1234568], ["0", "1"]),  # collide after formatting
         ([""], ["0"]),
+        ([{"type": "vid2robot", "vvcl": False}, {"type": "uniskill"}], ["vid2robot", "uniskill"]),
+        ([{"type": "seetraceact"}, {"type": "seetraceact", "trace": "none"}], ["0", "1"]),  # same type
+        ([{"size": 3}], ["0"]),  # a mapping without a type
     ],
 )
 def test_labels(values, labels):

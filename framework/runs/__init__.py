@@ -1,0 +1,1 @@
+"""Grids of runs: plan, train + evaluate each run, local process pool or SLURM arrays (``dcvla run``)."""

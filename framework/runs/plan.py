@@ -1,0 +1,81 @@
+"""What ``dcvla run`` does for each run of an experiment file: its directory, commands and state.
+
+A grid file expands into runs (:func:`framework.config.loader.load_experiment`); each becomes a
+:class:`RunJob`: train it (``dcvla train FILE --run NAME --resume``: a finished run returns at once, an
+interrupted one continues from its last checkpoint), then evaluate it (``dcvla eval RUN_DIR``). A job's
+output goes to ``RUN_DIR/run.log``.
+"""
+
+from __future__ import annotations
+
+import json
+import shlex
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from framework.config.loader import Run, load_experiment
+
+LOG_FILE = "run.log"  # a job's train + eval output, in its run directory
+SUMMARY_FILE = "eval/summary.json"  # written by `dcvla eval` when an evaluation is complete
+
+
+@dataclass(frozen=True)
+class RunJob:
+    """One run of a grid: where it lives and the commands that train and evaluate it."""
+
+    name: str  # run name (the file's name plus the grid point)
+    run_dir: Path  # OUTPUT_DIR/NAME
+    train_argv: tuple[str, ...]  # `dcvla train ...` arguments (without the program name)
+    eval_argv: tuple[str, ...]  # `dcvla eval ...` arguments
+
+    @property
+    def log_path(self) -> Path:
+        """The job's log file."""
+        return self.run_dir / LOG_FILE
+
+    def commands(self) -> list[str]:
+        """The two shell commands of the job."""
+        return [shlex.join(["dcvla", *self.train_argv]), shlex.join(["dcvla", *self.eval_argv])]
+
+
+def plan_runs(file: str | Path, overrides: Sequence[str] = ()) -> tuple[list[Run], list[RunJob]]:
+    """Expand an experiment file into its runs and their jobs.
+
+    Args:
+        file: The experiment file.
+        overrides: ``--set`` values, applied to every run (and repeated in its train command).
+
+    Returns:
+        The runs and one job per run, in grid order.
+    """
+    runs = load_experiment(file, overrides)
+    sets = [arg for value in overrides for arg in ("--set", value)]
+    jobs = []
+    for run in runs:
+        run_dir = Path(run.config.output_dir) / run.name
+        train_argv = ("train", str(file), *sets, "--out", str(run_dir), "--resume", "--no-progress")
+        if len(runs) > 1 or run.point:
+            train_argv = (*train_argv, "--run", run.name)
+        jobs.append(RunJob(run.name, run_dir, train_argv, ("eval", str(run_dir), "--no-progress")))
+    return runs, jobs
+
+
+def job_state(job: RunJob) -> str:
+    """``done`` (trained and evaluated), ``trained``, ``started`` (has a status, unfinished) or ``new``."""
+    status_path = job.run_dir / "status.json"
+    if not status_path.is_file():
+        return "new"
+    status = json.loads(status_path.read_text())
+    if status.get("state") != "finished":
+        return "started"
+    summary_path = job.run_dir / SUMMARY_FILE
+    if summary_path.is_file() and json.loads(summary_path.read_text()).get("complete"):
+        return "done"
+    return "trained"
+
+
+def python_argv(argv: Sequence[str]) -> list[str]:
+    """A subprocess command running ``dcvla ARGV`` with this interpreter (no reliance on ``PATH``)."""
+    return [sys.executable, "-m", "framework.cli", *argv]
