@@ -1,16 +1,18 @@
-# The embedded-default quickstart: a short real training run of SeeTraceAct (`small` backbone, a small
-# V-JEPA 2 demo encoder) on the simulated tabletop benchmark, cross-embodiment: every Panda training
-# episode is conditioned on a GR1 humanoid's demonstration of the same task from the same initial state.
-# The benchmark (real-world split: 4 seen tasks, 3 episodes each, 64x64 images; one evaluation seed per
-# unseen task) is generated on first use, with 2 processes (framework/benchmarks/tabletop).
+# The embedded-default quickstart: the whole loop at CPU size. It generates a small tabletop benchmark
+# (real-world split: 4 seen tasks x 3 Panda episodes with paired GR1 humanoid demos, 1 evaluation seed per
+# unseen task, 64x64 images; cached in outputs/datasets/), trains the no-demo backbone, SeeTraceAct and
+# the three baselines for a short real schedule (`small` backbone, random init), evaluates each on the 4
+# unseen tasks conditioned on the GR1 demo of each seed (cross-embodiment), and prints the Table-1-shaped
+# result. Runs already finished are skipped on a rerun.
 #
-#   dcvla train experiments/quickstart.yaml
-#   dcvla train experiments/quickstart.yaml --set train.steps=2000 --out outputs/quickstart-long
+#   dcvla run experiments/quickstart.yaml              # ~25 min on a 2-core CPU, generation included
+#   dcvla run experiments/quickstart.yaml --dry-run    # the 5 runs and their commands
+#   dcvla table experiments/quickstart.yaml --format latex
 #
-# Full-scale settings (the paper's appendix) are the TrainConfig defaults; this file scales them down.
-# experiments/tabletop/ has the benchmark at its CPU default (10 episodes per task, 128x128).
+# At this size the numbers are a smoke test of the pipeline, not a result: 150 steps on 12 episodes
+# cannot solve unseen tasks. Paper scale: table1.yaml, table2_ablations.yaml, table3_all_tasks.yaml.
 name: quickstart
-description: SeeTraceAct, small backbone, tabletop benchmark (real-world split), GR1 demos, CPU-sized schedule
+description: 5 methods, small backbone, tabletop real-world split, cross-embodiment demos, CPU-sized
 output_dir: outputs
 
 backbone:
@@ -20,21 +22,14 @@ backbone:
   tune_visual: true
   attn_implementation: eager   # ~20% faster than sdpa for bf16 training on CPU
 
-method:
-  type: seetraceact
-  encoder_size: small   # V-JEPA 2, random init (no hub here); full scale: vitl + encoder_pretrained
-  num_frames: 16        # demo frames sampled uniformly (paper: 64)
-  trace_cameras: [front, side]
-
 data:
-  dataset: outputs/datasets/tabletop_quickstart/robot
-  demo_dataset: outputs/datasets/tabletop_quickstart/demos_gr1
   tabletop:
     split: real_world
     episodes: 3
     eval_seeds: 1
     image_size: 64
     workers: 2
+    demos: cross
   cameras: [observation.images.front, observation.images.side, observation.images.wrist]
   num_workers: 1
 
@@ -45,4 +40,30 @@ train:
   warmup_steps: 20
   mixed_precision: bf16
   log_every: 10
-  checkpoint_every: 50
+  checkpoint_every: 150
+
+eval:
+  executed_steps: 8
+  workers: 1
+  videos_per_task: 1
+
+grid:
+  method:
+    method:
+      - {type: no_demo}
+      - {type: vid2robot, num_frames: 16, embed_dim: 128}
+      - {type: uniskill, isd_size: tiny, skill_interval: 20}   # random-init ISD: `dcvla pretrain uniskill-isd` for real use
+      - {type: vivla, encoder_size: small, num_frames: 16, perceiver_heads: 4, perceiver_head_dim: 32, laq_size: tiny, lact_camera: observation.images.front}
+      - {type: seetraceact, encoder_size: small, num_frames: 16, trace_cameras: [front, side]}
+
+table:
+  kind: main
+  rows: method
+  ours: seetraceact
+  title: Quickstart (CPU size), unseen tasks of the real-world split, cross-embodiment demos
+  labels:
+    no_demo: GR00T N1.5 backbone (no demonstrations)
+    vid2robot: Vid2Robot
+    uniskill: UniSkill
+    vivla: ViVLA
+    seetraceact: SeeTraceAct (Ours)

@@ -15,6 +15,6 @@ method:
   num_frames: 16
   embed_dim: 128
   text_encoder: null         # full scale: /path/to/google/siglip-so400m-patch14-224
-  vvcl: true                 # false for same-embodiment demos
+  vvcl: null                 # resolved: on for cross-embodiment demos, off for same-embodiment
   lambda_vvcl: 1.0
   lambda_vtcl: 1.0

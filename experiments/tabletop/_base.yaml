@@ -15,9 +15,7 @@ backbone:
   attn_implementation: eager
 
 data:
-  dataset: outputs/datasets/tabletop_real_world/robot
-  demo_dataset: outputs/datasets/tabletop_real_world/demos_gr1   # cross-embodiment demos
-  tabletop:
+  tabletop:             # generated into outputs/datasets/tabletop_real_world_10ep_5eval_128px/
     split: real_world
     episodes: 10
     eval_seeds: 5

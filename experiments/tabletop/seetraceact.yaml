@@ -1,7 +1,7 @@
 # SeeTraceAct on the tabletop benchmark's real-world split, cross- and same-embodiment demos (2 runs).
 #
 #   dcvla validate experiments/tabletop/seetraceact.yaml
-#   dcvla train experiments/tabletop/seetraceact.yaml --run 'tabletop/seetraceact/demo=gr1'
+#   dcvla run experiments/tabletop/seetraceact.yaml     # train + evaluate both runs
 #
 # CPU scale: a small V-JEPA 2 (random init) over 16 demo frames. Full scale: encoder_size vitl with
 # encoder_pretrained, num_frames 64, and _base.yaml's full-scale notes.
@@ -13,8 +13,4 @@ method:
   num_frames: 16
   trace_cameras: [front, side]
 grid:
-  demo:
-    description: [gr1, panda]
-    data.demo_dataset:
-      - outputs/datasets/tabletop_real_world/demos_gr1     # cross-embodiment (GR1 humanoid)
-      - outputs/datasets/tabletop_real_world/demos_panda   # same-embodiment (the episode itself)
+  demos: {data.tabletop.demos: [cross, same]}   # GR1 humanoid demos, or the Panda's own (train and eval)

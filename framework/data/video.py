@@ -27,8 +27,10 @@ from framework.errors import DatasetError
 _CODECS: dict[str, tuple[str, dict[str, str]]] = {
     "libsvtav1": ("libsvtav1", {"crf": "30", "g": "2", "preset": "10"}),
     "av1": ("libsvtav1", {"crf": "30", "g": "2", "preset": "10"}),
-    "libx264": ("libx264", {"crf": "23", "g": "2", "preset": "veryfast"}),
-    "h264": ("libx264", {"crf": "23", "g": "2", "preset": "veryfast"}),
+    # one thread: libx264's frame threads made the same frames encode differently now and then on a loaded
+    # machine (1 of 60 encodes of one episode beside two busy processes; 0 of 60 with threads=1)
+    "libx264": ("libx264", {"crf": "23", "g": "2", "preset": "veryfast", "threads": "1"}),
+    "h264": ("libx264", {"crf": "23", "g": "2", "preset": "veryfast", "threads": "1"}),
 }
 
 
