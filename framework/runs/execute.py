@@ -109,6 +109,7 @@ def submit_slurm(
     folder: Path,
     parallel: int | None,
     slurm: dict[str, Any],
+    cluster: str | None = None,
 ) -> tuple[Any, list[Any]]:
     """Submit the data job and then the runs as one SLURM job array depending on it (submitit).
 
@@ -119,13 +120,14 @@ def submit_slurm(
         folder: submitit's log folder (``%j`` is replaced by the job id).
         parallel: Array tasks running at once (None: no limit).
         slurm: submitit parameters (``slurm_partition``, ``timeout_min``, ``gpus_per_node``, ...).
+        cluster: submitit cluster (None: SLURM when available; ``"debug"`` runs the jobs in this process).
 
     Returns:
         The data job and the array's jobs.
     """
     import submitit
 
-    executor = submitit.AutoExecutor(folder=str(folder))
+    executor = submitit.AutoExecutor(folder=str(folder), cluster=cluster)
     executor.update_parameters(name="dcvla-data", **slurm)
     data_job = executor.submit(prepare_data_job, file, list(overrides))
     array = dict(slurm)

@@ -1,0 +1,125 @@
+"""``dcvla run``: grid plans, dry runs of the paper's tables, the local executor's failure handling."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import pytest
+
+from framework.cli import main
+from framework.runs import execute
+from framework.runs.plan import RunJob, job_state, plan_runs
+
+EXPERIMENTS = Path(__file__).resolve().parents[2] / "experiments"
+
+
+def test_table1_dry_run_lists_16_runs_with_their_commands(capsys) -> None:
+    assert main(["run", str(EXPERIMENTS / "table1.yaml"), "--dry-run"]) == 0
+    out = capsys.readouterr().out
+    runs = [line.split("] ", 1)[1] for line in out.splitlines() if line.strip().startswith("[")]
+    assert len(runs) == 16 and len(set(runs)) == 16
+    for method in ("vid2robot", "uniskill", "vivla", "seetraceact"):
+        for split in ("category_balanced", "precision_sensitive"):
+            for demos in ("same", "cross"):
+                assert f"table1/method={method},split={split},demos={demos}" in runs
+    assert out.count("dcvla train ") == 16 and out.count("dcvla eval ") == 16
+
+
+def test_ablation_file_lists_the_table2_rows(capsys) -> None:
+    runs, jobs = plan_runs(EXPERIMENTS / "table2_ablations.yaml")
+    rows = {run.labels["row"] for run in runs}
+    assert rows == {"no_demo", "no_trace", "no_validity_head", "siglip_encoder", "trace_3d", "full"}
+    assert {run.labels["split"] for run in runs} == {"category_balanced", "precision_sensitive"}
+    assert all(run.config.eval.demos == "cross" for run in runs) and len(jobs) == 12
+    by_row = {run.labels["row"]: run.config.method for run in runs}
+    assert by_row["no_trace"].trace == "none" and by_row["trace_3d"].trace == "3d"
+    assert by_row["no_validity_head"].validity_head is False
+    assert by_row["siglip_encoder"].video_encoder == "siglip" and by_row["no_demo"].type == "no_demo"
+
+
+def test_table1_same_embodiment_vid2robot_runs_drop_vvcl() -> None:
+    runs, _ = plan_runs(EXPERIMENTS / "table1.yaml")
+    vid2robot = [r for r in runs if r.labels["method"] == "vid2robot"]
+    assert {(r.labels["demos"], r.config.method.vvcl) for r in vid2robot} == {
+        ("same", False),
+        ("cross", True),
+    }
+
+
+def _job(tmp_path: Path, name: str, code: int) -> RunJob:
+    script = f"import sys; print('hello from {name}'); sys.exit({code})"
+    return RunJob(name, tmp_path / name, ("-c", script), ("-c", f"print('eval {name}')"))
+
+
+def test_local_executor_goes_on_past_a_failed_run_and_reports_its_log(tmp_path, monkeypatch) -> None:
+    monkeypatch.setattr(execute, "python_argv", lambda argv: [sys.executable, *argv])
+    jobs = [_job(tmp_path, "bad", 3), _job(tmp_path, "good", 0)]
+    seen = []
+    results = execute.run_local(jobs, parallel=2, on_done=seen.append)
+    assert [r.name for r in results] == ["bad", "good"] and len(seen) == 2
+    bad, good = results
+    assert not bad.ok and bad.stage == "train" and bad.returncode == 3
+    assert good.ok and good.stage == "eval"
+    assert "hello from bad" in Path(bad.log_path).read_text()
+    assert "eval bad" not in Path(bad.log_path).read_text()  # a failed training is not evaluated
+    assert "eval good" in (tmp_path / "good" / "run.log").read_text()
+
+
+def test_job_state_follows_status_and_summary(tmp_path) -> None:
+    job = _job(tmp_path, "r", 0)
+    assert job_state(job) == "new"
+    job.run_dir.mkdir()
+    (job.run_dir / "status.json").write_text(json.dumps({"state": "running", "step": 3}))
+    assert job_state(job) == "started"
+    (job.run_dir / "status.json").write_text(json.dumps({"state": "finished", "step": 9}))
+    assert job_state(job) == "trained"
+    (job.run_dir / "eval").mkdir()
+    (job.run_dir / "eval" / "summary.json").write_text(json.dumps({"complete": False}))
+    assert job_state(job) == "trained"
+    (job.run_dir / "eval" / "summary.json").write_text(json.dumps({"complete": True}))
+    assert job_state(job) == "done"
+
+
+def test_unknown_only_and_bad_jobs_are_refused(capsys) -> None:
+    from framework.errors import InvalidInputError
+
+    with pytest.raises(InvalidInputError, match="--only"):
+        from framework.runs.cli import _cmd_run
+
+        args = type(
+            "A",
+            (),
+            {
+                "file": str(EXPERIMENTS / "table1.yaml"),
+                "set": [],
+                "only": ["nope"],
+                "jobs": 1,
+                "dry_run": True,
+                "executor": "local",
+            },
+        )
+        _cmd_run(args)
+    assert main(["run", str(EXPERIMENTS / "table1.yaml"), "--jobs", "0"]) == 2
+
+
+def test_slurm_submission_runs_the_data_job_then_the_array(tmp_path, tiny_datasets, monkeypatch) -> None:
+    """The submitit path, on submitit's in-process ``debug`` cluster: data job first, then one job per run."""
+    import yaml
+
+    from tests.helpers import write_experiment
+
+    exp = write_experiment(tmp_path / "exp.yaml", tiny_datasets)
+    raw = yaml.safe_load(exp.read_text())
+    raw["grid"] = {"lr": {"train.lr": [1e-3, 3e-4]}}
+    exp.write_text(yaml.safe_dump(raw))
+    _, jobs = plan_runs(exp)
+    monkeypatch.setattr(execute, "python_argv", lambda argv: [sys.executable, "-c", f"print({argv[0]!r})"])
+    data_job, array = execute.submit_slurm(
+        str(exp), [], jobs, tmp_path / "slurm", 2, {"timeout_min": 5}, cluster="debug"
+    )
+    assert data_job.result() == [str(tiny_datasets[0])]
+    results = [job.result() for job in array]
+    assert [r.name for r in results] == [j.name for j in jobs] and all(r.ok for r in results)
+    assert "\ntrain\n" in (log := (jobs[0].run_dir / "run.log").read_text()) and "\neval\n" in log
