@@ -341,6 +341,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_generate_command(data)
     add_benchmark_command(sub)
+    from framework.results.cli import add_analyze_command, add_table_command
+
+    add_table_command(sub)
+    add_analyze_command(sub)
 
     pretrain = sub.add_parser("pretrain", help="pretrain auxiliary networks").add_subparsers(
         dest="pretrain_command", required=True
