@@ -169,7 +169,7 @@ def render_latex(table: Table) -> str:
     spec = "l" + "c" * (len(table.columns) + extra)
     body = ["\\toprule"]
     body += _header_rows([c.levels for c in table.columns], 1)
-    last = [_label(c.levels[-1]) for c in table.columns] + (["TIR"] if extra else [])
+    last = [_label(c.levels[-1]) for c in table.columns] + (["TIR (\\%)"] if extra else [])
     body.append(" & ".join([_label(table.row_header), *last]) + " \\\\")
     body.append("\\midrule")
     for row in table.rows:

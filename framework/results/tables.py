@@ -247,7 +247,8 @@ def build_table(results: ResultSet, tir: Mapping[str, float] | None = None) -> T
 
     Args:
         results: The runs (see :func:`framework.results.collect.collect_results`).
-        tir: ``{task: TIR percent}`` for the per_task table's TIR column (None: no TIR column).
+        tir: ``{task: TIR percent}`` for the per_task table's TIR column (None, or none of its tasks: no
+            TIR column).
 
     Raises:
         InvalidInputError: The table block names an axis the grid does not have, names one axis twice,
@@ -364,7 +365,7 @@ def _per_task(results: ResultSet, table: TableConfig, axes: dict, tir: Mapping |
     best = _best(cells, ([(r.key, c.key) for c in columns] for r in rows))
     panel = Panel("", methods, tasks, {(m.key, task): cells[task, m.key] for m in methods for task in tasks})
     tir_column = None
-    if tir is not None:
+    if tir is not None and any(task in tir for task in tasks):  # no TIR column for other benchmarks
         tir_column = {task: tir.get(task) for task in tasks}
         known = [value for value in tir_column.values() if value is not None]
         tir_column[AVERAGE] = sum(known) / len(known) if known else None

@@ -225,8 +225,11 @@ def test_per_task(tmp_path: Path) -> None:
     )
     assert md[5].endswith("| — |") and md[6].startswith("| **Average** | 35.0% [")
     latex = render_table(table, "latex")
-    assert "Task & Vid2Robot & UniSkill & SeeTraceAct (Ours) & TIR \\\\" in latex
+    assert "Task & Vid2Robot & UniSkill & SeeTraceAct (Ours) & TIR (\\%) \\\\" in latex
     assert "\\midrule\n      Average &" in latex and "pick\\_cup &" in latex
+    results = collect_results(per_task_experiment(tmp_path))
+    assert build_table(results).tir is None and build_table(results, {"other_task": 1.0}).tir is None
+    assert "TIR" not in render_table(build_table(results), "md")
 
 
 def test_per_task_csv_feeds_the_analysis(tmp_path: Path) -> None:
