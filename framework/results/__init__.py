@@ -7,3 +7,5 @@ or a runs directory), :mod:`~framework.results.tables` (cells of the three table
 TIR against gain), :mod:`~framework.results.tir_analysis` (Spearman's rho of TIR and per-task gain) and
 :mod:`~framework.results.cli` (the two commands).
 """
+
+FORMATS = ("md", "latex", "csv")  # `dcvla table --format` choices (kept here: the CLI imports nothing)

@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from framework.results.render import FORMATS
+from framework.results import FORMATS
 
 
 def benchmark_tir() -> dict[str, float] | None:

@@ -67,14 +67,15 @@ def _from_experiment(path: Path) -> ResultSet:
     from framework.config.loader import load_experiment
 
     runs = load_experiment(path)
-    results = tuple(
-        RunResult(run.name, run.labels, run_dir, load_eval_summary(run_dir))
-        for run in runs
-        for run_dir in [Path(run.config.output_dir) / run.name]
-    )
+    results = []
+    for run in runs:
+        run_dir = Path(run.config.output_dir) / run.name
+        results.append(RunResult(run.name, run.labels, run_dir, load_eval_summary(run_dir)))
     first = runs[0]
     root = Path(first.config.output_dir) / first.config.name
-    return ResultSet(source=str(path), runs=results, table=first.config.table, root=root, grid_order=True)
+    return ResultSet(
+        source=str(path), runs=tuple(results), table=first.config.table, root=root, grid_order=True
+    )
 
 
 def find_run_dirs(root: Path) -> list[Path]:

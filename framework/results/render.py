@@ -21,9 +21,9 @@ import io
 import itertools
 from collections.abc import Sequence
 
+from framework.results import FORMATS
 from framework.results.tables import AVERAGE, Pool, Table
 
-FORMATS = ("md", "latex", "csv")  # the formats of `dcvla table --format`
 EM_DASH = "—"  # a missing cell (markdown)
 DAGGER = "†"  # an incomplete cell (markdown)
 ANALYSIS_COLUMNS = ("task", "method", "success_rate", "tir")  # the CSV that `dcvla analyze tir` reads

@@ -182,7 +182,7 @@ def _best(cells: Mapping[tuple[str, str], Pool], groups: Iterable[list[tuple[str
 
 
 def _axes(results: ResultSet) -> dict[str, list[str]]:
-    """``{axis: labels}`` over all runs (labels first-seen; see :func:`_order`)."""
+    """``{axis: labels}`` over all runs: grid order, or ``table.labels`` order then path order (a folder)."""
     axes: dict[str, list[str]] = {}
     for run in results.runs:
         for axis, label in run.labels.items():
