@@ -276,7 +276,8 @@ def _method_rows(table: TableConfig, labels: Sequence[str]) -> tuple[Row, ...]:
 
 
 def _row_header(table: TableConfig) -> str:
-    return table.labels.get(table.rows, table.rows.replace("_", " ").capitalize())
+    """The first column's header: ``labels[rows]``, else "Method" as in the paper."""
+    return table.labels.get(table.rows, "Method")
 
 
 def _ours(table: TableConfig, labels: Sequence[str]) -> str | None:

@@ -146,6 +146,7 @@ def test_ablation(tmp_path: Path) -> None:
     assert (cell.successes, cell.episodes) == (10, 40) and cell.interval == wilson_interval(10, 40)
     assert table.best == {("full", SUCCESS)}
     md = render_table(table, "md")
+    assert md.startswith("| Method | Success rate |\n")
     assert "| GR00T N1.5 backbone (no demonstrations) | 10.0% [" in md and "| **25.0%** [" in md
     latex = render_table(table, "latex")
     assert "\\textsc{SeeTraceAct} (Ours) & \\textbf{25.0\\%}" in latex  # a label with a backslash is LaTeX
