@@ -344,6 +344,10 @@ def build_parser() -> argparse.ArgumentParser:
     from framework.runs.cli import add_run_command
 
     add_run_command(sub)
+    from framework.results.cli import add_analyze_command, add_table_command
+
+    add_table_command(sub)
+    add_analyze_command(sub)
 
     pretrain = sub.add_parser("pretrain", help="pretrain auxiliary networks").add_subparsers(
         dest="pretrain_command", required=True
