@@ -21,31 +21,52 @@ def benchmark_tir() -> dict[str, float] | None:
         return None
 
 
-def _cmd_table(args: argparse.Namespace) -> int:
+def write_table(
+    path: str | Path, fmt: str = "md", out: Path | None = None, plots: bool = True
+) -> tuple[str, list[str]]:
+    """Tabulate an experiment file's runs (or a folder of runs), as ``dcvla table`` does.
+
+    Args:
+        path: Experiment file or folder of run directories.
+        fmt: ``md``, ``latex`` or ``csv``.
+        out: File to write the table to (atomically; plots go next to it as ``<stem>_*.png``); None: the
+            table is only returned, plots go to the runs' folder as ``table_*.png``.
+        plots: Write the plots.
+
+    Returns:
+        The table text, and the messages (notes, files written).
+    """
     from framework.atomic import atomic_write_text
     from framework.results.collect import collect_results
     from framework.results.plots import write_plots
     from framework.results.render import render_table, table_notes
     from framework.results.tables import build_table
 
-    results = collect_results(args.path)
+    results = collect_results(path)
     tir = benchmark_tir()
     table = build_table(results, tir)
-    text = render_table(table, args.format)
-    notes = table_notes(table)[1:] if args.format == "csv" else []  # csv has no room for them
-    if args.out:
-        out = Path(args.out)
+    text = render_table(table, fmt)
+    notes = table_notes(table)[1:] if fmt == "csv" else []  # csv has no room for them
+    lines = []
+    if out is not None:
         atomic_write_text(out, text)
-        report, directory, stem = sys.stdout, out.parent, out.stem
-        print(f"wrote {out}", file=report)
+        directory, stem = out.parent, out.stem
+        lines.append(f"wrote {out}")
     else:
+        directory, stem = results.root, "table"
+    lines += notes
+    lines += [f"plot: {p}" for p in (write_plots(table, tir, directory, stem) if plots else [])]
+    return text, lines
+
+
+def _cmd_table(args: argparse.Namespace) -> int:
+    text, messages = write_table(
+        args.path, args.format, Path(args.out) if args.out else None, not args.no_plots
+    )
+    if not args.out:
         sys.stdout.write(text)
-        report, directory, stem = sys.stderr, results.root, "table"
-    for note in notes:
-        print(note, file=report)
-    plots = [] if args.no_plots else write_plots(table, tir, directory, stem)
-    for path in plots:
-        print(f"plot: {path}", file=report)
+    for message in messages:
+        print(message, file=sys.stdout if args.out else sys.stderr)
     return 0
 
 

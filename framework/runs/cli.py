@@ -79,7 +79,25 @@ def _cmd_run(args: argparse.Namespace) -> int:
     )
     for result in failed:
         print(f"  failed: {result.name} ({result.stage}); see {result.log_path}", file=sys.stderr)
+    _print_table(args.file, jobs)
     return 1 if failed else 0
+
+
+def _print_table(file: str, jobs: list) -> None:
+    """Write the file's table next to its runs (``table.md`` + plots) and print it."""
+    from framework.results.cli import write_table
+
+    out = Path(jobs[0].run_dir).parent / "table.md" if jobs else None
+    if out is None:
+        return
+    text, messages = write_table(file, "md", out)
+    print()
+    print(text)
+    for message in messages:
+        print(message)
+    videos = sorted({str(p.parent) for job in jobs for p in Path(job.run_dir).glob("eval/videos/*.mp4")})
+    for folder in videos:
+        print(f"videos: {folder}")
 
 
 def _submit(args: argparse.Namespace, todo: list) -> int:
