@@ -162,3 +162,28 @@ def load_checkpoint(path: Path, with_training_state: bool = True) -> Checkpoint:
     if with_training_state:
         state = torch.load(ckpt / STATE_FILE, map_location="cpu", weights_only=False)
     return Checkpoint(path=ckpt, step=int(meta["step"]), model=model, training_state=state, meta=meta)
+
+
+def locate_run_checkpoint(path: Path, config_name: str = "config.yaml") -> tuple[Path, Path]:
+    """The run directory and checkpoint directory of a run directory or one of its checkpoints.
+
+    Args:
+        path: A run directory (its latest checkpoint) or one of its ``checkpoints/step_XXXXXXXX``.
+        config_name: The run's resolved config file, found in the run directory.
+
+    Returns:
+        ``(run_dir, checkpoint_dir)``.
+
+    Raises:
+        InvalidInputError: No checkpoint there, or no run config above the checkpoint.
+    """
+    path = Path(path)
+    ckpt = resolve_checkpoint(path)
+    run_dir = path if ckpt != path else ckpt.parent.parent
+    if ckpt == path and ckpt.parent.name != checkpoint_dir(run_dir).name:
+        raise InvalidInputError(
+            f"{path}: a checkpoint outside a run directory (expected RUN/checkpoints/step_XXXXXXXX)"
+        )
+    if not (run_dir / config_name).is_file():
+        raise InvalidInputError(f"{run_dir}: not a run directory (no {config_name} next to checkpoints/)")
+    return run_dir, ckpt

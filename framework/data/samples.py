@@ -126,19 +126,30 @@ def _uniform_frames(
     source: LeRobotV3Dataset, camera: str, episode: int, num_frames: int, image_size: int | None
 ) -> torch.Tensor:
     """uint8 ``(num_frames, 3, h, w)``: frames of ``episode`` at uniform steps, first and last included."""
-    length = source.episode(episode).length
-    idx = np.round(np.linspace(0, length - 1, num_frames)).astype(np.int64)
+    idx = uniform_frame_indices(source.episode(episode).length, num_frames)
     unique, inverse = np.unique(idx, return_inverse=True)
     return _resize(source.read_frames(camera, episode, unique)[inverse], image_size)
 
 
-def _resize(frames: np.ndarray, size: int | None) -> torch.Tensor:
-    """uint8 (T, H, W, 3) -> uint8 (T, 3, size, size) (bilinear with antialiasing; None keeps H, W)."""
-    if size is None or frames.shape[1:3] == (size, size):
+def uniform_frame_indices(length: int, num_frames: int) -> np.ndarray:
+    """int64 ``(num_frames,)``: ``num_frames`` uniform steps over ``length`` frames, both ends included.
+
+    Frames repeat when ``num_frames > length`` (``np.linspace`` rounded), as for every sampled demo video.
+    """
+    return np.round(np.linspace(0, length - 1, num_frames)).astype(np.int64)
+
+
+def _resize(frames: np.ndarray, size: int | tuple[int, int] | None) -> torch.Tensor:
+    """uint8 (T, H, W, 3) -> uint8 (T, 3, h, w) (bilinear with antialiasing; None keeps H, W).
+
+    ``size`` is ``h = w`` or ``(h, w)``.
+    """
+    hw = (size, size) if isinstance(size, int) else size
+    if hw is None or frames.shape[1:3] == tuple(hw):
         return torch.from_numpy(np.ascontiguousarray(frames.transpose(0, 3, 1, 2)))
     tensor = torch.from_numpy(np.ascontiguousarray(frames)).permute(0, 3, 1, 2)
     scaled = F.interpolate(
-        tensor.float(), size=(size, size), mode="bilinear", antialias=True, align_corners=False
+        tensor.float(), size=tuple(hw), mode="bilinear", antialias=True, align_corners=False
     )
     return scaled.round().clamp(0, 255).to(torch.uint8)
 

@@ -1,0 +1,82 @@
+"""``dcvla serve CHECKPOINT``: the policy server's command line."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import signal
+from pathlib import Path
+from typing import Any
+
+from framework.errors import InvalidInputError
+
+
+def _cmd_serve(args: argparse.Namespace) -> int:
+    from framework.serving.load import load_policy
+    from framework.serving.server import PolicyServer
+
+    if args.max_batch < 1:
+        raise InvalidInputError(f"--max-batch must be >= 1, got {args.max_batch}")
+    if args.batch_timeout_ms < 0:
+        raise InvalidInputError(f"--batch-timeout-ms must be >= 0, got {args.batch_timeout_ms}")
+    if not 0 <= args.port <= 65535:
+        raise InvalidInputError(f"--port must be in [0, 65535], got {args.port}")
+    policy, spec = load_policy(Path(args.checkpoint), args.device, args.seed, args.max_batch)
+    server = PolicyServer(policy, spec, args.max_batch, args.batch_timeout_ms, args.max_message_mb)
+
+    def ready(host: str, port: int) -> None:
+        print(f"serving {spec.run} ({spec.method}, step {spec.step}) on ws://{host}:{port}", flush=True)
+        print(json.dumps(spec.metadata(), indent=2), flush=True)
+
+    async def main() -> None:
+        stop = asyncio.get_running_loop().create_future()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            asyncio.get_running_loop().add_signal_handler(sig, lambda: stop.done() or stop.set_result(None))
+        await server.serve(args.host, args.port, ready=ready, stop=stop)
+
+    try:
+        asyncio.run(main())
+    except OSError as exc:  # e.g. the port is taken
+        raise InvalidInputError(f"cannot listen on {args.host}:{args.port}: {exc.strerror or exc}") from exc
+    print("server stopped", flush=True)
+    return 0
+
+
+def add_serve_command(sub: Any) -> None:
+    """``dcvla serve CHECKPOINT [--host] [--port] ...`` under the top-level sub-parsers."""
+    from framework.serving.spec import DEFAULT_MAX_MESSAGE_MB, DEFAULT_PORT
+
+    p = sub.add_parser(
+        "serve",
+        help="serve a trained policy over openpi's websocket protocol (RoboCasa, real robots)",
+        description="Serve a trained policy over openpi's websocket protocol (msgpack + numpy); "
+        "openpi-client's WebsocketClientPolicy and framework.serving.client.PolicyClient drive it. "
+        "See docs/serving.md for the requests and replies.",
+    )
+    p.add_argument(
+        "checkpoint", help="run directory (its latest checkpoint) or RUN/checkpoints/step_XXXXXXXX"
+    )
+    p.add_argument(
+        "--host",
+        default="127.0.0.1",
+        help="interface to bind (default 127.0.0.1: this machine only; 0.0.0.0 exposes the server, "
+        "which has no authentication, to every network this machine is on)",
+    )
+    p.add_argument("--port", type=int, default=DEFAULT_PORT, help=f"TCP port (default {DEFAULT_PORT})")
+    p.add_argument("--device", help="torch device (default: cuda when available, else cpu)")
+    p.add_argument("--seed", type=int, default=0, help="base noise seed of episodes reset without a seed")
+    p.add_argument("--max-batch", type=int, default=8, help="most step requests per forward pass")
+    p.add_argument(
+        "--batch-timeout-ms",
+        type=float,
+        default=5.0,
+        help="longest wait for more step requests once one is pending (default 5)",
+    )
+    p.add_argument(
+        "--max-message-mb",
+        type=float,
+        default=DEFAULT_MAX_MESSAGE_MB,
+        help=f"largest accepted message, e.g. a demo video (default {DEFAULT_MAX_MESSAGE_MB})",
+    )
+    p.set_defaults(func=_cmd_serve)

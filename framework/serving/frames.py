@@ -1,0 +1,73 @@
+"""Camera images and demo videos as the policy saw them in training.
+
+Camera images must be ``(H, W, 3)`` uint8. An image of the training size is used as sent; one of another
+size but the same aspect ratio (within 1 %) is resized to the training size with the training resize
+(bilinear, antialiased: :func:`framework.data.samples._resize`); any other shape is rejected, since
+squashing it would show the policy a distorted scene (crop or pad it on the client, e.g. with
+``openpi_client.image_tools.resize_with_pad``). Demo videos are sampled as training samples them:
+``num_frames`` uniform steps (:func:`framework.data.samples.uniform_frame_indices`), resized to the
+method's demo image size.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+
+from framework.data.samples import _resize, uniform_frame_indices
+from framework.serving.spec import ProtocolError, ServingSpec
+
+ASPECT_TOLERANCE = 0.01  # relative aspect-ratio difference still resized rather than rejected
+
+
+def fit_image(image: Any, size: tuple[int, int], field: str) -> np.ndarray:
+    """One camera view, checked and brought to the training size.
+
+    Args:
+        image: ``(h, w, 3)`` uint8 array as sent.
+        size: ``(H, W)`` training size.
+        field: Request field named in errors.
+
+    Returns:
+        ``(3, H, W)`` uint8.
+
+    Raises:
+        ProtocolError: Not a uint8 ``(h, w, 3)`` array, or another aspect ratio than ``H / W``.
+    """
+    expected = f"a ({size[0]}, {size[1]}, 3) uint8 image"
+    if not isinstance(image, np.ndarray):
+        raise ProtocolError(field, f"expected {expected}, got a {type(image).__name__}")
+    if image.dtype != np.uint8:
+        raise ProtocolError(field, f"expected {expected}, got dtype {image.dtype}")
+    if image.ndim != 3 or image.shape[-1] != 3 or min(image.shape) < 1:
+        hint = " (channels first? send (H, W, 3))" if image.ndim == 3 and image.shape[0] == 3 else ""
+        raise ProtocolError(field, f"expected {expected}, got shape {image.shape}{hint}")
+    h, w = image.shape[:2]
+    if (h, w) == tuple(size):
+        return np.ascontiguousarray(image.transpose(2, 0, 1))
+    if abs((h / w) / (size[0] / size[1]) - 1) > ASPECT_TOLERANCE:
+        raise ProtocolError(
+            field,
+            f"expected {expected} (or any size of the same aspect ratio, resized), got {h}x{w}; "
+            "crop or pad it to that aspect ratio on the client",
+        )
+    return _resize(image[None], size)[0].numpy()
+
+
+def sample_demo(video: np.ndarray, spec: ServingSpec) -> torch.Tensor:
+    """The demo frames the method's ``prepare_demo`` gets, sampled as in training.
+
+    Args:
+        video: ``(T, H, W, 3)`` uint8 demonstration as sent.
+        spec: The served contract (``demo_mode``, ``demo_num_frames``, ``demo_image_size``).
+
+    Returns:
+        ``(T', 3, h, w)`` uint8: ``T' = demo_num_frames`` uniform frames (``"uniform"``) or all ``T``
+        (``"all"``), at ``demo_image_size`` (None: as sent).
+    """
+    if spec.demo_mode == "uniform":
+        assert spec.demo_num_frames is not None
+        video = video[uniform_frame_indices(len(video), spec.demo_num_frames)]
+    return _resize(video, spec.demo_image_size)

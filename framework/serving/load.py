@@ -1,0 +1,107 @@
+"""Load a run (latest checkpoint) or one of its checkpoints as a :class:`BatchedPolicy` plus its spec."""
+
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from framework.inference import BatchedPolicy
+from framework.serving.spec import DemoMode, ServingSpec
+
+log = logging.getLogger(__name__)
+
+
+def default_device() -> str:
+    """``cuda`` when a GPU is visible, else ``cpu``."""
+    return "cuda" if torch.cuda.is_available() else "cpu"
+
+
+def _camera_size(meta: dict[str, Any], fallback: int) -> tuple[int, int]:
+    """``(H, W)`` of the training cameras, from the training dataset's ``meta/info.json`` if present.
+
+    Checkpoints record the dataset path, not the image size; on a machine without that dataset the
+    backbone's input resolution (every view is resized to it inside the backbone) stands in.
+    """
+    info = Path(str(meta.get("dataset", ""))) / "meta" / "info.json"
+    try:
+        feature = json.loads(info.read_text())["features"][meta["cameras"][0]]
+        shape, names = list(feature["shape"]), feature.get("names") or ["height", "width", "channels"]
+        return int(shape[names.index("height")]), int(shape[names.index("width")])
+    except (OSError, KeyError, ValueError, IndexError, TypeError, json.JSONDecodeError):
+        log.warning(
+            "training dataset %s not readable: expecting %dx%d camera images (the backbone's input size)",
+            info,
+            fallback,
+            fallback,
+        )
+        return fallback, fallback
+
+
+def _demo_contract(method: Any) -> tuple[DemoMode, int | None, int | None]:
+    """``(demo_mode, num_frames, image_size)`` from the method's data requirements."""
+    needs = method.data_requirements()
+    if needs.demo is not None:
+        return "uniform", int(needs.demo.num_frames), needs.demo.image_size
+    if needs.demo_pair is not None:  # the whole demo goes to prepare_demo (e.g. a per-frame skill table)
+        return "all", None, needs.demo_pair.image_size
+    return "none", None, None
+
+
+def load_policy(
+    path: Path, device: torch.device | str | None = None, seed: int = 0, max_batch: int = 1
+) -> tuple[BatchedPolicy, ServingSpec]:
+    """The policy of a run directory (latest checkpoint) or of one ``checkpoints/step_XXXXXXXX``.
+
+    Args:
+        path: Run directory or checkpoint directory.
+        device: Where the policy runs (None: :func:`default_device`).
+        seed: Base seed of episodes started without their own seed.
+        max_batch: Recorded in the spec (most steps per forward pass).
+
+    Returns:
+        ``(policy, spec)``.
+
+    Raises:
+        InvalidInputError: No checkpoint or no run config there.
+    """
+    from framework.checkpoint import load_checkpoint, locate_run_checkpoint
+    from framework.config.loader import load_experiment
+    from framework.data.normalize import Normalizer
+    from framework.policy import build_policy
+
+    run_dir, ckpt_dir = locate_run_checkpoint(Path(path))
+    (run,) = load_experiment(run_dir / "config.yaml")
+    ckpt = load_checkpoint(ckpt_dir, with_training_state=False)
+    meta = ckpt.meta
+    model = build_policy(run.config, action_dim=int(meta["action_dim"]))
+    model.load_state_dict(ckpt.model)
+    policy = BatchedPolicy(
+        model,
+        Normalizer.from_dict(meta["normalizer"]),
+        meta["state_key"],
+        meta["action_key"],
+        int(meta["embodiment_id"]),
+        device=device or default_device(),
+        seed=seed,
+    )
+    demo_mode, num_frames, demo_size = _demo_contract(model.method)
+    spec = ServingSpec(
+        run=str(meta.get("run", run.name)),
+        method=run.config.method.type,
+        checkpoint=str(ckpt.path),
+        step=ckpt.step,
+        action_horizon=policy.action_horizon,
+        action_dim=int(meta["action_dim"]),
+        state_dim=int(meta["state_dim"]),
+        cameras=tuple(meta["cameras"]),
+        image_size=_camera_size(meta, int(model.backbone.image_size)),
+        demo_mode=demo_mode,
+        demo_num_frames=num_frames,
+        demo_image_size=demo_size,
+        max_batch=max_batch,
+    )
+    return policy, spec

@@ -1,0 +1,100 @@
+"""What a served policy expects and returns: the facts behind the connect-time metadata."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Literal
+
+PROTOCOL = "dcvla-policy"
+PROTOCOL_VERSION = 1
+DEFAULT_PORT = 8000  # openpi's default
+DEFAULT_MAX_MESSAGE_MB = 1024  # a demo video travels in one message; openpi's client sets no limit
+CAMERA_PREFIX = "observation.images."  # ``front`` is accepted for ``observation.images.front``
+
+DemoMode = Literal["none", "uniform", "all"]
+
+
+class ProtocolError(ValueError):
+    """A request the server rejects; the message names the field and what was expected.
+
+    Args:
+        field: The offending key (e.g. ``"state"``, ``"images['front']"``; ``""`` for the whole request).
+        message: What was wrong and what was expected.
+    """
+
+    def __init__(self, field: str, message: str) -> None:
+        self.field = field
+        super().__init__(f"{field}: {message}" if field else message)
+
+
+@dataclass(frozen=True)
+class ServingSpec:
+    """The served run's input and output contract.
+
+    Attributes:
+        run: Run name.
+        method: Registered method name (``method.type``).
+        checkpoint: Checkpoint directory served.
+        step: Optimizer steps of that checkpoint.
+        action_horizon: H, actions per chunk.
+        action_dim: A, action size (dataset units).
+        state_dim: S, state size (raw, unnormalized).
+        cameras: Camera keys in training order (``data.cameras`` as resolved by training).
+        image_size: ``(H, W)`` of the camera images the policy was trained on.
+        demo_mode: ``"none"`` (the method uses no demo), ``"uniform"`` (``demo_num_frames`` frames sampled
+            uniformly over the video, as in training) or ``"all"`` (every frame, e.g. UniSkill's per-frame
+            skill table).
+        demo_num_frames: Frames kept from a demo (``"uniform"`` only).
+        demo_image_size: Square side demo frames are resized to (None: kept as sent).
+        max_batch: Most step requests answered by one forward pass.
+    """
+
+    run: str
+    method: str
+    checkpoint: str
+    step: int
+    action_horizon: int
+    action_dim: int
+    state_dim: int
+    cameras: tuple[str, ...]
+    image_size: tuple[int, int]
+    demo_mode: DemoMode
+    demo_num_frames: int | None
+    demo_image_size: int | None
+    max_batch: int = 1
+
+    @property
+    def needs_demo(self) -> bool:
+        """Whether a reset must carry a demonstration video."""
+        return self.demo_mode != "none"
+
+    def camera_aliases(self) -> dict[str, str]:
+        """``{short name: camera key}`` for keys under ``observation.images.`` whose short name is unique."""
+        short = [c[len(CAMERA_PREFIX) :] for c in self.cameras if c.startswith(CAMERA_PREFIX)]
+        return {
+            name: CAMERA_PREFIX + name
+            for name in short
+            if short.count(name) == 1 and name and name not in self.cameras
+        }
+
+    def metadata(self) -> dict[str, Any]:
+        """The msgpack-able dict sent to every client right after it connects."""
+        return {
+            "protocol": PROTOCOL,
+            "protocol_version": PROTOCOL_VERSION,
+            "run": self.run,
+            "method": self.method,
+            "checkpoint": self.checkpoint,
+            "checkpoint_step": self.step,
+            "action_horizon": self.action_horizon,
+            "action_dim": self.action_dim,
+            "state_dim": self.state_dim,
+            "cameras": list(self.cameras),
+            "camera_aliases": self.camera_aliases(),
+            "image_size": list(self.image_size),
+            "needs_demo": self.needs_demo,
+            "demo_mode": self.demo_mode,
+            "demo_num_frames": self.demo_num_frames,
+            "demo_image_size": self.demo_image_size,
+            "max_batch": self.max_batch,
+        }
