@@ -72,6 +72,9 @@ class StepBatcher:
         self.max_batch = max_batch
         self.timeout_s = timeout_s
         self.batch_sizes: Counter[int] = Counter()  # forward passes by batch size
+        # episodes that may send steps (kept current by the server): a batch holding that many requests
+        # stops waiting, so a lone client never waits for the timeout (None: always wait)
+        self.open_episodes: int | None = None
         self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="dcvla-policy")
         self._queue: asyncio.Queue[_Pending] | None = None
         self._task: asyncio.Task | None = None
@@ -122,7 +125,7 @@ class StepBatcher:
         assert self._queue is not None
         batch = [await self._queue.get()]
         deadline = time.perf_counter() + self.timeout_s
-        while len(batch) < self.max_batch:
+        while len(batch) < min(self.max_batch, self.open_episodes or self.max_batch):
             if not self._queue.empty():
                 batch.append(self._queue.get_nowait())
                 continue

@@ -80,4 +80,5 @@ def unpackb(data: bytes) -> Any:
     except CodecError:
         raise
     except Exception as exc:  # msgpack raises ExtraData, FormatError, StackError, ValueError, ...
-        raise CodecError(f"not a msgpack message ({type(exc).__name__}: {exc})") from exc
+        detail = f": {exc}" if str(exc) else ""
+        raise CodecError(f"not a msgpack message ({type(exc).__name__}{detail})") from exc

@@ -66,8 +66,8 @@ class StepRequest:
 
 def _describe(value: Any) -> str:
     if isinstance(value, np.ndarray):
-        return f"a {value.dtype} array of shape {value.shape}"
-    return f"a {type(value).__name__}"
+        return f"an array of dtype {value.dtype} and shape {value.shape}"
+    return "None" if value is None else f"a value of type {type(value).__name__}"
 
 
 def _integer(value: Any, field: str, low: int, high: int) -> int:

@@ -98,6 +98,10 @@ class PolicyServer:
         finally:
             await self.batcher.stop()
 
+    def _count_episodes(self, change: int) -> None:
+        """Connections with an episode: the most step requests worth waiting for in one batch."""
+        self.batcher.open_episodes = (self.batcher.open_episodes or 0) + change
+
     @staticmethod
     def _health(connection: ServerConnection, request: Request) -> Response | None:
         """``GET /healthz`` answers 200 OK without a websocket upgrade (for load balancers, scripts)."""
@@ -118,6 +122,8 @@ class PolicyServer:
             pass
         finally:
             self.connections -= 1
+            if state.session is not None:
+                self._count_episodes(-1)
             log.info("client %s disconnected after %d episode(s)", peer, state.episodes)
 
     async def _answer(self, message: str | bytes, state: _Connection) -> bytes | str:
@@ -155,6 +161,8 @@ class PolicyServer:
         started = time.perf_counter()
         session, demo_frames = await self.batcher.call(self._start, request)
         reset_ms = _ms(started)  # demo sampling and encoding (plus any forward pass it waited for)
+        if state.session is None:
+            self._count_episodes(+1)
         state.session, state.episodes = session, state.episodes + 1
         info = {
             "reset": True,
