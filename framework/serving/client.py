@@ -51,9 +51,10 @@ class PolicyClient:
     ) -> None:
         self.url = host if host.startswith(("ws://", "wss://")) else f"ws://{host}:{port}"
         self.timeout_s = timeout_s
-        self._ws: ClientConnection = connect(
-            self.url, compression=None, max_size=None, open_timeout=open_timeout_s
-        )
+        # entered by hand: websockets >= 17 wants connect() used as a context manager (as the with-block
+        # of this class does); before 17, connect() returns the connection itself, which enters as itself
+        opened = connect(self.url, compression=None, max_size=None, open_timeout=open_timeout_s)
+        self._ws: ClientConnection = opened.__enter__()
         self.metadata: dict[str, Any] = unpackb(self._ws.recv(timeout=open_timeout_s))
 
     def send_raw(self, message: bytes | str) -> bytes | str:

@@ -212,7 +212,9 @@ class ServerThread:
         return f"ws://{self.host}:{self.port}"
 
     def start(self, timeout_s: float = 30) -> ServerThread:
-        """Start serving; returns once the server listens."""
+        """Start serving (once; a started server is returned as is); returns once the server listens."""
+        if self._thread is not None:
+            return self
         self._thread = threading.Thread(target=self._main, name="dcvla-serve", daemon=True)
         self._thread.start()
         if not self._ready.wait(timeout_s):

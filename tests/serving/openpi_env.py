@@ -1,0 +1,67 @@
+"""A separate Python environment with ``openpi-client`` (it pins numpy<2), cached across test runs."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+OPENPI_CLIENT = "openpi-client==0.1.2"
+VENV = Path(os.environ.get("DCVLA_OPENPI_CLIENT_VENV", Path.home() / ".cache/dcvla/openpi-client-venv"))
+_READY = ".dcvla-ready"  # written once the install succeeded (a half-made venv is rebuilt)
+
+
+class NoNetworkError(RuntimeError):
+    """``pip install openpi-client`` failed because the package index cannot be reached."""
+
+
+def _python(venv: Path) -> Path:
+    return venv / ("Scripts/python.exe" if os.name == "nt" else "bin/python")
+
+
+def _looks_offline(log: str) -> bool:
+    needles = (
+        "No matching distribution found",
+        "Could not find a version",
+        "NewConnectionError",
+        "Network is unreachable",
+        "Temporary failure in name resolution",
+        "Failed to establish a new connection",
+        "ConnectTimeout",
+        "ReadTimeout",
+        "ProxyError",
+    )
+    return any(n in log for n in needles)
+
+
+def openpi_client_python(venv: Path = VENV, timeout_s: float = 600) -> Path:
+    """The python of a venv holding ``openpi-client`` (made with ``python -m venv`` + pip on first use).
+
+    Raises:
+        NoNetworkError: The install failed for lack of network (the caller skips).
+        RuntimeError: Any other failure (with pip's output).
+    """
+    python = _python(venv)
+    if (venv / _READY).is_file() and python.is_file():
+        return python
+    shutil.rmtree(venv, ignore_errors=True)
+    venv.parent.mkdir(parents=True, exist_ok=True)
+    subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, capture_output=True, timeout=120)
+    done = subprocess.run(
+        [str(python), "-m", "pip", "install", "--quiet", OPENPI_CLIENT],
+        capture_output=True,
+        text=True,
+        timeout=timeout_s,
+    )
+    if done.returncode != 0:
+        log = done.stdout + done.stderr
+        shutil.rmtree(venv, ignore_errors=True)
+        if _looks_offline(log):
+            raise NoNetworkError(
+                f"pip install {OPENPI_CLIENT} could not reach a package index:\n{log[-2000:]}"
+            )
+        raise RuntimeError(f"pip install {OPENPI_CLIENT} failed:\n{log[-4000:]}")
+    (venv / _READY).write_text(OPENPI_CLIENT + "\n")
+    return python
