@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
+import logging
 import signal
 from pathlib import Path
 from typing import Any
@@ -22,6 +23,8 @@ def _cmd_serve(args: argparse.Namespace) -> int:
         raise InvalidInputError(f"--batch-timeout-ms must be >= 0, got {args.batch_timeout_ms}")
     if not 0 <= args.port <= 65535:
         raise InvalidInputError(f"--port must be in [0, 65535], got {args.port}")
+    if not args.verbose:  # websockets logs every connection and health check at INFO
+        logging.getLogger("websockets").setLevel(logging.WARNING)
     policy, spec = load_policy(Path(args.checkpoint), args.device, args.seed, args.max_batch)
     server = PolicyServer(policy, spec, args.max_batch, args.batch_timeout_ms, args.max_message_mb)
 

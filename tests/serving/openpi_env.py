@@ -9,6 +9,8 @@ import sys
 from pathlib import Path
 
 OPENPI_CLIENT = "openpi-client==0.1.2"
+# openpi-client 0.1.2 imports typing_extensions (websocket_client_policy.py) without declaring it
+REQUIREMENTS = (OPENPI_CLIENT, "typing_extensions>=4")
 VENV = Path(os.environ.get("DCVLA_OPENPI_CLIENT_VENV", Path.home() / ".cache/dcvla/openpi-client-venv"))
 _READY = ".dcvla-ready"  # written once the install succeeded (a half-made venv is rebuilt)
 
@@ -44,13 +46,14 @@ def openpi_client_python(venv: Path = VENV, timeout_s: float = 600) -> Path:
         RuntimeError: Any other failure (with pip's output).
     """
     python = _python(venv)
-    if (venv / _READY).is_file() and python.is_file():
+    marker = venv / _READY
+    if marker.is_file() and marker.read_text().split() == list(REQUIREMENTS) and python.is_file():
         return python
     shutil.rmtree(venv, ignore_errors=True)
     venv.parent.mkdir(parents=True, exist_ok=True)
     subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, capture_output=True, timeout=120)
     done = subprocess.run(
-        [str(python), "-m", "pip", "install", "--quiet", OPENPI_CLIENT],
+        [str(python), "-m", "pip", "install", "--quiet", *REQUIREMENTS],
         capture_output=True,
         text=True,
         timeout=timeout_s,
@@ -63,5 +66,5 @@ def openpi_client_python(venv: Path = VENV, timeout_s: float = 600) -> Path:
                 f"pip install {OPENPI_CLIENT} could not reach a package index:\n{log[-2000:]}"
             )
         raise RuntimeError(f"pip install {OPENPI_CLIENT} failed:\n{log[-4000:]}")
-    (venv / _READY).write_text(OPENPI_CLIENT + "\n")
+    marker.write_text("\n".join(REQUIREMENTS) + "\n")
     return python
