@@ -15,9 +15,27 @@ from framework.serving.spec import DemoMode, ServingSpec
 log = logging.getLogger(__name__)
 
 
-def default_device() -> str:
-    """``cuda`` when a GPU is visible, else ``cpu``."""
-    return "cuda" if torch.cuda.is_available() else "cpu"
+def resolve_device(name: str | torch.device | None) -> torch.device:
+    """The torch device to serve on (None: ``cuda`` when a GPU is visible, else ``cpu``).
+
+    Raises:
+        InvalidInputError: Not a device name, or a CUDA device that is not there.
+    """
+    from framework.errors import InvalidInputError
+
+    if name is None:
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    try:
+        device = torch.device(name)
+    except (RuntimeError, TypeError) as exc:
+        raise InvalidInputError(f"--device: {name!r} is not a torch device ({exc})") from exc
+    if device.type == "cuda" and (
+        not torch.cuda.is_available() or (device.index or 0) >= torch.cuda.device_count()
+    ):
+        raise InvalidInputError(
+            f"--device: {name!r} is not available ({torch.cuda.device_count()} CUDA device(s) visible)"
+        )
+    return device
 
 
 def _camera_size(meta: dict[str, Any], fallback: int) -> tuple[int, int]:
@@ -58,7 +76,7 @@ def load_policy(
 
     Args:
         path: Run directory or checkpoint directory.
-        device: Where the policy runs (None: :func:`default_device`).
+        device: Where the policy runs (None: see :func:`resolve_device`).
         seed: Base seed of episodes started without their own seed.
         max_batch: Recorded in the spec (most steps per forward pass).
 
@@ -66,13 +84,14 @@ def load_policy(
         ``(policy, spec)``.
 
     Raises:
-        InvalidInputError: No checkpoint or no run config there.
+        InvalidInputError: No checkpoint or no run config there; an unavailable device.
     """
     from framework.checkpoint import load_checkpoint, locate_run_checkpoint
     from framework.config.loader import load_experiment
     from framework.data.normalize import Normalizer
     from framework.policy import build_policy
 
+    target = resolve_device(device)
     run_dir, ckpt_dir = locate_run_checkpoint(Path(path))
     (run,) = load_experiment(run_dir / "config.yaml")
     ckpt = load_checkpoint(ckpt_dir, with_training_state=False)
@@ -85,7 +104,7 @@ def load_policy(
         meta["state_key"],
         meta["action_key"],
         int(meta["embodiment_id"]),
-        device=device or default_device(),
+        device=target,
         seed=seed,
     )
     demo_mode, num_frames, demo_size = _demo_contract(model.method)

@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import os
 import shutil
+import socket
 import subprocess
 import sys
 from pathlib import Path
+from urllib.parse import urlsplit
 
 OPENPI_CLIENT = "openpi-client==0.1.2"
 # openpi-client 0.1.2 imports typing_extensions (websocket_client_policy.py) without declaring it
@@ -24,10 +26,9 @@ def _python(venv: Path) -> Path:
 
 
 def _looks_offline(log: str) -> bool:
-    needles = (
-        "No matching distribution found",
-        "Could not find a version",
+    needles = (  # connection failures only: a package that is really missing must fail the test
         "NewConnectionError",
+        "Max retries exceeded",
         "Network is unreachable",
         "Temporary failure in name resolution",
         "Failed to establish a new connection",
@@ -36,6 +37,19 @@ def _looks_offline(log: str) -> bool:
         "ProxyError",
     )
     return any(n in log for n in needles)
+
+
+def _index_reachable(timeout_s: float = 5) -> bool:
+    """Whether a TCP connection to the package index (``PIP_INDEX_URL``, default PyPI) opens."""
+    url = urlsplit(os.environ.get("PIP_INDEX_URL", "https://pypi.org/simple"))
+    if url.scheme == "file":
+        return True
+    port = url.port or (443 if url.scheme == "https" else 80)
+    try:
+        socket.create_connection((url.hostname or "pypi.org", port), timeout=timeout_s).close()
+    except OSError:
+        return False
+    return True
 
 
 def openpi_client_python(venv: Path = VENV, timeout_s: float = 600) -> Path:
@@ -61,7 +75,7 @@ def openpi_client_python(venv: Path = VENV, timeout_s: float = 600) -> Path:
     if done.returncode != 0:
         log = done.stdout + done.stderr
         shutil.rmtree(venv, ignore_errors=True)
-        if _looks_offline(log):
+        if _looks_offline(log) or not _index_reachable():
             raise NoNetworkError(
                 f"pip install {OPENPI_CLIENT} could not reach a package index:\n{log[-2000:]}"
             )
