@@ -338,16 +338,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="e.g. num_tasks=2")
     p.set_defaults(func=_cmd_data_synth)
     from framework.benchmarks.tabletop.cli import add_benchmark_command, add_generate_command
+    from framework.results.cli import add_analyze_command, add_table_command
+    from framework.runs.cli import add_run_command
+    from framework.serving.cli import add_serve_command
 
     add_generate_command(data)
     add_benchmark_command(sub)
-    from framework.runs.cli import add_run_command
-
     add_run_command(sub)
-    from framework.results.cli import add_analyze_command, add_table_command
-
     add_table_command(sub)
     add_analyze_command(sub)
+    add_serve_command(sub)
 
     pretrain = sub.add_parser("pretrain", help="pretrain auxiliary networks").add_subparsers(
         dest="pretrain_command", required=True
