@@ -28,7 +28,7 @@ def _write(path: Path, data: dict) -> Path:
 def test_validate_repository_experiments(capsys) -> None:
     assert main(["validate", str(REPO / "experiments")]) == 0
     out = capsys.readouterr().out
-    assert "quickstart.yaml: 1 run(s)" in out
+    assert "quickstart.yaml: 5 run(s)" in out
     assert "tiny_grid/lr=0.0001,schedule=50" in out
 
 
