@@ -17,7 +17,7 @@ TASK = "press_button"
 
 
 def _config(**kw) -> GenerationConfig:
-    base = dict(tasks=(TASK,), episodes=2, eval_seeds=1, image_size=32, vcodec="h264")
+    base = dict(tasks=(TASK,), episodes=2, eval_seeds=1, image_size=64, vcodec="libsvtav1")
     return GenerationConfig(**{**base, **kw})
 
 
@@ -87,7 +87,7 @@ def test_cli_generation_killed_midway_resumes_to_the_same_datasets(
     config = _config(episodes=1, eval_seeds=1)
     whole = tmp_path / "whole"
     argv = ["data", "generate", "tabletop", "--tasks", TASK, "--episodes", "1", "--eval-seeds", "1"]
-    argv += ["--image-size", "32", "--vcodec", "h264", "--no-progress", "--out", str(whole)]
+    argv += ["--image-size", "64", "--vcodec", "libsvtav1", "--no-progress", "--out", str(whole)]
     assert main(argv) == 0
     printed = capsys.readouterr().out
     assert "press_button" in printed and "demos_gr1" in printed
