@@ -341,6 +341,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_generate_command(data)
     add_benchmark_command(sub)
+    from framework.evaluation.cli import add_eval_command
+
+    add_eval_command(sub)
 
     pretrain = sub.add_parser("pretrain", help="pretrain auxiliary networks").add_subparsers(
         dest="pretrain_command", required=True

@@ -86,6 +86,7 @@ class BatchedPolicy:
         self.embodiment_id = embodiment_id
         self.seed = seed
         self.sessions_started = 0
+        self.meta: dict[str, Any] = {}  # the checkpoint's meta.json (step, cameras, dims) when from a run
 
     @classmethod
     def from_run(
@@ -106,7 +107,7 @@ class BatchedPolicy:
         policy = build_policy(run.config, action_dim=int(ckpt.meta["action_dim"]))
         policy.load_state_dict(ckpt.model)
         meta = ckpt.meta
-        return cls(
+        batched = cls(
             policy,
             Normalizer.from_dict(meta["normalizer"]),
             meta["state_key"],
@@ -116,6 +117,8 @@ class BatchedPolicy:
             seed=seed,
             demo_cache_dir=demo_cache_dir,
         )
+        batched.meta = {**meta, "step": ckpt.step}
+        return batched
 
     @property
     def action_horizon(self) -> int:
@@ -179,7 +182,8 @@ class BatchedPolicy:
         images: torch.Tensor | np.ndarray,
         states: torch.Tensor | np.ndarray,
         executed: Sequence[int | None] | None = None,
-    ) -> np.ndarray:
+        return_traces: bool = False,
+    ) -> np.ndarray | tuple[np.ndarray, list[dict[str, np.ndarray] | None]]:
         """One action chunk per session for its current observation; each session's step then advances.
 
         Args:
@@ -188,9 +192,14 @@ class BatchedPolicy:
             states: ``(B, S)`` raw (unnormalized) states.
             executed: Per session, the actions of this chunk the caller will execute before its next call
                 (None: all H); its step advances by it.
+            return_traces: Also return each session's predicted 2-D traces
+                (:meth:`framework.method.Method.predict_traces`, opt-in visualization; the actions are the
+                same either way).
 
         Returns:
-            ``(B, H, A)`` float32 actions in the dataset's units.
+            ``(B, H, A)`` float32 actions in the dataset's units; with ``return_traces`` the pair
+            ``(actions, traces)``, ``traces[i]`` being ``{camera: (N, 2)}`` float32 ``(u, v)`` in ``[0, 1]``
+            (NaN: predicted invisible) or None for a method that predicts none.
         """
         images = torch.as_tensor(images)
         states = np.asarray(states, dtype=np.float32)
@@ -209,17 +218,22 @@ class BatchedPolicy:
         for i, session in enumerate(sessions):
             groups.setdefault(_demo_signature(session), []).append(i)
         out: list[np.ndarray | None] = [None] * len(sessions)
+        traces: list[dict[str, np.ndarray] | None] = [None] * len(sessions)
         for rows in groups.values():
-            chunk = self._predict_group([sessions[i] for i in rows], images[rows], states[rows])
-            for i, actions in zip(rows, chunk, strict=True):
+            chunk, group_traces = self._predict_group(
+                [sessions[i] for i in rows], images[rows], states[rows], return_traces
+            )
+            for k, (i, actions) in enumerate(zip(rows, chunk, strict=True)):
                 out[i] = actions
+                if group_traces is not None:
+                    traces[i] = {cam: points[k] for cam, points in group_traces.items()}
         for session, actions, n in zip(sessions, out, executed, strict=True):
             session.step += len(actions) if n is None else int(n)
-        return np.stack(out)
+        return (np.stack(out), traces) if return_traces else np.stack(out)
 
     def _predict_group(
-        self, sessions: list[EpisodeSession], images: torch.Tensor, states: np.ndarray
-    ) -> np.ndarray:
+        self, sessions: list[EpisodeSession], images: torch.Tensor, states: np.ndarray, traces: bool
+    ) -> tuple[np.ndarray, dict[str, np.ndarray] | None]:
         state_n = self.normalizer.normalize(self.state_key, states)
         batch: dict[str, Any] = {
             "images": images.to(self.device),
@@ -235,8 +249,15 @@ class BatchedPolicy:
         config = self.policy.backbone.config
         shape = (config.action_horizon, config.max_action_dim)
         noise = torch.stack([torch.randn(shape, generator=s.generator) for s in sessions]).to(self.device)
-        actions = self.policy.predict_actions(batch, noise=noise).float().cpu().numpy()
-        return self.normalizer.unnormalize(self.action_key, actions).astype(np.float32)
+        predicted = None
+        if traces:
+            actions, predicted = self.policy.predict_actions(batch, noise=noise, return_traces=True)
+        else:
+            actions = self.policy.predict_actions(batch, noise=noise)
+        actions = actions.float().cpu().numpy()
+        if predicted is not None:
+            predicted = {cam: p.float().cpu().numpy() for cam, p in predicted.items()}
+        return self.normalizer.unnormalize(self.action_key, actions).astype(np.float32), predicted
 
 
 class PolicyRunner:

@@ -219,3 +219,20 @@ class Method(nn.Module, ABC):
     def loss_weights(self) -> dict[str, float]:
         """Weight of each auxiliary loss in ``L_total = L_act + sum(w_i * L_i)`` (missing names: 1.0)."""
         return {}
+
+    def predict_traces(self, batch: dict[str, Any], vl: BackboneOutput) -> dict[str, torch.Tensor] | None:
+        """Predicted 2-D end-effector traces per static camera, for opt-in visualization only (default: None).
+
+        Never called by training or by action sampling; rollouts call it when asked to draw traces
+        (``eval.draw_traces``), so methods may run training-only modules here.
+
+        Args:
+            batch: The inference batch of this VLM pass.
+            vl: Its backbone output.
+
+        Returns:
+            ``{camera short name: (B, N, 2)}`` normalized image coordinates ``(u, v)`` in ``[0, 1]`` of the
+            stored upright image (NaN where the method predicts the point is not visible), or None when the
+            method predicts no 2-D traces.
+        """
+        return None

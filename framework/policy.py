@@ -81,24 +81,28 @@ class Policy(nn.Module):
         num_steps: int | None = None,
         generator: torch.Generator | None = None,
         noise: torch.Tensor | None = None,
-    ) -> torch.Tensor:
+        return_traces: bool = False,
+    ) -> torch.Tensor | tuple[torch.Tensor, dict[str, torch.Tensor] | None]:
         """One action chunk per sample, in normalized action space.
 
         The VLM runs once; the action expert integrates ``num_steps`` Euler steps (default: the backbone's
-        ``num_inference_steps``). Training-only modules of the method are not called.
+        ``num_inference_steps``). Training-only modules of the method are not called (unless
+        ``return_traces`` asks for the method's trace visualization).
 
         Args:
             batch: As in :meth:`forward`, without ``actions`` / ``action_is_pad`` / training-only keys.
             num_steps: Euler steps K.
             generator: Source of the initial noise.
             noise: ``(B, H, max_action_dim)`` initial noise overriding ``generator``.
+            return_traces: Also return :meth:`framework.method.Method.predict_traces` of this VLM pass.
 
         Returns:
-            ``(B, H, action_dim)`` normalized actions.
+            ``(B, H, action_dim)`` normalized actions; with ``return_traces`` the pair ``(actions,
+            {camera: (B, N, 2)} or None)``.
         """
         hooks = self.method.hook_inputs(batch, training=False)
         vl = self.backbone.encode(batch["images"], batch["instruction"], hooks, batch.get("image_mask"))
-        return self.backbone.sample_actions(
+        actions = self.backbone.sample_actions(
             vl,
             batch["state"],
             batch["embodiment_id"],
@@ -107,6 +111,9 @@ class Policy(nn.Module):
             generator=generator,
             noise=noise,
         )
+        if not return_traces:
+            return actions
+        return actions, self.method.predict_traces(batch, vl)
 
 
 def build_policy(config: ExperimentConfig, action_dim: int) -> Policy:

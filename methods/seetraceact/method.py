@@ -110,8 +110,8 @@ class SeeTraceActMethod(Method):
     # ----------------------------------------------------------------------------------------------------
     # trace supervision (training only)
     # ----------------------------------------------------------------------------------------------------
-    def predict_traces(self, vl: BackboneOutput) -> tuple[torch.Tensor, torch.Tensor | None]:
-        """Decoded traces, for opt-in visualization only (inference never calls this).
+    def decode_traces(self, vl: BackboneOutput) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """Decoded traces (training-only decoder; inference never calls this).
 
         Returns:
             2-D: ``(B, N, V, 2)`` coordinates in ``[0, 1]`` and ``(B, N, V)`` validity probabilities (None
@@ -121,6 +121,20 @@ class SeeTraceActMethod(Method):
             raise RuntimeError("this SeeTraceAct config has no trace decoder (trace: none)")
         points, logits = self.trace_decoder(vl.z)
         return points, None if logits is None else torch.sigmoid(logits)
+
+    def predict_traces(self, batch: dict[str, Any], vl: BackboneOutput) -> dict[str, torch.Tensor] | None:
+        """The decoded 2-D traces per trace camera, for opt-in visualization (rollout videos) only.
+
+        Returns:
+            ``{camera: (B, N, 2)}`` ``(u, v)`` in ``[0, 1]``, NaN where the validity head says the point is
+            not visible (probability < 0.5); None for ``trace: 3d`` / ``none`` (no image-space traces).
+        """
+        if self.config.trace != "2d":
+            return None
+        points, valid = self.decode_traces(vl)
+        if valid is not None:
+            points = points.masked_fill((valid < 0.5).unsqueeze(-1), float("nan"))
+        return {cam: points[:, :, i] for i, cam in enumerate(self.config.trace_cameras)}
 
     def auxiliary_losses(self, batch: dict[str, Any], vl: BackboneOutput) -> dict[str, torch.Tensor]:
         """``trace_reg`` and ``trace_valid`` (2-D), or ``trace_3d``; none for ``trace: none``."""

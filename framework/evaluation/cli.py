@@ -1,0 +1,75 @@
+"""``dcvla eval RUN_DIR``: the command line of :func:`framework.evaluation.evaluator.evaluate`."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+
+def _cmd_eval(args: argparse.Namespace) -> int:
+    from framework.config.schema import EvalConfig
+    from framework.errors import InvalidInputError
+    from framework.evaluation.evaluator import evaluate
+
+    flags = {
+        "episodes": args.episodes,
+        "tasks": args.tasks,
+        "workers": args.workers,
+        "videos_per_task": args.videos,
+        "demos": args.demos,
+        "max_steps": args.max_steps,
+        "executed_steps": args.executed_steps,
+    }
+    try:
+        overrides = EvalConfig(**{k: v for k, v in flags.items() if v is not None})
+    except ValueError as exc:  # pydantic.ValidationError
+        raise InvalidInputError(f"dcvla eval: invalid option: {exc}") from exc
+    summary = evaluate(args.run_dir, overrides, progress=not args.no_progress, overwrite=args.overwrite)
+    print_summary(summary, Path(args.run_dir) / "eval")
+    return 0
+
+
+def print_summary(summary: dict[str, Any], eval_dir: Path) -> None:
+    """The per-task table (episodes, success rate, failures) and where the files are."""
+    from rich.console import Console
+    from rich.table import Table
+
+    console = Console(width=None if sys.stdout.isatty() else 160)
+    title = f"{summary['run_dir']} (step {summary['checkpoint_step']}, {summary['demos']} demos)"
+    table = Table("task", "n", "success rate", "failures", title=title)
+    for task, entry in summary["tasks"].items():
+        rate = "-" if entry["success_rate"] is None else f"{100 * entry['success_rate']:.1f} %"
+        failures = ", ".join(f"{k} {v}" for k, v in sorted(entry["failures"].items()))
+        table.add_row(task, str(entry["episodes"]), rate, failures)
+    n, k = summary["episodes"], summary["successes"]
+    table.add_row("all", str(n), f"{100 * k / n:.1f} %" if n else "-", "", style="bold")
+    console.print(table)
+    if not summary["complete"]:
+        console.print("[yellow]incomplete: rerun the same command to finish the remaining episodes")
+    console.print(f"  records:  {eval_dir / 'episodes.jsonl'}\n  summary:  {eval_dir / 'summary.json'}")
+    if (eval_dir / "videos").is_dir():
+        console.print(f"  videos:   {eval_dir / 'videos'}")
+
+
+def add_eval_command(sub: Any) -> None:
+    """``dcvla eval RUN_DIR ...`` under the root sub-parsers."""
+    p = sub.add_parser(
+        "eval",
+        help="roll a trained run out on its benchmark's evaluation seeds (resumes a killed evaluation)",
+        description="Settings default to the run's eval: block; the options below override it.",
+    )
+    p.add_argument("run_dir", help="run directory of `dcvla train` (config.yaml, checkpoints)")
+    p.add_argument("--episodes", type=int, help="the first N evaluation seeds per task (default: all)")
+    p.add_argument("--tasks", nargs="+", help="evaluation tasks (default: every task with evaluation seeds)")
+    p.add_argument("--workers", type=int, help="environment processes (1: in this process)")
+    p.add_argument("--videos", type=int, help="rollout videos of each task's first N episodes")
+    p.add_argument(
+        "--demos", choices=["cross", "same"], help="conditioning demos (default: the training kind)"
+    )
+    p.add_argument("--max-steps", type=int, help="step limit of every episode (default: each task's)")
+    p.add_argument("--executed-steps", type=int, help="actions executed per chunk before re-planning (<= H)")
+    p.add_argument("--overwrite", action="store_true", help="discard an evaluation with other settings")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_eval)

@@ -1,0 +1,110 @@
+"""The demonstration of each evaluation episode, sampled and resized exactly as training sampled it.
+
+What a method reads comes from its :class:`~framework.method.DataRequirements`:
+
+* ``demo`` (:class:`~framework.method.DemoVideo`): ``num_frames`` frames uniformly over the demo episode,
+  resized to ``image_size`` (the training loader's :func:`framework.data.samples._uniform_frames`);
+* ``demo_pair`` only (:class:`~framework.method.DemoFramePair`, e.g. UniSkill): the whole demo at its native
+  rate, resized like the training pairs, plus the expected robot episode length its progress mapping needs:
+  ``L_demo`` times the median robot / demo length ratio of the training pairs of the same demo kind;
+* neither: no demo (``no_demo``).
+
+The camera is the request's or the demo dataset's first camera, as in training; ``demo_episode`` lets
+:meth:`framework.inference.BatchedPolicy.start` reuse the training demo-feature cache.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from framework.data.lerobot_v3 import LeRobotV3Dataset
+from framework.data.samples import _resize, _uniform_frames
+from framework.errors import InvalidInputError, did_you_mean
+from framework.method import DataRequirements
+
+log = logging.getLogger(__name__)
+
+TRAINING_DEMOS = {"cross": "demos_gr1", "same": "demos_panda"}  # training demo sets beside ``robot``
+
+
+@dataclass
+class Demo:
+    """What :meth:`framework.inference.BatchedPolicy.start` takes for one episode's demo."""
+
+    frames: torch.Tensor | None  # (T, 3, h, w) uint8 as the method trained on (None: no demo)
+    episode: tuple[Path, int, str] | None  # (dataset root, episode, camera) for the feature cache
+    episode_length: int | None  # expected robot episode length (progress-mapped demo pairs), else None
+
+
+class DemoSource:
+    """Demos of one evaluation demo dataset, prepared for one method.
+
+    Args:
+        requirements: The method's data requirements.
+        root: The evaluation demo dataset (``<benchmark>/eval/demos_gr1`` or ``demos_panda``).
+        benchmark_root: The benchmark directory (its training pairs give the length ratio of demo pairs).
+        demos: ``"cross"`` or ``"same"``.
+    """
+
+    def __init__(self, requirements: DataRequirements, root: Path, benchmark_root: Path, demos: str) -> None:
+        self.root = Path(root)
+        if not (self.root / "meta" / "info.json").is_file():
+            raise InvalidInputError(f"{self.root}: no evaluation demo dataset (meta/info.json missing)")
+        self.dataset = LeRobotV3Dataset(self.root)
+        self.video = requirements.demo
+        self.pair = requirements.demo_pair if self.video is None else None
+        request = self.video or self.pair
+        self.camera: str | None = None
+        if request is not None:
+            cameras = self.dataset.camera_keys
+            self.camera = request.camera if request.camera is not None else next(iter(cameras), None)
+            if self.camera not in cameras:
+                raise InvalidInputError(
+                    f"{self.root}: no demo camera {self.camera!r}{did_you_mean(str(self.camera), cameras)}; "
+                    f"cameras: {', '.join(cameras)}"
+                )
+        self.length_ratio = (
+            _length_ratio(Path(benchmark_root), TRAINING_DEMOS[demos]) if self.pair is not None else None
+        )
+
+    def demo(self, episode: int) -> Demo:
+        """The demo of evaluation-demo ``episode`` as the method consumes it."""
+        if self.video is not None:
+            frames = _uniform_frames(
+                self.dataset, self.camera, episode, self.video.num_frames, self.video.image_size
+            )
+            return Demo(frames, (self.root, episode, self.camera), None)
+        if self.pair is not None:
+            length = self.dataset.episode(episode).length
+            frames = _resize(
+                self.dataset.read_frames(self.camera, episode, np.arange(length)), self.pair.image_size
+            )
+            return Demo(frames, None, max(1, round(length * self.length_ratio)))
+        return Demo(None, None, None)
+
+    def raw_frames(self, episode: int) -> np.ndarray:
+        """The whole demo at its native size, ``(L, H, W, 3)`` uint8 (for rollout videos)."""
+        camera = self.camera or next(iter(self.dataset.camera_keys))
+        length = self.dataset.episode(episode).length
+        return self.dataset.read_frames(camera, episode, np.arange(length))
+
+
+def _length_ratio(benchmark_root: Path, demo_set: str) -> float:
+    """Median robot / demo episode length over the training pairs of ``demo_set`` (1.0 when unknown)."""
+    robot_root, demo_root = benchmark_root / "robot", benchmark_root / demo_set
+    try:
+        pairs = json.loads((demo_root / "meta" / "pairing.json").read_text())["pairs"]
+        robot, demo = LeRobotV3Dataset(robot_root), LeRobotV3Dataset(demo_root)
+        ratios = [robot.episode(r).length / demo.episode(d).length for d, r in pairs]
+    except (OSError, KeyError, ValueError, TypeError, IndexError) as exc:
+        log.warning(
+            "%s: no training pairs to scale demo lengths (%s); expected length = demo length", demo_root, exc
+        )
+        return 1.0
+    return float(np.median(ratios)) if ratios else 1.0

@@ -1,0 +1,185 @@
+"""``evaluate(run_dir)``: roll a trained run out on its benchmark's evaluation seeds (``dcvla eval``).
+
+Files (``RUN_DIR/eval``): ``settings.json`` (what the records depend on), ``episodes.jsonl`` (one record per
+finished episode: ``task, seed, seed_index, demos, success, steps, wall_s, failure``), ``summary.json``
+(:mod:`framework.evaluation.records`), ``videos/<task>_seed<seed>.mp4``. A rerun with the same settings
+resumes: only episodes without a record run. Each episode's policy noise is seeded from (its seed, its
+task, ``eval.seed``), so the records do not depend on the number of workers or on interruptions.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from framework.config.schema import EvalConfig
+from framework.errors import InvalidInputError
+from framework.evaluation import records as rec
+from framework.evaluation.benchmark import check_image_size, env_cameras, load_benchmark, select_episodes
+
+log = logging.getLogger(__name__)
+
+
+def merge_eval_config(base: EvalConfig, overrides: EvalConfig | None) -> EvalConfig:
+    """``base`` with the fields ``overrides`` sets explicitly (its ``model_fields_set``) replaced."""
+    if overrides is None:
+        return base
+    return base.model_copy(update={k: getattr(overrides, k) for k in overrides.model_fields_set})
+
+
+def _device(name: str) -> str:
+    if name != "auto":
+        return name
+    import torch
+
+    return "cuda" if torch.cuda.is_available() else "cpu"
+
+
+def evaluate(
+    run_dir: str | Path,
+    overrides: EvalConfig | None = None,
+    progress: bool = True,
+    overwrite: bool = False,
+    make_env: Callable[..., Any] | None = None,
+    on_record: Callable[[dict[str, Any]], None] | None = None,
+) -> dict[str, Any]:
+    """Evaluate the latest checkpoint of ``run_dir`` on the evaluation seeds of its tabletop benchmark.
+
+    Args:
+        run_dir: A ``dcvla train`` run directory (``config.yaml``, checkpoints).
+        overrides: Evaluation settings taking precedence over the run's ``eval:`` block (only the fields
+            set explicitly on it, e.g. ``EvalConfig(episodes=2)``).
+        progress: Show a progress bar over episodes.
+        overwrite: Discard a previous evaluation with other settings instead of refusing.
+        make_env: ``make_env(task, cameras, image_size)`` environment factory (None: the Panda tabletop
+            env); must be picklable (a module-level function) for several workers.
+        on_record: Called with each record after it is written (e.g. to report progress elsewhere).
+
+    Returns:
+        The summary (also ``RUN_DIR/eval/summary.json``).
+
+    Raises:
+        InvalidInputError: No run, no benchmark, settings that differ from a recorded evaluation, cameras /
+            image size / state or action size the benchmark's env does not match, ``executed_steps > H``.
+    """
+    from tqdm.auto import tqdm
+
+    from framework.config.loader import load_experiment
+    from framework.data.demo_cache import default_cache_dir
+    from framework.evaluation.demos import DemoSource
+    from framework.evaluation.rollout import EpisodeResult, Rollouts
+    from framework.inference import BatchedPolicy
+
+    run_dir = Path(run_dir)
+    if not (run_dir / "config.yaml").is_file():
+        raise InvalidInputError(
+            f"{run_dir}: not a run directory (no config.yaml); train one with dcvla train"
+        )
+    (run,) = load_experiment(run_dir / "config.yaml")
+    config = run.config
+    cfg = merge_eval_config(config.eval, overrides)
+    demos = cfg.demos or (config.data.tabletop.demos if config.data.tabletop else "cross")
+    bench = load_benchmark(Path(config.data.dataset).parent)
+    data = config.data
+    cache = (
+        (Path(data.demo_cache_dir) if data.demo_cache_dir else default_cache_dir())
+        if data.cache_demo_features
+        else None
+    )
+    policy = BatchedPolicy.from_run(run_dir, _device(cfg.device), seed=cfg.seed, demo_cache_dir=cache)
+    meta = policy.meta
+    if cfg.executed_steps > policy.action_horizon:
+        raise InvalidInputError(
+            f"eval.executed_steps: {cfg.executed_steps} exceeds the policy's action horizon "
+            f"H = {policy.action_horizon} (actions per chunk); use at most {policy.action_horizon}"
+        )
+    cameras = env_cameras(meta["cameras"], run_dir)
+    check_image_size(bench, Path(meta.get("dataset", data.dataset)), meta["cameras"])
+    episodes = select_episodes(
+        bench, demos, cfg.tasks, cfg.episodes, cfg.max_steps, cfg.seed, cfg.videos_per_task
+    )
+    tasks = list(dict.fromkeys(e.task for e in episodes))
+    settings = {
+        "checkpoint_step": int(meta["step"]),
+        "demos": demos,
+        "tasks": tasks,
+        "episodes": cfg.episodes,
+        "executed_steps": cfg.executed_steps,
+        "max_steps": cfg.max_steps,
+        "seed": cfg.seed,
+    }
+    eval_dir = run_dir / rec.EVAL_DIR
+    rec.check_settings(eval_dir, settings, overwrite)
+    wanted = {e.key for e in episodes}
+    done = [r for r in rec.read_records(eval_dir / rec.EPISODES) if (r["task"], r["seed_index"]) in wanted]
+    finished = {(r["task"], r["seed_index"]) for r in done}
+    todo = [e for e in episodes if e.key not in finished]
+    source = DemoSource(policy.policy.method.data_requirements(), bench.demo_root(demos), bench.root, demos)
+    rollouts = Rollouts(
+        policy,
+        source,
+        cameras,
+        bench.image_size,
+        cfg.workers,
+        cfg.executed_steps,
+        cfg.draw_traces,
+        make_env,
+        int(meta["state_dim"]),
+        int(meta["action_dim"]),
+    )
+    writer = rec.RecordWriter(eval_dir / rec.EPISODES)
+    bar = tqdm(total=len(episodes), initial=len(done), desc="eval episodes", unit="ep", disable=not progress)
+
+    def on_done(result: EpisodeResult) -> None:
+        if result.frames is not None:
+            _write_video(eval_dir, result, cameras, source, bench.fps)
+        record = {
+            "task": result.episode.task,
+            "seed": result.episode.seed,
+            "seed_index": result.episode.seed_index,
+            "demos": demos,
+            "success": result.success,
+            "steps": result.steps,
+            "wall_s": round(result.wall_s, 3),
+            "failure": result.failure,
+        }
+        writer.write(record)
+        done.append(record)
+        bar.update(1)
+        bar.set_postfix(successes=sum(bool(r["success"]) for r in done))
+        if on_record is not None:
+            on_record(record)
+
+    started = time.perf_counter()
+    try:
+        rollouts.run(todo, on_done)
+    finally:
+        writer.close()
+        bar.close()
+        complete = {(r["task"], r["seed_index"]) for r in done} >= wanted
+        summary = rec.summarize(run_dir, settings, tasks, done, complete)
+        rec.write_summary(eval_dir, summary)
+    elapsed = time.perf_counter() - started
+    if todo and elapsed > 0:
+        log.info(
+            "evaluated %d episode(s) in %.1f s with %d worker(s): %.2f episodes/min, %.1f control steps/s",
+            len(todo),
+            elapsed,
+            cfg.workers,
+            60 * len(todo) / elapsed,
+            rollouts.control_steps / elapsed,
+        )
+    return summary
+
+
+def _write_video(eval_dir: Path, result: Any, cameras: tuple[str, ...], source: Any, fps: int) -> None:
+    """``videos/<task>_seed<seed>.mp4`` of a recorded episode (written before its record)."""
+    from framework.evaluation.videos import compose_frames, write_video
+
+    demo = source.raw_frames(result.episode.demo_episode)
+    frames = compose_frames(result.frames, cameras, demo, result.traces, result.success, result.failure)
+    path = eval_dir / rec.VIDEOS / f"{result.episode.task}_seed{result.episode.seed}.mp4"
+    write_video(path, frames, fps)

@@ -1,0 +1,96 @@
+"""Tiny runs on a generated tabletop benchmark, and environments that fail on purpose.
+
+The env factories are module-level functions (bound with ``functools.partial``) so that spawned worker
+processes can unpickle them.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+TASK = "press_button"
+GENERATION = dict(tasks=(TASK,), episodes=1, eval_seeds=2, image_size=32, vcodec="h264")
+
+
+def generate_benchmark(root: Path, **settings: Any) -> Path:
+    """The tiny benchmark (one task, one training pair, two evaluation seeds, 32 px) at ``root``."""
+    from framework.benchmarks.tabletop.generate import GenerationConfig, generate
+
+    generate(GenerationConfig(**{**GENERATION, **settings}), root, progress=False)
+    return root
+
+
+def train_tiny_run(bench: Path, run_dir: Path, method: dict[str, Any], **evaluation: Any) -> Path:
+    """Train a tiny-backbone ``method`` on ``bench`` for 2 steps into ``run_dir``; ``evaluation`` -> eval:."""
+    from framework.config.loader import load_experiment
+    from framework.train import train
+
+    config = {
+        "name": f"tiny_eval_{method['type']}",
+        "output_dir": str(run_dir.parent / "outputs"),
+        "backbone": {"type": "gr00t_n15", "size": "tiny", "tune_llm": True},
+        "method": method,
+        "data": {
+            "dataset": str(bench / "robot"),
+            "tabletop": {
+                "split": None,
+                "tasks": [TASK],
+                "episodes": GENERATION["episodes"],
+                "eval_seeds": GENERATION["eval_seeds"],
+                "image_size": GENERATION["image_size"],
+                "vcodec": "h264",
+            },
+            "num_workers": 0,
+            "demo_cache_dir": str(run_dir.parent / "demo_cache"),
+        },
+        "train": {
+            "steps": 2,
+            "batch_size": 2,
+            "warmup_steps": 0,
+            "log_every": 1,
+            "checkpoint_every": 2,
+            "device": "cpu",
+        },
+        "eval": {"device": "cpu", **evaluation},
+    }
+    path = run_dir.parent / f"{run_dir.name}.yaml"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(yaml.safe_dump(config, sort_keys=False))
+    (run,) = load_experiment(path)
+    train(run, run_dir, progress=False)
+    return run_dir
+
+
+class FaultyEnv:
+    """A tabletop env whose ``step`` fails on one reset seed: raises, or kills the worker process."""
+
+    def __init__(self, env: Any, seed: int, how: str) -> None:
+        self.env, self.bad_seed, self.how = env, seed, how
+        self.armed = False
+
+    def reset(self, *, seed: int, options: dict | None = None) -> Any:
+        """Reset; arm the failure when ``seed`` is the bad one."""
+        self.armed = seed == self.bad_seed
+        return self.env.reset(seed=seed, options=options)
+
+    def step(self, action: Any) -> Any:
+        """Step, or fail as configured."""
+        if self.armed and self.how == "exit":
+            os._exit(3)
+        if self.armed:
+            raise RuntimeError("mjWARN_BADQACC: simulation is unstable (injected)")
+        return self.env.step(action)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.env, name)
+
+
+def faulty_env(task: str, cameras: Any, image_size: int, *, seed: int, how: str) -> FaultyEnv:
+    """``make_env`` for :func:`framework.evaluation.evaluate`: the tabletop env failing on ``seed``."""
+    from framework.evaluation.workers import make_tabletop_env
+
+    return FaultyEnv(make_tabletop_env(task, cameras, image_size), seed, how)
