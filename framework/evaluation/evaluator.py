@@ -13,12 +13,16 @@ import logging
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from framework.config.schema import EvalConfig
 from framework.errors import InvalidInputError
 from framework.evaluation import records as rec
 from framework.evaluation.benchmark import check_image_size, env_cameras, load_benchmark, select_episodes
+
+if TYPE_CHECKING:
+    from framework.evaluation.demos import DemoSource
+    from framework.evaluation.rollout import EpisodeResult
 
 log = logging.getLogger(__name__)
 
@@ -70,7 +74,7 @@ def evaluate(
     from framework.config.loader import load_experiment
     from framework.data.demo_cache import default_cache_dir
     from framework.evaluation.demos import DemoSource
-    from framework.evaluation.rollout import EpisodeResult, Rollouts
+    from framework.evaluation.rollout import Rollouts
     from framework.inference import BatchedPolicy
 
     run_dir = Path(run_dir)
@@ -111,13 +115,13 @@ def evaluate(
         "max_steps": cfg.max_steps,
         "seed": cfg.seed,
     }
+    source = DemoSource(policy.policy.method.data_requirements(), bench.demo_root(demos), bench.root, demos)
     eval_dir = run_dir / rec.EVAL_DIR
     rec.check_settings(eval_dir, settings, overwrite)
     wanted = {e.key for e in episodes}
     done = [r for r in rec.read_records(eval_dir / rec.EPISODES) if (r["task"], r["seed_index"]) in wanted]
     finished = {(r["task"], r["seed_index"]) for r in done}
     todo = [e for e in episodes if e.key not in finished]
-    source = DemoSource(policy.policy.method.data_requirements(), bench.demo_root(demos), bench.root, demos)
     rollouts = Rollouts(
         policy,
         source,
@@ -175,7 +179,9 @@ def evaluate(
     return summary
 
 
-def _write_video(eval_dir: Path, result: Any, cameras: tuple[str, ...], source: Any, fps: int) -> None:
+def _write_video(
+    eval_dir: Path, result: EpisodeResult, cameras: tuple[str, ...], source: DemoSource, fps: int
+) -> None:
     """``videos/<task>_seed<seed>.mp4`` of a recorded episode (written before its record)."""
     from framework.evaluation.videos import compose_frames, write_video
 

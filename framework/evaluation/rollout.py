@@ -23,7 +23,7 @@ from framework.evaluation.demos import DemoSource
 from framework.evaluation.workers import InlineWorker, ProcessWorker, Worker, WorkerDied, wait_ready
 from framework.inference import BatchedPolicy, EpisodeSession
 
-MAX_DEATHS_IN_A_ROW = 3  # worker deaths with no reply in between before the evaluation stops
+MAX_DEATHS_IN_A_ROW = 3  # worker deaths with no episode ending normally in between: the evaluation stops
 
 
 @dataclass
@@ -88,7 +88,7 @@ class Rollouts:
         self.state_dim, self.action_dim = state_dim, action_dim
         self.control_steps = 0  # executed by this object's episodes (throughput)
         self.restarts = 0  # worker processes replaced after dying
-        self._deaths_in_a_row = 0  # deaths with no reply from any worker in between
+        self._deaths_in_a_row = 0  # worker deaths with no episode ending normally in between
 
     def _new_worker(self) -> Worker:
         kind = InlineWorker if self.num_workers == 1 else ProcessWorker
@@ -119,12 +119,12 @@ class Rollouts:
                             self._result(state, {"success": False, "failure": f"error: WorkerDied: {exc}"})
                         )
                         continue
-                    self._deaths_in_a_row = 0
                     if kind == "obs":
                         self._check(payload, state.episode)
                         state.steps = payload["steps"]
                         waiting.append((worker, payload))
                     else:
+                        self._deaths_in_a_row = 0
                         del active[worker]
                         idle.append(worker)
                         on_done(self._result(state, payload))
@@ -135,13 +135,14 @@ class Rollouts:
                 worker.close()
 
     def _died(self, exc: WorkerDied) -> None:
-        """Count a death; several in a row without any reply mean the workers cannot start at all."""
+        """Count a death; several in a row (no episode ending normally in between) stop the evaluation."""
         self.restarts += 1
         self._deaths_in_a_row += 1
         if self._deaths_in_a_row >= MAX_DEATHS_IN_A_ROW:
             raise DcvlaError(
-                f"{self._deaths_in_a_row} environment worker processes died in a row without replying "
-                f"({exc}); check that the env starts in a fresh process (--workers 1 shows its error)"
+                f"{self._deaths_in_a_row} environment worker processes died in a row, no episode in between "
+                f"ended normally ({exc}); check that the env runs in a fresh process (--workers 1 shows its "
+                "error)"
             )
 
     def _start(self, worker: Worker, episode: EvalEpisode) -> _Active:
@@ -180,9 +181,9 @@ class Rollouts:
         state_dim, action_dim = obs["state"].shape[0], obs["action_dim"]
         if state_dim != self.state_dim or action_dim != self.action_dim:
             raise InvalidInputError(
-                f"{episode.task}: the policy was trained on state dim {self.state_dim} and action dim "
-                f"{self.action_dim}, the environment gives state dim {state_dim} and takes action dim "
-                f"{action_dim}"
+                f"{episode.task}: the policy was trained on state dim {self.state_dim} (data.state_key) and "
+                f"action dim {self.action_dim}; the environment gives state dim {state_dim} and takes action "
+                f"dim {action_dim}"
             )
 
     def _result(self, state: _Active, payload: dict[str, Any]) -> EpisodeResult:

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import contextlib
 import multiprocessing
+import signal
 from collections.abc import Callable, Sequence
 from multiprocessing.connection import Connection, wait
 from typing import Any
@@ -172,6 +173,7 @@ class InlineWorker:
 def _worker_main(
     conn: Connection, cameras: Sequence[str], image_size: int, make_env: Callable[..., Any] | None
 ) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the main process's; it closes the workers
     runner = EpisodeRunner(cameras, image_size, make_env)
     try:
         while True:

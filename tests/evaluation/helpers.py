@@ -94,3 +94,45 @@ def faulty_env(task: str, cameras: Any, image_size: int, *, seed: int, how: str)
     from framework.evaluation.workers import make_tabletop_env
 
     return FaultyEnv(make_tabletop_env(task, cameras, image_size), seed, how)
+
+
+class FakeEnv:
+    """A simulator-free stand-in: success after ``2 + seed % 4`` steps for even seeds, never for odd ones.
+
+    Observations are images per camera and a 9-D state; ``die_on`` kills the worker process at the first
+    step of that seed (``os._exit``; -1: of every seed).
+    """
+
+    def __init__(self, cameras: Any, image_size: int, die_on: int | None) -> None:
+        import numpy as np
+
+        self.cameras, self.size, self.die_on = tuple(cameras), image_size, die_on
+        self.action_space = type("Box", (), {"shape": (7,)})()
+        self._np = np
+        self.seed, self.steps = 0, 0
+
+    def _obs(self) -> dict[str, Any]:
+        np = self._np
+        image = np.full((self.size, self.size, 3), (self.seed + self.steps) % 256, np.uint8)
+        return {"images": {c: image for c in self.cameras}, "state": np.full(9, self.steps, np.float32)}
+
+    def reset(self, *, seed: int, options: dict | None = None) -> Any:
+        """Start an episode of ``seed``."""
+        self.seed, self.steps = seed, 0
+        return self._obs(), {"success": False}
+
+    def step(self, action: Any) -> Any:
+        """One step; succeeds per the class rule."""
+        if self.die_on in (self.seed, -1):
+            os._exit(5)
+        self.steps += 1
+        success = self.seed % 2 == 0 and self.steps >= 2 + self.seed % 4
+        return self._obs(), float(success), success, False, {"success": success}
+
+    def close(self) -> None:
+        """Nothing to free."""
+
+
+def fake_env(task: str, cameras: Any, image_size: int, *, die_on: int | None = None) -> FakeEnv:
+    """``make_env`` building a :class:`FakeEnv`."""
+    return FakeEnv(cameras, image_size, die_on)

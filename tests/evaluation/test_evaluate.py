@@ -1,0 +1,185 @@
+"""``dcvla eval`` on a generated tabletop benchmark: records, summary, resume after a kill, crashing
+environments, worker processes, videos."""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+import io
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from framework.cli import main
+from framework.config.schema import EvalConfig
+from framework.errors import InvalidInputError
+from framework.evaluation import evaluate
+from tests.evaluation.conftest import copy_run
+from tests.evaluation.helpers import TASK, faulty_env
+
+SUMMARY_KEYS = {
+    "run_dir",
+    "checkpoint_step",
+    "demos",
+    "complete",
+    "settings",
+    "episodes",
+    "successes",
+    "tasks",
+}
+
+
+def _records(run: Path) -> list[dict]:
+    return [json.loads(line) for line in (run / "eval" / "episodes.jsonl").read_text().splitlines()]
+
+
+def _comparable(records: list[dict]) -> list[dict]:
+    """Records without their wall time, in seed order."""
+    return sorted(
+        ({k: v for k, v in r.items() if k != "wall_s"} for r in records), key=lambda r: r["seed_index"]
+    )
+
+
+@pytest.fixture(scope="module")
+def reference(no_demo_run: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """An uninterrupted evaluation through the CLI (one worker in this process); its output in cli.txt."""
+    run = copy_run(no_demo_run, tmp_path_factory.mktemp("reference") / "run")
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        assert main(["eval", str(run), "--no-progress"]) == 0
+    (run.parent / "cli.txt").write_text(out.getvalue())
+    return run
+
+
+def test_evaluation_writes_one_record_per_seed_and_the_summary(reference: Path) -> None:
+    records = _records(reference)
+    assert [(r["task"], r["seed_index"]) for r in records] == [(TASK, 0), (TASK, 1)]
+    for r in records:
+        assert set(r) == {"task", "seed", "seed_index", "demos", "success", "steps", "wall_s", "failure"}
+        assert r["demos"] == "cross" and r["wall_s"] > 0
+        assert (r["success"], r["failure"]) in ((True, None), (False, "timeout"))
+        assert 1 <= r["steps"] <= 4 and (r["steps"] == 4 or r["success"])
+    summary = json.loads((reference / "eval" / "summary.json").read_text())
+    assert set(summary) == SUMMARY_KEYS
+    assert summary["run_dir"] == str(reference) and summary["checkpoint_step"] == 2
+    assert summary["complete"] is True and summary["episodes"] == 2 and summary["demos"] == "cross"
+    task = summary["tasks"][TASK]
+    assert set(task) == {"episodes", "successes", "success_rate", "failures"}
+    assert task["episodes"] == 2 and task["success_rate"] == task["successes"] / 2
+    assert sum(task["failures"].values()) == 2 - task["successes"]
+    settings = json.loads((reference / "eval" / "settings.json").read_text())
+    assert settings == summary["settings"]
+    assert settings == {
+        "checkpoint_step": 2,
+        "demos": "cross",
+        "tasks": [TASK],
+        "episodes": None,
+        "executed_steps": 3,
+        "max_steps": 4,
+        "seed": 0,
+    }
+    out = (reference.parent / "cli.txt").read_text()  # the per-task table and where the files are
+    assert TASK in out and f"{100 * task['success_rate']:.1f} %" in out
+    assert str(reference / "eval" / "summary.json") in out.replace("\n", "")
+
+    # a finished evaluation reruns as a no-op; other settings are refused without --overwrite
+    assert evaluate(reference, progress=False) == summary
+    with pytest.raises(InvalidInputError, match=r"other settings.*max_steps: 4 -> 5"):
+        evaluate(reference, EvalConfig(max_steps=5), progress=False)
+    with pytest.raises(InvalidInputError, match=r"executed_steps: 17 exceeds .* H = 16"):
+        evaluate(reference, EvalConfig(executed_steps=17), progress=False)
+    assert _records(reference) == records
+
+
+def test_killed_evaluation_resumes_without_duplicates_or_losses(
+    no_demo_run: Path, reference: Path, tmp_path: Path
+) -> None:
+    run = copy_run(no_demo_run, tmp_path / "run")
+
+    def kill(record: dict) -> None:
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        evaluate(run, progress=False, on_record=kill)
+    assert len(_records(run)) == 1
+    partial = json.loads((run / "eval" / "summary.json").read_text())
+    assert partial["complete"] is False and partial["episodes"] == 1
+    with open(run / "eval" / "episodes.jsonl", "a") as f:  # a kill in the middle of writing a line
+        f.write('{"task": "press_button", "seed": 8585')
+    summary = evaluate(run, progress=False)
+    assert summary["complete"] is True and summary["episodes"] == 2
+    assert _comparable(_records(run)) == _comparable(_records(reference))
+
+
+def test_crashing_env_fails_its_episode_and_the_others_run(
+    no_demo_run: Path, reference: Path, tmp_path: Path
+) -> None:
+    run = copy_run(no_demo_run, tmp_path / "run")
+    first, second = _comparable(_records(reference))
+    summary = evaluate(
+        run, progress=False, make_env=functools.partial(faulty_env, seed=first["seed"], how="raise")
+    )
+    crashed, survivor = _comparable(_records(run))
+    assert crashed["failure"] == "error: RuntimeError: mjWARN_BADQACC: simulation is unstable (injected)"
+    assert crashed["success"] is False and crashed["steps"] == 0
+    assert survivor == second
+    failures = summary["tasks"][TASK]["failures"]
+    assert failures.get("error: RuntimeError") == 1 and summary["complete"] is True
+
+
+@pytest.mark.slow
+def test_two_worker_processes_match_one_and_a_dead_worker_is_recorded(
+    no_demo_run: Path, reference: Path, tmp_path: Path
+) -> None:
+    same = copy_run(no_demo_run, tmp_path / "same")
+    evaluate(same, EvalConfig(workers=2), progress=False)
+    assert _comparable(_records(same)) == _comparable(_records(reference))
+
+    dying = copy_run(no_demo_run, tmp_path / "dying")
+    first, second = _comparable(_records(reference))
+    make_env = functools.partial(faulty_env, seed=first["seed"], how="exit")
+    summary = evaluate(dying, EvalConfig(workers=2), progress=False, make_env=make_env)
+    dead, survivor = _comparable(_records(dying))
+    assert dead["failure"].startswith("error: WorkerDied: environment worker process died (exit code 3)")
+    assert survivor == second and summary["complete"] is True
+
+
+def test_rollout_video_shows_demo_views_and_traces(sta_run: Path, tmp_path: Path) -> None:
+    import av
+
+    from framework.data.video import probe_video
+
+    run = copy_run(sta_run, tmp_path / "run")
+    summary = evaluate(run, EvalConfig(episodes=1, videos_per_task=1, demos="same"), progress=False)
+    (record,) = _records(run)
+    assert record["demos"] == "same" and summary["demos"] == "same"
+    videos = list((run / "eval" / "videos").glob("*.mp4"))
+    assert [v.name for v in videos] == [f"{TASK}_seed{record['seed']}.mp4"]
+    assert probe_video(videos[0])["video.codec"] == "h264"
+    with av.open(str(videos[0])) as container:
+        frames = np.stack([f.to_ndarray(format="rgb24") for f in container.decode(video=0)])
+    # demo, front, side, wrist panels at 128 px (32 px upscaled), a 20 px outcome strip; a frame per step + 1
+    assert frames.shape == (record["steps"] + 1, 148, 4 * 128, 3)
+    assert frames[:, 128:, :, 0].max() > 150  # the outcome is written (red or green) on the strip
+
+
+def test_demo_pairs_get_the_whole_demo_and_a_scaled_episode_length(tabletop_bench: Path) -> None:
+    from framework.data.lerobot_v3 import LeRobotV3Dataset
+    from framework.evaluation.demos import DemoSource
+    from framework.method import DataRequirements, DemoFramePair, DemoVideo
+
+    root = tabletop_bench / "eval" / "demos_gr1"
+    pair = DemoSource(
+        DataRequirements(demo_pair=DemoFramePair(interval=2, image_size=16)), root, tabletop_bench, "cross"
+    )
+    demo = pair.demo(1)
+    length = LeRobotV3Dataset(root).episode(1).length
+    robot = LeRobotV3Dataset(tabletop_bench / "robot").episode(0).length
+    gr1 = LeRobotV3Dataset(tabletop_bench / "demos_gr1").episode(0).length
+    assert demo.frames.shape == (length, 3, 16, 16) and demo.episode is None
+    assert demo.episode_length == round(length * robot / gr1)
+    video = DemoSource(DataRequirements(demo=DemoVideo(num_frames=4)), root, tabletop_bench, "cross").demo(1)
+    assert video.frames.shape == (4, 3, 32, 32) and video.episode == (root, 1, "observation.images.demo")
+    assert DemoSource(DataRequirements(), root, tabletop_bench, "cross").demo(1).frames is None

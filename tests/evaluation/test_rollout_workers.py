@@ -1,0 +1,90 @@
+"""The rollout loop with worker processes, on a simulator-free env and a stub policy: a dead worker
+fails its episode and is replaced, results do not depend on the number of workers, workers that cannot
+start stop the evaluation."""
+
+from __future__ import annotations
+
+import functools
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from framework.errors import DcvlaError
+from framework.evaluation.benchmark import EvalEpisode
+from framework.evaluation.demos import Demo
+from framework.evaluation.rollout import Rollouts
+from tests.evaluation.helpers import fake_env
+
+H, A = 4, 7
+
+
+class StubPolicy:
+    """Zero actions; records every predict call's batch size."""
+
+    action_horizon = H
+
+    def __init__(self) -> None:
+        self.batches: list[int] = []
+
+    def start(self, instruction, frames, episode, length, seed):
+        return SimpleNamespace(seed=seed, step=0)
+
+    def predict(self, sessions, images, states, executed, return_traces=False):
+        assert images.shape[1:] == (2, 3, 8, 8) and states.shape[1:] == (9,)
+        self.batches.append(len(sessions))
+        for session, n in zip(sessions, executed, strict=True):
+            session.step += n
+        return np.zeros((len(sessions), H, A), np.float32)
+
+
+class StubDemos:
+    def demo(self, episode: int) -> Demo:
+        return Demo(None, None, None)
+
+
+def _episodes(seeds: list[int]) -> list[EvalEpisode]:
+    return [EvalEpisode("fake", s, s, "do it", {}, 0, 5, s, False) for s in seeds]
+
+
+def _run(seeds: list[int], workers: int, **env) -> tuple[dict[int, tuple], Rollouts, StubPolicy]:
+    policy = StubPolicy()
+    rollouts = Rollouts(
+        policy,
+        StubDemos(),
+        ("front", "wrist"),
+        8,
+        workers,
+        3,
+        False,
+        functools.partial(fake_env, **env),
+        9,
+        A,
+    )
+    results = []
+    rollouts.run(_episodes(seeds), results.append)
+    return {r.episode.seed: (r.success, r.steps, r.failure) for r in results}, rollouts, policy
+
+
+def test_a_dead_worker_fails_its_episode_is_replaced_and_the_rest_match_one_worker() -> None:
+    seeds = [3, 0, 1, 2, 4, 5]  # seed 3 first, so that its worker dies while episodes are pending
+    inline, _, one = _run(seeds, workers=1)
+    assert inline == {
+        0: (True, 2, None),  # even seeds succeed after 2 + seed % 4 steps, odd ones time out at 5
+        1: (False, 5, "timeout"),
+        2: (True, 4, None),
+        3: (False, 5, "timeout"),
+        4: (True, 2, None),
+        5: (False, 5, "timeout"),
+    }
+    assert set(one.batches) == {1}
+    pooled, rollouts, two = _run(seeds, workers=2, die_on=3)
+    assert pooled.pop(3) == (False, 0, "error: WorkerDied: environment worker process died (exit code 5)")
+    inline.pop(3)
+    assert pooled == inline and rollouts.restarts == 1
+    assert max(two.batches) <= 2
+
+
+def test_workers_that_keep_dying_stop_the_evaluation() -> None:
+    with pytest.raises(DcvlaError, match="3 environment worker processes died in a row"):
+        _run([0, 1, 2, 3, 4], workers=2, die_on=-1)
