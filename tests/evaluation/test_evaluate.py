@@ -183,3 +183,23 @@ def test_demo_pairs_get_the_whole_demo_and_a_scaled_episode_length(tabletop_benc
     video = DemoSource(DataRequirements(demo=DemoVideo(num_frames=4)), root, tabletop_bench, "cross").demo(1)
     assert video.frames.shape == (4, 3, 32, 32) and video.episode == (root, 1, "observation.images.demo")
     assert DemoSource(DataRequirements(), root, tabletop_bench, "cross").demo(1).frames is None
+
+
+def test_predicted_traces_are_opt_in_and_leave_the_actions_alone(sta_run: Path, no_demo_run: Path) -> None:
+    from framework.inference import BatchedPolicy
+
+    rng = np.random.default_rng(0)
+    images = rng.integers(0, 255, (2, 3, 3, 32, 32), dtype=np.uint8)
+    states, demo = rng.normal(size=(2, 9)).astype(np.float32), rng.integers(0, 255, (4, 3, 32, 32), np.uint8)
+    policy = BatchedPolicy.from_run(sta_run)
+    plain = policy.predict([policy.start("press", demo, seed=s) for s in (1, 2)], images, states)
+    actions, traces = policy.predict(
+        [policy.start("press", demo, seed=s) for s in (1, 2)], images, states, return_traces=True
+    )
+    np.testing.assert_array_equal(actions, plain)
+    assert [sorted(t) for t in traces] == [["front", "side"]] * 2
+    points = traces[0]["front"]
+    assert points.shape == (5, 2) and np.all(np.isnan(points) | ((points >= 0) & (points <= 1)))
+    no_demo = BatchedPolicy.from_run(no_demo_run)
+    _, none = no_demo.predict([no_demo.start("press")], images[:1], states[:1], return_traces=True)
+    assert none == [None]
