@@ -10,8 +10,10 @@ Protocol (messages are tuples; replies are ``(kind, payload)``):
 ``obs = {"images": (V, 3, H, W) uint8 in the policy's camera order, "state": (S,) float32, "steps": int,
 "action_dim": int}``; ``result = {"success": bool, "steps": int, "failure": None | "timeout" | "error:
 <Type>: <message>", "frames": (T + 1, V, H, W, 3) uint8 or None}`` (``frames`` only for recorded
-episodes: the views before every step and after the last). An exception of the environment ends the
-episode with its ``error:`` failure and the environment is rebuilt for the next one.
+episodes: the views before every step and after the last). An env whose ``step`` takes ``render=False``
+(:class:`~framework.benchmarks.tabletop.env.TabletopEnv`) renders only the last step of each chunk,
+unless the episode is recorded (rendering does not touch the physics). An exception of the environment
+ends the episode with its ``error:`` failure and the environment is rebuilt for the next one.
 
 :class:`InlineWorker` runs the environment in this process (``--workers 1``); :class:`ProcessWorker` in a
 spawned process (MuJoCo's GL contexts do not survive a fork), whose death surfaces as :class:`WorkerDied`.
@@ -21,6 +23,7 @@ This module imports neither torch nor robosuite (the worker processes import onl
 from __future__ import annotations
 
 import contextlib
+import inspect
 import multiprocessing
 import signal
 from collections.abc import Callable, Sequence
@@ -69,6 +72,7 @@ class EpisodeRunner:
         self.job: dict[str, Any] = {}
         self.steps = 0
         self.frames: list[np.ndarray] | None = None
+        self.skip_render = False  # the env's step takes render=False (TabletopEnv): render chunk ends only
 
     def handle(self, message: tuple) -> tuple[str, dict[str, Any]]:
         """Answer one protocol message."""
@@ -90,6 +94,7 @@ class EpisodeRunner:
             self._drop_env()
             self.env = self.make_env(job["task"], self.cameras, self.image_size)
             self.task = job["task"]
+            self.skip_render = "render" in inspect.signature(self.env.step).parameters
         state = {k: np.asarray(v) for k, v in job["initial_state"].items()}
         obs, info = self.env.reset(seed=int(job["seed"]), options={"object_state": state})
         self._record(obs)
@@ -99,8 +104,11 @@ class EpisodeRunner:
         if self.env is None:
             raise RuntimeError("act before reset")
         obs, success = None, False
-        for action in actions:
-            obs, _, _, _, info = self.env.step(action)
+        for k, action in enumerate(actions):
+            if self.skip_render and self.frames is None and k < len(actions) - 1:
+                obs, _, _, _, info = self.env.step(action, render=False)  # images only where the policy looks
+            else:
+                obs, _, _, _, info = self.env.step(action)
             self.steps += 1
             self._record(obs)
             success = bool(info["success"])

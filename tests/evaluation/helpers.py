@@ -111,23 +111,26 @@ class FakeEnv:
         self._np = np
         self.seed, self.steps = 0, 0
 
-    def _obs(self) -> dict[str, Any]:
+    def _obs(self, render: bool = True) -> dict[str, Any]:
         np = self._np
-        image = np.full((self.size, self.size, 3), (self.seed + self.steps) % 256, np.uint8)
-        return {"images": {c: image for c in self.cameras}, "state": np.full(9, self.steps, np.float32)}
+        obs = {"state": np.full(9, self.steps, np.float32)}
+        if render:
+            image = np.full((self.size, self.size, 3), (self.seed + self.steps) % 256, np.uint8)
+            obs["images"] = {c: image for c in self.cameras}
+        return obs
 
     def reset(self, *, seed: int, options: dict | None = None) -> Any:
         """Start an episode of ``seed``."""
         self.seed, self.steps = seed, 0
         return self._obs(), {"success": False}
 
-    def step(self, action: Any) -> Any:
-        """One step; succeeds per the class rule."""
+    def step(self, action: Any, *, render: bool = True) -> Any:
+        """One step (images only with ``render``, as TabletopEnv); succeeds per the class rule."""
         if self.die_on in (self.seed, -1):
             os._exit(5)
         self.steps += 1
         success = self.seed % 2 == 0 and self.steps >= 2 + self.seed % 4
-        return self._obs(), float(success), success, False, {"success": success}
+        return self._obs(render), float(success), success, False, {"success": success}
 
     def close(self) -> None:
         """Nothing to free."""

@@ -124,7 +124,7 @@ def test_crashing_env_fails_its_episode_and_the_others_run(
     crashed, survivor = _comparable(_records(run))
     assert crashed["failure"] == "error: RuntimeError: mjWARN_BADQACC: simulation is unstable (injected)"
     assert crashed["success"] is False and crashed["steps"] == 0
-    assert survivor == second
+    assert survivor == second  # FaultyEnv renders every step, the reference only chunk ends: same physics
     failures = summary["tasks"][TASK]["failures"]
     assert failures.get("error: RuntimeError") == 1 and summary["complete"] is True
 

@@ -148,14 +148,22 @@ class TabletopEnv(gym.Env):
         self._steps = 0
         return self._obs(), {"success": self.success(), "seed": seed}
 
-    def step(self, action: np.ndarray) -> tuple[dict[str, Any], float, bool, bool, dict[str, Any]]:
-        """One control step: ``(obs, reward, terminated, truncated, info)``."""
+    def step(
+        self, action: np.ndarray, *, render: bool = True
+    ) -> tuple[dict[str, Any], float, bool, bool, dict[str, Any]]:
+        """One control step: ``(obs, reward, terminated, truncated, info)``.
+
+        ``render=False`` leaves the camera images (and segmentations) out of ``obs`` (the state only):
+        rendering does not touch the physics, so a caller that needs images only every few steps (a policy
+        executing action chunks) skips most of the rendering cost.
+        """
         action = np.clip(np.asarray(action, np.float64), -1.0, 1.0)
         self._raw, _, _, _ = self.scene.step(action)
         self._steps += 1
         success = self.success()
         truncated = self._steps >= self.spec_task.max_steps and not success
-        return self._obs(), float(success), success, truncated, {"success": success, "steps": self._steps}
+        obs = self._obs() if render else {"state": self._state(self._raw)}
+        return obs, float(success), success, truncated, {"success": success, "steps": self._steps}
 
     def _activate_gl(self) -> None:
         """Make this env's GL context current; ``_render`` and ``segmentation`` call it before drawing.
