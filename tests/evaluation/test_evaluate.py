@@ -203,3 +203,21 @@ def test_predicted_traces_are_opt_in_and_leave_the_actions_alone(sta_run: Path, 
     no_demo = BatchedPolicy.from_run(no_demo_run)
     _, none = no_demo.predict([no_demo.start("press")], images[:1], states[:1], return_traces=True)
     assert none == [None]
+
+
+def test_env_steps_without_rendering_keep_the_physics() -> None:
+    pytest.importorskip("robosuite")
+    from framework.benchmarks.tabletop.env import TabletopEnv
+
+    env = TabletopEnv(TASK, cameras=("front",), image_size=32)
+    try:
+        runs = []
+        for render in (True, False):
+            env.reset(seed=5)
+            states = [env.step(np.full(7, 0.3, np.float32), render=render)[0] for _ in range(3)]
+            runs.append(states)
+        assert all("images" in s for s in runs[0]) and not any("images" in s for s in runs[1])
+        for a, b in zip(*runs, strict=True):
+            np.testing.assert_array_equal(a["state"], b["state"])
+    finally:
+        env.close()
