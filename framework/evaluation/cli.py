@@ -9,6 +9,8 @@ from typing import Any
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
+    from pydantic import ValidationError
+
     from framework.config.schema import EvalConfig
     from framework.errors import InvalidInputError
     from framework.evaluation.evaluator import evaluate
@@ -24,8 +26,14 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     }
     try:
         overrides = EvalConfig(**{k: v for k, v in flags.items() if v is not None})
-    except ValueError as exc:  # pydantic.ValidationError
-        raise InvalidInputError(f"dcvla eval: invalid option: {exc}") from exc
+    except ValidationError as exc:
+        option = {"videos_per_task": "videos"}
+        problems = "; ".join(
+            f"--{option.get(str(e['loc'][0]), str(e['loc'][0])).replace('_', '-')}: {e['msg']} "
+            f"(got {e['input']!r})"
+            for e in exc.errors()
+        )
+        raise InvalidInputError(f"dcvla eval: {problems}") from exc
     summary = evaluate(args.run_dir, overrides, progress=not args.no_progress, overwrite=args.overwrite)
     print_summary(summary, Path(args.run_dir) / "eval")
     return 0

@@ -106,3 +106,12 @@ def test_episode_noise_seeds_are_pure_and_distinct() -> None:
         )
         == 4
     )
+
+
+def test_cli_reports_bad_options_and_missing_runs(tmp_path: Path, capsys) -> None:
+    from framework.cli import main
+
+    assert main(["eval", str(tmp_path), "--executed-steps", "0", "--no-progress"]) == 2
+    assert "--executed-steps: Input should be greater than or equal to 1 (got 0)" in capsys.readouterr().err
+    assert main(["eval", str(tmp_path / "nope"), "--no-progress"]) == 2
+    assert "not a run directory (no config.yaml)" in capsys.readouterr().err
