@@ -43,9 +43,9 @@ train:
   checkpoint_every: 150
 
 eval:
-  executed_steps: 8
-  workers: 1
-  videos_per_task: 1
+  executed_steps: 8     # of each H = 16 chunk
+  workers: 2            # 2 environment processes, their chunk requests batched
+  videos_per_task: 1    # outputs/quickstart/<run>/eval/videos/
 
 grid:
   method:
