@@ -96,14 +96,25 @@ class BatchedPolicy:
         seed: int = 0,
         demo_cache_dir: Path | None = None,
     ) -> BatchedPolicy:
-        """Load the latest checkpoint of a run directory (its ``config.yaml`` and checkpoint metadata)."""
-        from framework.checkpoint import load_checkpoint
+        """Load a run: its latest checkpoint, or the one given (``run_dir/checkpoints/step_XXXXXXXX``).
+
+        Args:
+            run_dir: A run directory, or one of its checkpoint directories.
+            device: Where the policy runs.
+            seed: Base seed of the sessions' noise.
+            demo_cache_dir: Demo-feature cache shared with training.
+
+        Returns:
+            The policy; ``meta`` holds the checkpoint's metadata plus ``step``, ``checkpoint`` (its path)
+            and ``run_name`` (the name in the run's config).
+        """
+        from framework.checkpoint import load_checkpoint, locate_run_checkpoint
         from framework.config.loader import load_experiment
         from framework.policy import build_policy
 
-        run_dir = Path(run_dir)
+        run_dir, ckpt_dir = locate_run_checkpoint(Path(run_dir))
         (run,) = load_experiment(run_dir / "config.yaml")
-        ckpt = load_checkpoint(run_dir, with_training_state=False)
+        ckpt = load_checkpoint(ckpt_dir, with_training_state=False)
         policy = build_policy(run.config, action_dim=int(ckpt.meta["action_dim"]))
         policy.load_state_dict(ckpt.model)
         meta = ckpt.meta
@@ -117,7 +128,7 @@ class BatchedPolicy:
             seed=seed,
             demo_cache_dir=demo_cache_dir,
         )
-        batched.meta = {**meta, "step": ckpt.step}
+        batched.meta = {**meta, "step": ckpt.step, "checkpoint": str(ckpt.path), "run_name": run.name}
         return batched
 
     @property

@@ -14,11 +14,13 @@ import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from framework.config.loader import Run, load_experiment
 
 LOG_FILE = "run.log"  # a job's train + eval output, in its run directory
 SUMMARY_FILE = "eval/summary.json"  # written by `dcvla eval` when an evaluation is complete
+EVAL_KEYS = ("demos", "episodes", "executed_steps", "max_steps", "seed")  # eval settings a summary records
 
 
 @dataclass(frozen=True)
@@ -29,6 +31,9 @@ class RunJob:
     run_dir: Path  # OUTPUT_DIR/NAME
     train_argv: tuple[str, ...]  # `dcvla train ...` arguments (without the program name)
     eval_argv: tuple[str, ...]  # `dcvla eval ...` arguments
+    eval_settings: tuple[
+        tuple[str, Any], ...
+    ] = ()  # the file's eval settings a finished evaluation must have
 
     @property
     def log_path(self) -> Path:
@@ -58,12 +63,21 @@ def plan_runs(file: str | Path, overrides: Sequence[str] = ()) -> tuple[list[Run
         train_argv = ("train", str(file), *sets, "--out", str(run_dir), "--resume", "--no-progress")
         if len(runs) > 1 or run.point:
             train_argv = (*train_argv, "--run", run.name)
-        jobs.append(RunJob(run.name, run_dir, train_argv, ("eval", str(run_dir), "--no-progress")))
+        evaluation = run.config.eval
+        expected = {k: getattr(evaluation, k) for k in EVAL_KEYS}
+        if evaluation.tasks is not None:
+            expected["tasks"] = list(evaluation.tasks)
+        eval_argv = ("eval", str(run_dir), "--no-progress")
+        jobs.append(RunJob(run.name, run_dir, train_argv, eval_argv, tuple(expected.items())))
     return runs, jobs
 
 
 def job_state(job: RunJob) -> str:
-    """``done`` (trained and evaluated), ``trained``, ``started`` (has a status, unfinished) or ``new``."""
+    """``done``, ``trained``, ``started`` (has a status, unfinished) or ``new``.
+
+    ``done``: trained, and evaluated completely with the file's current evaluation settings (an evaluation
+    with other settings leaves the run ``trained``; ``dcvla eval`` then says how to replace it).
+    """
     status_path = job.run_dir / "status.json"
     if not status_path.is_file():
         return "new"
@@ -71,7 +85,11 @@ def job_state(job: RunJob) -> str:
     if status.get("state") != "finished":
         return "started"
     summary_path = job.run_dir / SUMMARY_FILE
-    if summary_path.is_file() and json.loads(summary_path.read_text()).get("complete"):
+    if not summary_path.is_file():
+        return "trained"
+    summary = json.loads(summary_path.read_text())
+    recorded = summary.get("settings", {})
+    if summary.get("complete") and all(recorded.get(k) == v for k, v in job.eval_settings):
         return "done"
     return "trained"
 

@@ -86,33 +86,14 @@ def load_policy(
     Raises:
         InvalidInputError: No checkpoint or no run config there; an unavailable device.
     """
-    from framework.checkpoint import load_checkpoint, locate_run_checkpoint
-    from framework.config.loader import load_experiment
-    from framework.data.normalize import Normalizer
-    from framework.policy import build_policy
-
-    target = resolve_device(device)
-    run_dir, ckpt_dir = locate_run_checkpoint(Path(path))
-    (run,) = load_experiment(run_dir / "config.yaml")
-    ckpt = load_checkpoint(ckpt_dir, with_training_state=False)
-    meta = ckpt.meta
-    model = build_policy(run.config, action_dim=int(meta["action_dim"]))
-    model.load_state_dict(ckpt.model)
-    policy = BatchedPolicy(
-        model,
-        Normalizer.from_dict(meta["normalizer"]),
-        meta["state_key"],
-        meta["action_key"],
-        int(meta["embodiment_id"]),
-        device=target,
-        seed=seed,
-    )
+    policy = BatchedPolicy.from_run(Path(path), device=resolve_device(device), seed=seed)
+    meta, model = policy.meta, policy.policy
     demo_mode, num_frames, demo_size = _demo_contract(model.method)
     spec = ServingSpec(
-        run=str(meta.get("run", run.name)),
-        method=run.config.method.type,
-        checkpoint=str(ckpt.path),
-        step=ckpt.step,
+        run=str(meta.get("run", meta["run_name"])),
+        method=model.method.config.type,
+        checkpoint=meta["checkpoint"],
+        step=int(meta["step"]),
         action_horizon=policy.action_horizon,
         action_dim=int(meta["action_dim"]),
         state_dim=int(meta["state_dim"]),

@@ -80,6 +80,11 @@ def test_job_state_follows_status_and_summary(tmp_path) -> None:
     assert job_state(job) == "trained"
     (job.run_dir / "eval" / "summary.json").write_text(json.dumps({"complete": True}))
     assert job_state(job) == "done"
+    strict = RunJob(job.name, job.run_dir, job.train_argv, job.eval_argv, (("demos", "cross"),))
+    assert job_state(strict) == "trained"  # evaluated, but not with the file's current settings
+    summary = {"complete": True, "settings": {"demos": "cross", "episodes": None}}
+    (job.run_dir / "eval" / "summary.json").write_text(json.dumps(summary))
+    assert job_state(strict) == "done"
 
 
 def test_unknown_only_and_bad_jobs_are_refused(capsys) -> None:
