@@ -168,11 +168,11 @@ def _cmd_pretrain_laq(args: argparse.Namespace) -> int:
 
     from backbones.lapa.config import LAQConfig
     from backbones.lapa.train import laq_optimizer, train_laq
-    from framework.data.lerobot_v3 import LeRobotV3Dataset
+    from framework.data.dataset import open_dataset
     from framework.pretrain import FramePairSampler, PretrainRun
 
     _check_pretrain_args(args, "offset")
-    dataset = LeRobotV3Dataset(args.dataset)
+    dataset = open_dataset(args.dataset)
     camera = _pick_camera(dataset, args.dataset, args.camera, args.offset, "--offset")
     out = Path(args.out) if args.out else Path("outputs") / f"lapa_laq_{args.size}"
     torch.manual_seed(args.seed)
@@ -218,13 +218,13 @@ def _cmd_pretrain_isd(args: argparse.Namespace) -> int:
     from backbones.uniskill.config import ISDConfig
     from backbones.uniskill.fsd import FuturePredictor, fsd_optimizer, train_isd_fsd
     from backbones.uniskill.isd import build_isd
-    from framework.data.lerobot_v3 import LeRobotV3Dataset
+    from framework.data.dataset import open_dataset
     from framework.pretrain import FramePairSampler, PretrainRun
 
     _check_pretrain_args(args, "interval")
     samplers, cameras = [], []
     for i, root in enumerate(args.datasets):
-        dataset = LeRobotV3Dataset(root)
+        dataset = open_dataset(root)
         camera = _pick_camera(dataset, root, args.camera, args.interval, "--interval")
         cameras.append(camera)
         samplers.append(FramePairSampler(dataset, camera, args.interval, args.batch_size, args.seed + i))

@@ -20,7 +20,7 @@ if TYPE_CHECKING:
     from torch.utils.data import DataLoader, Sampler
 
     from framework.config.schema import ExperimentConfig
-    from framework.data.lerobot_v3 import LeRobotV3Dataset
+    from framework.data.dataset import Dataset
     from framework.data.normalize import Normalizer
     from framework.data.samples import TrainingSamples
     from framework.method import DataRequirements, FramePairLabels, Method
@@ -96,8 +96,8 @@ class TrainingData:
     """
 
     config: ExperimentConfig
-    dataset: LeRobotV3Dataset
-    demo_dataset: LeRobotV3Dataset | None
+    dataset: Dataset
+    demo_dataset: Dataset | None
     cameras: list[str]
     normalizer: Normalizer
     state_dim: int
@@ -145,7 +145,7 @@ class TrainingData:
         }
 
 
-def _vector_dim(dataset: LeRobotV3Dataset, key: str, field_name: str) -> int:
+def _vector_dim(dataset: Dataset, key: str, field_name: str) -> int:
     feature = dataset.features.get(key)
     if feature is None:
         from framework.errors import did_you_mean
@@ -169,7 +169,7 @@ def build_training_data(config: ExperimentConfig) -> TrainingData:
     Raises:
         InvalidInputError: A missing dataset, feature or camera; a state/action too wide for the backbone.
     """
-    from framework.data.lerobot_v3 import LeRobotV3Dataset
+    from framework.data.dataset import open_dataset
     from framework.data.normalize import Normalizer
 
     data = config.data
@@ -177,11 +177,12 @@ def build_training_data(config: ExperimentConfig) -> TrainingData:
     root = Path(data.dataset)
     if not (root / "meta" / "info.json").is_file():
         raise InvalidInputError(
-            f"{root}: not a LeRobot v3.0 dataset (no meta/info.json); set data.dataset to a dataset root "
+            f"{root}: not a LeRobot v3.0 dataset or GR00T v2 dataset (no meta/info.json); "
+            "set data.dataset to a dataset root "
             "or add a data.synthetic section to generate one"
         )
-    dataset = LeRobotV3Dataset(root)
-    demo_dataset = LeRobotV3Dataset(Path(data.demo_dataset)) if data.demo_dataset else None
+    dataset = open_dataset(root)
+    demo_dataset = open_dataset(Path(data.demo_dataset)) if data.demo_dataset else None
     cameras = list(data.cameras) if data.cameras is not None else sorted(dataset.camera_keys)
     missing = [c for c in cameras if c not in dataset.camera_keys]
     if missing or not cameras:
@@ -378,7 +379,7 @@ def _precompute_robot_features(
 
 
 def _label_table(
-    dataset: LeRobotV3Dataset,
+    dataset: Dataset,
     camera: str,
     episode: int,
     request: FramePairLabels,

@@ -6,7 +6,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from framework.data.lerobot_v3 import LeRobotV3Dataset
+from framework.data.dataset import open_dataset
 
 
 def dataset_summary(path: str | Path) -> dict[str, Any]:
@@ -23,7 +23,7 @@ def dataset_summary(path: str | Path) -> dict[str, Any]:
     Raises:
         DatasetError: The dataset is missing or malformed.
     """
-    ds = LeRobotV3Dataset(path)
+    ds = open_dataset(path)
     meta = ds.root / "meta"
     return {
         "root": str(ds.root),

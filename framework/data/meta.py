@@ -101,11 +101,12 @@ def read_parquet(path: Path, columns: list[str] | None = None) -> pa.Table:
         raise DatasetError(path, f"cannot read parquet file (truncated or corrupt?): {exc}") from exc
 
 
-def load_info(root: Path) -> dict:
+def load_info(root: Path, versions: tuple[str, ...] = (CODEBASE_VERSION,)) -> dict:
     """Read and validate ``meta/info.json``.
 
     Args:
         root: Dataset directory.
+        versions: The accepted ``codebase_version`` values.
 
     Returns:
         The parsed info dict.
@@ -116,11 +117,10 @@ def load_info(root: Path) -> dict:
         raise DatasetError(path, "expected a JSON object")
     for key in _REQUIRED_INFO:
         if key not in info:
-            raise DatasetError(path, f"missing key {key!r} (required by LeRobotDataset v3.0)")
-    if info["codebase_version"] != CODEBASE_VERSION:
-        raise DatasetError(
-            path, f"codebase_version is {info['codebase_version']!r}; expected {CODEBASE_VERSION!r}"
-        )
+            raise DatasetError(path, f"missing key {key!r} (required by LeRobotDataset {versions[0]})")
+    if info["codebase_version"] not in versions:
+        expected = " or ".join(repr(v) for v in versions)
+        raise DatasetError(path, f"codebase_version is {info['codebase_version']!r}; expected {expected}")
     if not isinstance(info["fps"], int | float) or info["fps"] <= 0:
         raise DatasetError(path, f"fps must be a positive number, got {info['fps']!r}")
     if not isinstance(info["features"], dict) or not info["features"]:

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from framework.data.lerobot_v3 import LeRobotV3Dataset
+from framework.data.dataset import open_dataset
 from framework.data.samples import _resize, _uniform_frames
 from framework.errors import InvalidInputError, did_you_mean
 from framework.method import DataRequirements
@@ -56,7 +56,7 @@ class DemoSource:
         self.root = Path(root)
         if not (self.root / "meta" / "info.json").is_file():
             raise InvalidInputError(f"{self.root}: no evaluation demo dataset (meta/info.json missing)")
-        self.dataset = LeRobotV3Dataset(self.root)
+        self.dataset = open_dataset(self.root)
         self.video = requirements.demo
         self.pair = requirements.demo_pair if self.video is None else None
         request = self.video or self.pair
@@ -100,7 +100,7 @@ def _length_ratio(benchmark_root: Path, demo_set: str) -> float:
     robot_root, demo_root = benchmark_root / "robot", benchmark_root / demo_set
     try:
         pairs = json.loads((demo_root / "meta" / "pairing.json").read_text())["pairs"]
-        robot, demo = LeRobotV3Dataset(robot_root), LeRobotV3Dataset(demo_root)
+        robot, demo = open_dataset(robot_root), open_dataset(demo_root)
         ratios = [robot.episode(r).length / demo.episode(d).length for d, r in pairs]
     except (OSError, KeyError, ValueError, TypeError, IndexError) as exc:
         log.warning(

@@ -1,0 +1,441 @@
+"""Reader of GR00T's LeRobot v2.x datasets (``meta/modality.json``), with the interface of LeRobotV3Dataset.
+
+Layout (Isaac-GR00T / RoboCasa, lerobot <= 0.3 "v2.0"/"v2.1")::
+
+    meta/info.json          codebase_version "v2.x", fps, features, chunks_size, data_path / video_path
+                            templates using {episode_chunk}, {episode_index} and {video_key}
+    meta/episodes.jsonl     one line per episode: {"episode_index", "tasks", "length"}
+    meta/tasks.jsonl        one line per task: {"task_index", "task"}
+    meta/modality.json      named state/action slices, camera and annotation keys (framework/data/modality.py)
+    meta/stats.json         aggregated stats per feature (optional: computed from the data when absent)
+    meta/episodes_stats.jsonl  v2.1 per-episode stats (optional)
+    data/chunk-XXX/episode_XXXXXX.parquet        one file per episode, vectors as list<float> columns
+    videos/chunk-XXX/<video key>/episode_XXXXXX.mp4  one file per episode and camera, frame f at f / fps
+
+What it presents on top of the stored columns:
+
+- ``state.<name>`` / ``action.<name>``: the modality.json slices of ``observation.state`` / ``action``
+  (the full vectors stay available under their own keys), with sliced statistics;
+- ``task_index``: the instruction column (``annotation.human.action.task_description`` when
+  modality.json declares it, else the stored ``task_index``), indexing ``tasks``;
+- cameras under their stored keys (``observation.images.<name>``); ``read_frames`` also takes the
+  modality alias ``video.<name>``.
+"""
+
+from __future__ import annotations
+
+import json
+from collections import OrderedDict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow.parquet as pq
+
+from framework.data.images import decode_image
+from framework.data.meta import (
+    CAMERA_DTYPES,
+    INFO_PATH,
+    STATS_PATH,
+    EpisodeInfo,
+    VideoSegment,
+    check_totals,
+    column_to_numpy,
+    load_info,
+    read_json,
+    read_parquet,
+)
+from framework.data.modality import Modality, load_modality
+from framework.data.stats import Stats, aggregate_stats, feature_stats, stats_from_json
+from framework.data.video import VideoDecoder
+from framework.errors import DatasetError, did_you_mean
+
+V2_VERSIONS = ("v2.0", "v2.1")  # codebase_version values this reader accepts
+EPISODES_PATH = "meta/episodes.jsonl"  # episode list
+TASKS_PATH = "meta/tasks.jsonl"  # task strings
+EPISODES_STATS_PATH = "meta/episodes_stats.jsonl"  # v2.1 per-episode stats
+_NUMERIC = ("float32", "float64", "int32", "int64", "bool")  # dtypes whose stats are computed when missing
+_SKIP_STATS = ("index", "frame_index", "episode_index", "timestamp", "task_index")  # bookkeeping columns
+
+__all__ = ["V2_VERSIONS", "Gr00tV2Dataset"]
+
+
+def read_jsonl(path: Path) -> list[dict]:
+    """Parse a JSON-lines file of objects; a missing or malformed file raises DatasetError naming the line."""
+    try:
+        lines = path.read_text().splitlines()
+    except FileNotFoundError as exc:
+        raise DatasetError(path, "file is missing") from exc
+    rows = []
+    for number, line in enumerate(lines, 1):
+        if not line.strip():
+            continue
+        try:
+            row = json.loads(line)
+        except json.JSONDecodeError as exc:
+            raise DatasetError(path, f"line {number}: malformed JSON: {exc}") from exc
+        if not isinstance(row, dict):
+            raise DatasetError(path, f"line {number}: expected a JSON object")
+        rows.append(row)
+    return rows
+
+
+def _load_tasks(root: Path) -> list[str]:
+    path = root / TASKS_PATH
+    rows = read_jsonl(path)
+    try:
+        by_index = {int(r["task_index"]): str(r["task"]) for r in rows}
+    except (KeyError, TypeError, ValueError) as exc:
+        raise DatasetError(path, f"every line needs 'task_index' (int) and 'task' (string): {exc}") from exc
+    if sorted(by_index) != list(range(len(rows))):
+        raise DatasetError(path, f"task_index values must be 0..{len(rows) - 1}, got {sorted(by_index)}")
+    return [by_index[i] for i in range(len(rows))]
+
+
+class Gr00tV2Dataset:
+    """A GR00T-style LeRobot v2.x dataset on disk (same interface as :class:`LeRobotV3Dataset`).
+
+    Args:
+        root: The dataset directory (holding ``meta/``, ``data/`` and ``videos/``).
+        validate: Check at once that every episode's parquet file has ``length`` rows (footers only).
+        max_cached_files: Episode parquet files whose decoded columns are kept in memory.
+    """
+
+    def __init__(self, root: str | Path, validate: bool = True, max_cached_files: int = 8) -> None:
+        self.root = Path(root)
+        if not self.root.is_dir():
+            raise DatasetError(self.root, "dataset directory does not exist")
+        self.max_cached_files = max_cached_files
+        self.info = load_info(self.root, V2_VERSIONS)
+        if any(f["dtype"] == "video" for f in self.info["features"].values()) and not self.info.get(
+            "video_path"
+        ):
+            raise DatasetError(self.root / INFO_PATH, "video features are declared but video_path is missing")
+        self.modality: Modality = load_modality(self.root, self.info["features"])
+        self._tasks = _load_tasks(self.root)
+        self._episodes = self._load_episodes()
+        check_totals(self.root, self.info, self._episodes)
+        self._features = self._presented_features()
+        self._raw_stats: dict[str, Stats] | None = None
+        self._init_caches()
+        if validate:
+            for ep in self._episodes:
+                self._check_data_file(ep)
+
+    # ----------------------------------------------------------------------------------- metadata
+
+    def _init_caches(self) -> None:
+        self._files: OrderedDict[Path, dict[str, np.ndarray]] = OrderedDict()
+        self._episode_stats: dict[int, dict[str, Stats]] | None = None
+        self._decoder = VideoDecoder()
+
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        for key in ("_files", "_episode_stats", "_decoder"):
+            state.pop(key)
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._init_caches()
+
+    def _chunk(self, episode: int) -> int:
+        return episode // int(self.info.get("chunks_size", 1000))
+
+    def _load_episodes(self) -> list[EpisodeInfo]:
+        path = self.root / EPISODES_PATH
+        episodes: dict[int, EpisodeInfo] = {}
+        video_keys = [k for k, f in self.info["features"].items() if f["dtype"] == "video"]
+        for number, row in enumerate(read_jsonl(path), 1):
+            try:
+                index, length = int(row["episode_index"]), int(row["length"])
+            except (KeyError, TypeError, ValueError) as exc:
+                raise DatasetError(path, f"line {number}: needs 'episode_index' and 'length' (ints)") from exc
+            if index in episodes:
+                raise DatasetError(path, f"line {number}: episode {index} is listed twice")
+            episodes[index] = EpisodeInfo(
+                index=index,
+                length=length,
+                tasks=tuple(str(t) for t in row.get("tasks") or ()),
+                data_chunk_index=self._chunk(index),
+                data_file_index=index,
+                dataset_from_index=0,
+                dataset_to_index=length,
+                videos={
+                    k: VideoSegment(self._chunk(index), index, 0.0, length / self.fps) for k in video_keys
+                },
+            )
+        ordered = [episodes[i] for i in sorted(episodes)]
+        if [e.index for e in ordered] != list(range(len(ordered))):
+            raise DatasetError(path, f"episode indices must be 0..{len(ordered) - 1}")
+        start = 0  # v2 keeps no global row range: the running sum of lengths, as the `index` column holds
+        for i, ep in enumerate(ordered):
+            ordered[i] = EpisodeInfo(
+                **{**ep.__dict__, "dataset_from_index": start, "dataset_to_index": start + ep.length}
+            )
+            start += ep.length
+        return ordered
+
+    def _presented_features(self) -> dict[str, dict]:
+        features = dict(self.info["features"])
+        for key, piece in self.modality.slices.items():
+            original = features[piece.original_key]
+            names = original.get("names")
+            if isinstance(names, dict):  # lerobot v2 sometimes nests {"motors": [...]}
+                names = next(iter(names.values()), None)
+            sliced = names[piece.start : piece.end] if isinstance(names, list) else None
+            features[key] = {"dtype": original["dtype"], "shape": [piece.end - piece.start], "names": sliced}
+        for column in self.modality.annotations.values():
+            features.setdefault(column, {"dtype": "int64", "shape": [1], "names": None})
+        features.setdefault("task_index", {"dtype": "int64", "shape": [1], "names": None})
+        return features
+
+    @property
+    def codebase_version(self) -> str:
+        """The format version ("v2.0" or "v2.1")."""
+        return self.info["codebase_version"]
+
+    @property
+    def fps(self) -> int:
+        """Frames per second."""
+        return int(self.info["fps"])
+
+    @property
+    def robot_type(self) -> str | None:
+        """The embodiment name recorded by the writer (may be None)."""
+        return self.info.get("robot_type")
+
+    @property
+    def features(self) -> dict[str, dict]:
+        """The stored features plus the modality slices ``state.<name>`` / ``action.<name>``."""
+        return self._features
+
+    @property
+    def video_keys(self) -> list[str]:
+        """Camera features stored as mp4."""
+        return [k for k, f in self.info["features"].items() if f["dtype"] == "video"]
+
+    @property
+    def image_keys(self) -> list[str]:
+        """Camera features stored as PNG in the data parquet."""
+        return [k for k, f in self.info["features"].items() if f["dtype"] == "image"]
+
+    @property
+    def camera_keys(self) -> list[str]:
+        """All camera features under their stored keys, in ``info.json`` order."""
+        return [k for k, f in self.info["features"].items() if f["dtype"] in CAMERA_DTYPES]
+
+    @property
+    def num_episodes(self) -> int:
+        """Number of episodes."""
+        return len(self._episodes)
+
+    @property
+    def num_frames(self) -> int:
+        """Number of frames over all episodes."""
+        return int(self.info["total_frames"])
+
+    @property
+    def episodes(self) -> list[EpisodeInfo]:
+        """Episode metadata, by episode index."""
+        return list(self._episodes)
+
+    @property
+    def tasks(self) -> list[str]:
+        """Task strings, by task_index (``meta/tasks.jsonl``)."""
+        return list(self._tasks)
+
+    def episode(self, index: int) -> EpisodeInfo:
+        """Metadata of one episode."""
+        if not 0 <= index < len(self._episodes):
+            raise IndexError(f"episode {index} out of range (dataset has {len(self._episodes)})")
+        return self._episodes[index]
+
+    def read_meta_json(self, name: str) -> Any | None:
+        """A JSON file of ``meta/`` (e.g. ``pairing.json``), or None."""
+        path = self.root / "meta" / name
+        return read_json(path) if path.exists() else None
+
+    # ---------------------------------------------------------------------------------- statistics
+
+    def _stats_features(self) -> list[str]:
+        return [
+            k
+            for k, f in self.info["features"].items()
+            if f["dtype"] in _NUMERIC and k not in _SKIP_STATS and not k.startswith("annotation.")
+        ]
+
+    def _with_slices(self, stats: dict[str, Stats]) -> dict[str, Stats]:
+        out = dict(stats)
+        for key, piece in self.modality.slices.items():
+            if piece.original_key in stats:
+                out[key] = {
+                    name: (value if name == "count" else np.asarray(value)[piece.start : piece.end])
+                    for name, value in stats[piece.original_key].items()
+                }
+        return out
+
+    @property
+    def stats(self) -> dict[str, Stats]:
+        """``meta/stats.json`` plus sliced stats of the modality keys; computed from the data when absent."""
+        if self._raw_stats is None:
+            path = self.root / STATS_PATH
+            if path.exists():
+                data = read_json(path)
+                if not isinstance(data, dict) or not all(isinstance(v, dict) for v in data.values()):
+                    raise DatasetError(path, "expected {feature: {stat: list}}")
+                self._raw_stats = stats_from_json(data)
+            else:
+                self._raw_stats = aggregate_stats([self.episode_stats(e.index) for e in self._episodes])
+        return self._with_slices(self._raw_stats)
+
+    def episode_stats(self, index: int) -> dict[str, Stats]:
+        """Per-episode stats (``meta/episodes_stats.jsonl`` when present, else computed from the data)."""
+        self.episode(index)
+        if self._episode_stats is None:
+            self._episode_stats = {}
+            path = self.root / EPISODES_STATS_PATH
+            if path.exists():
+                for row in read_jsonl(path):
+                    self._episode_stats[int(row["episode_index"])] = stats_from_json(row.get("stats", {}))
+        if index not in self._episode_stats:
+            columns = self._read_stored(index, self._stats_features())
+            self._episode_stats[index] = {
+                k: feature_stats(v.reshape(len(v), -1).astype(np.float64)) for k, v in columns.items()
+            }
+        return self._with_slices(self._episode_stats[index])
+
+    # ------------------------------------------------------------------------------------ frames
+
+    def data_file(self, episode: int) -> Path:
+        """The parquet file holding an episode's frames."""
+        self.episode(episode)
+        try:
+            relative = self.info["data_path"].format(
+                episode_chunk=self._chunk(episode), episode_index=episode
+            )
+        except (KeyError, IndexError, ValueError) as exc:
+            raise DatasetError(self.root / INFO_PATH, f"data_path template is invalid: {exc}") from exc
+        return self.root / relative
+
+    def video_file(self, key: str, episode: int) -> Path:
+        """The mp4 file of one camera and episode."""
+        try:
+            relative = self.info["video_path"].format(
+                episode_chunk=self._chunk(episode), video_key=key, episode_index=episode
+            )
+        except (KeyError, IndexError, ValueError) as exc:
+            raise DatasetError(self.root / INFO_PATH, f"video_path template is invalid: {exc}") from exc
+        return self.root / relative
+
+    def _check_data_file(self, ep: EpisodeInfo) -> None:
+        path = self.data_file(ep.index)
+        if not path.exists():
+            raise DatasetError(path, f"episode {ep.index}: parquet file is missing")
+        try:
+            rows = pq.ParquetFile(path).metadata.num_rows
+        except Exception as exc:  # pyarrow raises several types for a damaged footer
+            raise DatasetError(path, f"cannot read parquet file (truncated or corrupt?): {exc}") from exc
+        if rows != ep.length:
+            raise DatasetError(
+                path,
+                f"episode {ep.index}: {EPISODES_PATH} gives {ep.length} frames but the file has {rows} rows",
+            )
+
+    def _read_stored(self, episode: int, keys: list[str]) -> dict[str, np.ndarray]:
+        """Stored columns of one episode's parquet file (scalar (N, 1) lists flattened to (N,))."""
+        path = self.data_file(episode)
+        cached = self._files.get(path)
+        if cached is None:
+            cached = self._files[path] = {}
+            while len(self._files) > self.max_cached_files:
+                self._files.popitem(last=False)
+        self._files.move_to_end(path)
+        missing = [k for k in keys if k not in cached]
+        if missing:
+            names = pq.read_schema(path).names if path.exists() else []
+            absent = [k for k in missing if k not in names]
+            if absent and names:
+                raise DatasetError(
+                    path, f"column(s) {absent} are missing (declared in meta/info.json or modality.json)"
+                )
+            table = read_parquet(path, missing)
+            for key in missing:
+                values = column_to_numpy(table.column(key))
+                cached[key] = values[:, 0] if values.ndim == 2 and values.shape[1] == 1 else values
+        return {k: cached[k] for k in keys}
+
+    def read_columns(self, episode: int, keys: list[str]) -> dict[str, np.ndarray]:
+        """Read numeric features of a whole episode.
+
+        Args:
+            episode: Episode index.
+            keys: Feature names (not cameras): stored columns, ``state.<name>`` / ``action.<name>``
+                slices, or ``task_index`` (the instruction column, see the module docstring).
+
+        Returns:
+            ``{key: array}``: (N, D) for vector features, (N,) for scalar ones (N = episode length).
+        """
+        for key in keys:
+            if key not in self.features:
+                raise KeyError(f"unknown feature {key!r}{did_you_mean(key, self.features)}")
+            if self.features[key]["dtype"] in CAMERA_DTYPES:
+                raise KeyError(f"{key!r} is a camera feature: use read_frames")
+        self.episode(episode)
+        stored = []
+        for key in keys:
+            if key in self.modality.slices:
+                stored.append(self.modality.slices[key].original_key)
+            elif key == "task_index":
+                stored.append(self.modality.instruction_column or "task_index")
+            else:
+                stored.append(key)
+        columns = self._read_stored(episode, list(dict.fromkeys(stored)))
+        out = {}
+        for key, source in zip(keys, stored, strict=True):
+            values = columns[source]
+            if key in self.modality.slices:
+                piece = self.modality.slices[key]
+                values = values[:, piece.start : piece.end]
+            out[key] = np.array(values)
+        return out
+
+    def read_frames(self, key: str, episode: int, frame_indices: np.ndarray | list[int]) -> np.ndarray:
+        """Read camera frames of one episode.
+
+        Args:
+            key: A camera feature (``observation.images.<name>``) or its modality alias ``video.<name>``.
+            episode: Episode index.
+            frame_indices: Frame indices within the episode, shape (T,).
+
+        Returns:
+            uint8 array (T, H, W, 3), RGB.
+        """
+        key = self.modality.videos.get(key, key)
+        if key not in self.camera_keys:
+            names = [*self.camera_keys, *self.modality.videos]
+            raise KeyError(f"{key!r} is not a camera feature{did_you_mean(key, names)}")
+        ep = self.episode(episode)
+        frames = np.asarray(frame_indices, dtype=np.int64).reshape(-1)
+        if frames.size and (frames.min() < 0 or frames.max() >= ep.length):
+            raise IndexError(f"episode {episode} has {ep.length} frames; asked for frames {frames.tolist()}")
+        height, width = self.info["features"][key]["shape"][:2]
+        if frames.size == 0:
+            return np.zeros((0, height, width, 3), np.uint8)
+        if self.info["features"][key]["dtype"] == "video":
+            path = self.video_file(key, episode)
+            try:
+                out = self._decoder.decode(path, frames / self.fps, tolerance_s=0.5 / self.fps)
+            except DatasetError as exc:
+                raise DatasetError(path, f"episode {episode}, {key}: {exc.message}") from exc
+        else:
+            path = self.data_file(episode)
+            cells = read_parquet(path, [key]).column(key).combine_chunks().field("bytes")
+            out = np.stack([decode_image(cells[int(f)].as_py()) for f in frames])
+        if out.shape[1:3] != (height, width):
+            raise DatasetError(
+                path,
+                f"episode {episode}, {key}: frames are {out.shape[1:3]} (H, W), "
+                f"meta/info.json says {(height, width)}",
+            )
+        return out
