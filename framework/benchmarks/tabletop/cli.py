@@ -62,7 +62,10 @@ def print_manifest(manifest: dict[str, Any], out: str) -> None:
 
 
 def _cmd_info(args: argparse.Namespace) -> int:
-    from framework.benchmarks.tabletop.info import benchmark_info, print_benchmark_info
+    if args.benchmark == "robocasa_dc":
+        from framework.benchmarks.robocasa_dc.info import benchmark_info, print_benchmark_info
+    else:
+        from framework.benchmarks.tabletop.info import benchmark_info, print_benchmark_info
 
     info = benchmark_info()
     if args.json:
@@ -101,11 +104,11 @@ def add_generate_command(data: Any) -> None:
 
 
 def add_benchmark_command(sub: Any) -> None:
-    """``dcvla benchmark info tabletop`` under the root sub-parsers."""
+    """``dcvla benchmark info tabletop|robocasa_dc`` under the root sub-parsers."""
     bench = sub.add_parser("benchmark", help="simulated benchmarks").add_subparsers(
         dest="benchmark_command", required=True
     )
     p = bench.add_parser("info", help="tasks, instructions, categories, TIR and splits of a benchmark")
-    p.add_argument("benchmark", choices=["tabletop"], help="benchmark name")
+    p.add_argument("benchmark", choices=["tabletop", "robocasa_dc"], help="benchmark name")
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(func=_cmd_info)
