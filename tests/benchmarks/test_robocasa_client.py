@@ -1,4 +1,4 @@
-"""scripts/robocasa_client.py: its protocol loop drives a real ``dcvla serve``, a tabletop env as simulator."""
+"""scripts/robocasa_client.py: its protocol loop drives a real ``dcvla serve`` (tabletop env as simulator)."""
 
 from __future__ import annotations
 
