@@ -6,9 +6,10 @@
 #   DCVLA_TORCH="torch==2.13.0" DCVLA_TORCH_INDEX_URL=https://download.pytorch.org/whl/cu128 bash scripts/setup.sh
 #   DCVLA_EXTRAS="dev" bash scripts/setup.sh  # without the simulator (no robosuite / MuJoCo)
 #
-# Extras: "dev" (tests, ruff) and "sim" (robosuite + MuJoCo for the tabletop benchmark; robosuite itself is
-# installed with --no-deps, see pyproject.toml). With "sim", missing Debian GL libraries for offscreen
-# rendering (EGL, else OSMesa) are installed with apt-get when this runs as root; see docs/install.md.
+# Extras: "dev" (tests, ruff, and the MCAP tools of "mcap"), "mcap" (dcvla data import-mcap / export-mcap)
+# and "sim" (robosuite + MuJoCo for the tabletop benchmark; robosuite itself is installed with --no-deps,
+# see pyproject.toml). With "sim", missing Debian GL libraries for offscreen rendering (EGL, else OSMesa)
+# are installed with apt-get when this runs as root; see docs/install.md.
 #
 # Idempotent: a second run reuses the environment and installs nothing that is already satisfied.
 set -euo pipefail
