@@ -332,6 +332,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--cameras", help="calibration YAML/JSON (default: the dataset's meta/cameras.json)")
     p.add_argument("--overwrite", action="store_true", help="recompute existing trace columns")
     p.set_defaults(func=_cmd_data_add_traces)
+    from framework.data.mcap_io.cli import add_mcap_commands
+
+    add_mcap_commands(data)
     p = data.add_parser("synth", help="write the procedural synthetic tabletop dataset (and paired demos)")
     p.add_argument("out", help="new dataset directory")
     p.add_argument("--demo-out", help="also write a paired cross-embodiment demo dataset here")
