@@ -268,3 +268,33 @@ def test_cli_import_train_export_round_trip(tmp_path: Path, recordings: Path, ca
     assert main(["data", "import-mcap", str(recordings), "--map", str(tmp_path / "nope.yaml"), "--out",
                  str(tmp_path / "ds2")]) == 2  # fmt: skip
     assert "nope.yaml: map file is missing" in capsys.readouterr().err
+
+
+def test_export_run_draws_predicted_traces(tmp_path: Path, recordings: Path) -> None:
+    from mcap.reader import make_reader
+
+    from framework.config.loader import load_experiment
+    from framework.data.mcap_io.exporter import export_mcap
+    from framework.train import train
+    from tests.helpers import write_experiment
+
+    import_mcap(recordings, json_map(tmp_path), tmp_path / "ds")
+    exp = write_experiment(tmp_path / "exp.yaml", (tmp_path / "ds", tmp_path / "ds"), steps=1,
+                           checkpoint_every=1, batch_size=2, warmup_steps=0)  # fmt: skip
+    config = yaml.safe_load(exp.read_text())
+    config["method"] = {"type": "seetraceact", "trace_cameras": ["front"], "encoder_image_size": 32}
+    del config["data"]["demo_dataset"]  # the robot's own episodes are the demos
+    exp.write_text(yaml.safe_dump(config))
+    (run,) = load_experiment(exp)
+    train(run, tmp_path / "run", progress=False)
+    result = export_mcap(tmp_path / "run", tmp_path / "run.mcap", trace_every=4)
+    assert result["predicted_traces"]
+    with open(tmp_path / "run.mcap", "rb") as handle:
+        notes = [
+            json.loads(m.data) for _, _, m in make_reader(handle).iter_messages(["/camera/front/annotations"])
+        ]
+    assert len(notes) == 10
+    colours = [{a["outline_color"]["r"] for a in n["points"]} for n in notes]
+    assert all(1.0 in c for c in colours[:1])  # frame 0 has a predicted (red) trace
+    predicted = [a for a in notes[0]["points"] if a["outline_color"]["r"] == 1.0 and a["type"] == 1]
+    assert predicted and all(0 <= p["x"] <= SIZE and 0 <= p["y"] <= SIZE for p in predicted[0]["points"])

@@ -121,10 +121,9 @@ def _demo_frames(source: _Source, policy: Any) -> tuple[Any, bool]:
     if requirements.demo is None:
         return None, requirements.demo_pair is None  # demo-pair methods (UniSkill) predict no traces
     data = source.config.data
-    demo_root = Path(data.demo_dataset) if data.demo_dataset else source.dataset.root
-    demo = LeRobotV3Dataset(demo_root)
+    demo = LeRobotV3Dataset(data.demo_dataset) if data.demo_dataset else source.dataset
     episode = source.episode
-    if demo.root.resolve() != source.dataset.root.resolve():
+    if data.demo_dataset:  # as training: a demo dataset is paired through its meta/pairing.json
         pairing = load_pairing(demo, source.dataset)
         if episode not in pairing:
             raise DatasetError(demo.root / "meta" / "pairing.json", f"robot episode {episode} has no demo")
