@@ -182,7 +182,8 @@ def build_training_data(config: ExperimentConfig) -> TrainingData:
             "or add a data.synthetic section to generate one"
         )
     dataset = open_dataset(root)
-    demo_dataset = open_dataset(Path(data.demo_dataset)) if data.demo_dataset else None
+    own = not data.demo_dataset or Path(data.demo_dataset).resolve() == Path(data.dataset).resolve()
+    demo_dataset = None if own else open_dataset(Path(data.demo_dataset))  # the same path: its own episodes
     cameras = list(data.cameras) if data.cameras is not None else sorted(dataset.camera_keys)
     missing = [c for c in cameras if c not in dataset.camera_keys]
     if missing or not cameras:
