@@ -114,6 +114,23 @@ def _cmd_data_add_traces(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_data_merge(args: argparse.Namespace) -> int:
+    from framework.data.merge import merge_datasets
+
+    def log(line: str) -> None:
+        print(line, file=sys.stderr, flush=True)
+
+    result = merge_datasets(
+        args.sources, args.out, args.episodes_per_source, args.vcodec, args.pair_with, log=log
+    )
+    pairs = f", {result['pairs']} pair(s)" if result["pairs"] is not None else ""
+    print(
+        f"wrote {result['out']}: {result['episodes']} episode(s), {result['frames']} frame(s), "
+        f"{result['tasks']} task(s){pairs}"
+    )
+    return 0
+
+
 def _cmd_data_synth(args: argparse.Namespace) -> int:
     from framework.config.loader import apply_overrides
     from framework.config.schema import SyntheticDataConfig
@@ -332,6 +349,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--cameras", help="calibration YAML/JSON (default: the dataset's meta/cameras.json)")
     p.add_argument("--overwrite", action="store_true", help="recompute existing trace columns")
     p.set_defaults(func=_cmd_data_add_traces)
+    p = data.add_parser("merge", help="merge datasets (v3.0 or GR00T v2) into one LeRobot v3.0 dataset")
+    p.add_argument("sources", nargs="+", metavar="SRC", help="source dataset roots, merged in this order")
+    p.add_argument("--out", required=True, help="new dataset directory")
+    p.add_argument("--episodes-per-source", type=int, help="only the first N episodes of each source")
+    p.add_argument("--vcodec", choices=["libsvtav1", "h264"], default="libsvtav1", help="video codec")
+    p.add_argument("--pair-with", help="merged robot dataset the demo sources pair with (meta/pairing.json)")
+    p.set_defaults(func=_cmd_data_merge)
     from framework.data.mcap_io.cli import add_mcap_commands
 
     add_mcap_commands(data)
