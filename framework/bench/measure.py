@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import resource
 import statistics
 import time
@@ -78,10 +79,8 @@ def reset_peak_memory(device: torch.device | str) -> None:
     """Restart the peak-memory high-water marks (CUDA allocator; RSS through ``/proc/self/clear_refs``)."""
     if torch.device(device).type == "cuda":
         torch.cuda.reset_peak_memory_stats(device)
-    try:  # "5" resets VmHWM to the current RSS (Linux >= 4.0)
+    with contextlib.suppress(OSError):  # "5" resets VmHWM to the current RSS (Linux >= 4.0)
         _CLEAR_REFS.write_text("5")
-    except OSError:
-        pass
 
 
 def peak_rss_mib() -> float:

@@ -19,8 +19,15 @@ import torch
 
 from framework.bench.flops import count_flops, matmul_peak
 from framework.bench.measure import interleaved_times, peak_memory, ratio, reset_peak_memory
-from framework.bench.setup import BASELINE, FULL_DATA, QUICK_DATA, Subject, build_subject, experiment
-from framework.bench.setup import method_section
+from framework.bench.setup import (
+    BASELINE,
+    FULL_DATA,
+    QUICK_DATA,
+    Subject,
+    build_subject,
+    experiment,
+    method_section,
+)
 
 PRECISIONS = ("fp32", "bf16")
 TARGETS = {"bf16_speedup": 2.0, "step_over_no_demo_seetraceact": 1.25, "mfu": 0.30}
@@ -187,7 +194,15 @@ def print_train(payload: dict[str, Any]) -> None:
     print_table(
         f"bench train: size {cfg['size']}, batch {cfg['batch_size']}, {cfg['device']}, "
         f"bf16 matmul peak {peak:.3g} GFLOP/s",
-        ["method", "fp32 samp/s", "bf16 samp/s", "bf16/fp32", "step / no_demo (bf16)", "peak MiB (bf16)",
-         "GFLOP/step", "MFU"],
+        [
+            "method",
+            "fp32 samp/s",
+            "bf16 samp/s",
+            "bf16/fp32",
+            "step / no_demo (bf16)",
+            "peak MiB (bf16)",
+            "GFLOP/step",
+            "MFU",
+        ],
         rows,
     )
