@@ -337,6 +337,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--demo-out", help="also write a paired cross-embodiment demo dataset here")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="e.g. num_tasks=2")
     p.set_defaults(func=_cmd_data_synth)
+    from framework.bench.cli import add_bench_command
     from framework.benchmarks.tabletop.cli import add_benchmark_command, add_generate_command
     from framework.evaluation.cli import add_eval_command
     from framework.results.cli import add_analyze_command, add_table_command
@@ -350,6 +351,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_table_command(sub)
     add_analyze_command(sub)
     add_serve_command(sub)
+    add_bench_command(sub)
 
     pretrain = sub.add_parser("pretrain", help="pretrain auxiliary networks").add_subparsers(
         dest="pretrain_command", required=True

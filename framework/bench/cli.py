@@ -1,0 +1,110 @@
+"""``dcvla bench {train,infer,data}`` (registered by ``framework.cli``)."""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+from pathlib import Path
+from typing import Any
+
+
+def _work_dir(args: argparse.Namespace) -> tempfile.TemporaryDirectory | None:
+    """A temporary work directory unless ``--work-dir`` keeps the datasets and caches between runs."""
+    return None if args.work_dir else tempfile.TemporaryDirectory(prefix="dcvla_bench_")
+
+
+def _run(args: argparse.Namespace, run: Any) -> int:
+    tmp = _work_dir(args)
+    try:
+        work = Path(args.work_dir) if args.work_dir else Path(tmp.name)  # type: ignore[union-attr]
+        payload = run(work)
+    finally:
+        if tmp is not None:
+            tmp.cleanup()
+    return payload
+
+
+def _sizes(args: argparse.Namespace) -> dict[str, Any]:
+    return {
+        "methods": tuple(args.methods) if args.methods else None,
+        "size": args.size,
+        "batch_size": getattr(args, "batch_size", None),
+        "warmup": args.warmup,
+        "iters": args.iters,
+        "device": args.device,
+    }
+
+
+def _train_config(args: argparse.Namespace) -> Any:
+    from framework.bench.train import TrainBenchConfig
+
+    sizes = _sizes(args)
+    if args.quick:
+        return TrainBenchConfig.quick_config(**sizes)
+    return TrainBenchConfig(**{k: v for k, v in sizes.items() if v is not None})
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    from framework.bench.report import write_json
+    from framework.bench.train import print_train, run_train_bench
+
+    payload = _run(args, lambda work: run_train_bench(_train_config(args), work))
+    print_train(payload)
+    write_json(args.out, payload)
+    return 0
+
+
+def _cmd_infer(args: argparse.Namespace) -> int:
+    from framework.bench.infer import InferBenchConfig, print_infer, run_infer_bench
+    from framework.bench.report import write_json
+
+    sizes = _sizes(args)
+    sizes.pop("batch_size")
+    if args.quick:
+        cfg = InferBenchConfig.quick_config(**sizes)
+    else:
+        cfg = InferBenchConfig(**{k: v for k, v in sizes.items() if v is not None})
+    payload = _run(args, lambda work: run_infer_bench(cfg, work))
+    print_infer(payload)
+    write_json(args.out, payload)
+    return 0
+
+
+def _cmd_data(args: argparse.Namespace) -> int:
+    from framework.bench.loader import print_data, run_data_bench
+    from framework.bench.report import write_json
+
+    payload = _run(args, lambda work: run_data_bench(_train_config(args), work, batches=args.batches))
+    print_data(payload)
+    write_json(args.out, payload)
+    return 0
+
+
+def _common(p: argparse.ArgumentParser, batch: bool = True) -> None:
+    p.add_argument("--quick", action="store_true", help="tiny sizes, a few iterations (what the tests run)")
+    p.add_argument("--methods", nargs="+", metavar="NAME", help="methods to bench (default: see the command)")
+    p.add_argument("--size", choices=["tiny", "small", "n1.5"], help="backbone size (default: small)")
+    if batch:
+        p.add_argument("--batch-size", type=int, help="samples per training step (default: 8; quick: 2)")
+    p.add_argument("--warmup", type=int, help="untimed rounds before timing")
+    p.add_argument("--iters", type=int, help="timed rounds (the median is reported)")
+    p.add_argument("--device", choices=["cpu", "cuda"], default="cpu", help="where to run (default: cpu)")
+    p.add_argument("--work-dir", help="keep datasets and caches here (default: a temporary directory)")
+    p.add_argument("--out", metavar="FILE.json", help="write the figures to this JSON file (atomically)")
+
+
+def add_bench_command(sub: Any) -> None:
+    """``dcvla bench train|infer|data [--quick] [--methods ...] [--out FILE.json]``."""
+    bench = sub.add_parser("bench", help="performance benches (docs/performance.md)").add_subparsers(
+        dest="bench_command", required=True, metavar="BENCH"
+    )
+    p = bench.add_parser("train", help="training-step samples/s, memory, bf16/fp32, vs no_demo, MFU")
+    _common(p)
+    p.set_defaults(func=_cmd_train)
+    p = bench.add_parser("infer", help="action-chunk latency, demo cached vs recomputed, vs no_demo")
+    _common(p, batch=False)
+    p.set_defaults(func=_cmd_infer)
+    p = bench.add_parser("data", help="loader samples/s vs the step's consumption; demo-cache hit vs miss")
+    _common(p)
+    p.add_argument("--batches", type=int, default=8, help="timed loader batches (default: 8)")
+    p.set_defaults(func=_cmd_data)

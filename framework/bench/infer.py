@@ -1,0 +1,138 @@
+"""``dcvla bench infer``: latency of one action chunk per method, demo prepared once vs every call.
+
+One chunk is what a rollout asks for at each replanning step:
+:meth:`framework.inference.BatchedPolicy.predict` for one session (the VLM once, then K action-expert
+passes). "cached" prepares the demo once through :meth:`~framework.inference.BatchedPolicy.start` (as
+rollouts do); "recomputed" calls ``start`` (so :meth:`~framework.method.Method.prepare_demo`, e.g. the
+frozen video encoder) before every chunk. The two are timed interleaved; the headline ratio is
+SeeTraceAct's cached chunk over ``no_demo``'s.
+"""
+
+from __future__ import annotations
+
+import gc
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from framework.bench.measure import interleaved_times, ratio
+from framework.bench.setup import (
+    BASELINE,
+    FULL_DATA,
+    QUICK_DATA,
+    Subject,
+    build_subject,
+    demo_input,
+    experiment,
+    method_section,
+)
+
+TARGETS = {"cached_over_no_demo_seetraceact": 1.15}
+
+
+@dataclass(frozen=True)
+class InferBenchConfig:
+    """Sizes of one ``bench infer`` run.
+
+    Attributes:
+        methods: Methods to bench (None: every registered method).
+        size: Backbone size preset.
+        num_steps: Action-expert Euler steps K per chunk.
+        warmup: Untimed rounds.
+        iters: Timed rounds (median reported).
+        device: ``cpu`` or ``cuda``.
+        quick: Tiny dataset instead of the mp4 one.
+    """
+
+    methods: tuple[str, ...] | None = None
+    size: str = "small"
+    num_steps: int = 4
+    warmup: int = 3
+    iters: int = 10
+    device: str = "cpu"
+    quick: bool = False
+
+    @classmethod
+    def quick_config(cls, **overrides: Any) -> InferBenchConfig:
+        """The ``--quick`` sizes: tiny backbone, 2 warm-up + 5 timed rounds."""
+        base = {"size": "tiny", "warmup": 2, "iters": 5, "quick": True}
+        return cls(**{**base, **{k: v for k, v in overrides.items() if v is not None}})
+
+
+def chunk_callables(subject: Subject, device: str) -> dict[str, Any]:
+    """``{"cached": fn, "recomputed": fn}``: one chunk with the demo prepared once / before every chunk."""
+    from framework.inference import BatchedPolicy
+
+    data = subject.data
+    cfg = subject.config.data
+    runner = BatchedPolicy(
+        subject.policy, data.normalizer, cfg.state_key, cfg.action_key, cfg.embodiment_id, device
+    )
+    instruction = subject.batch["instruction"][0]
+    frames, length = demo_input(subject)
+    images = subject.batch["images"][:1].cpu()
+    states = np.zeros((1, data.state_dim), dtype=np.float32)
+    session = runner.start(instruction, frames, episode_length=length)
+
+    def cached() -> None:
+        session.step = 0
+        runner.predict([session], images, states)
+
+    def recomputed() -> None:
+        fresh = runner.start(instruction, frames, episode_length=length)
+        runner.predict([fresh], images, states)
+
+    return {"cached": cached, "recomputed": recomputed}
+
+
+def run_infer_bench(cfg: InferBenchConfig, work_dir: Path) -> dict[str, Any]:
+    """Bench every method of ``cfg``; returns the JSON payload."""
+    from framework.registry import METHODS
+
+    names = list(cfg.methods) if cfg.methods else METHODS.names()
+    if BASELINE in names:
+        names.remove(BASELINE)
+        names.insert(0, BASELINE)
+    data = QUICK_DATA if cfg.quick else FULL_DATA
+    backbone = {"size": cfg.size, "tune_llm": True, "num_inference_steps": cfg.num_steps}
+    methods: dict[str, Any] = {}
+    for i, name in enumerate(names):
+        raw = experiment(work_dir, method_section(name, cfg.size), backbone, data, 1, num_workers=0)
+        subject = build_subject(raw, 1, cfg.device)
+        warmup = cfg.warmup * 3 if i == 0 else cfg.warmup  # the process's first calls pay one-time set-up
+        times = interleaved_times(chunk_callables(subject, cfg.device), cfg.iters, warmup, cfg.device)
+        methods[name] = {
+            "cached_ms": 1e3 * times["cached"],
+            "recomputed_ms": 1e3 * times["recomputed"],
+            "recomputed_over_cached": ratio(times["recomputed"], times["cached"]),
+        }
+        del subject
+        gc.collect()
+    base = methods.get(BASELINE)
+    for result in methods.values():
+        result["cached_over_no_demo"] = ratio(result["cached_ms"], base["cached_ms"] if base else None)
+    return {
+        "bench": "infer",
+        "config": {**cfg.__dict__, "methods": names},
+        "methods": methods,
+        "targets": TARGETS,
+    }
+
+
+def print_infer(payload: dict[str, Any]) -> None:
+    """The infer bench's table."""
+    from framework.bench.report import print_table
+
+    cfg = payload["config"]
+    rows = [
+        [name, r["cached_ms"], r["recomputed_ms"], r["recomputed_over_cached"], r["cached_over_no_demo"]]
+        for name, r in payload["methods"].items()
+    ]
+    print_table(
+        f"bench infer: one chunk (VLM + {cfg['num_steps']} expert steps), size {cfg['size']}, "
+        f"{cfg['device']}",
+        ["method", "cached ms", "recomputed ms", "recomp/cached", "cached / no_demo"],
+        rows,
+    )
