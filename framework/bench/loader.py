@@ -98,7 +98,7 @@ def run_data_bench(cfg: TrainBenchConfig, work_dir: Path, batches: int = 8) -> d
     methods: dict[str, Any] = {}
     for i, name in enumerate(names):
         subject = subject_for(name, cfg, work_dir)  # the config's default data.num_workers
-        step = bench_subject(subject, cfg, warmup=cfg.warmup * 3 if i == 0 else None)
+        step = bench_subject(subject, cfg, warmup=cfg.warmup * 3 if i == 0 else None, flops=False)
         consumption = max(step["fp32"]["samples_per_s"], step["bf16"]["samples_per_s"])
         rate, workers = loader_rate(subject, cfg.batch_size, batches)
         methods[name] = {

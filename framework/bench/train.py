@@ -104,13 +104,15 @@ def step_flops(subject: Subject) -> int:
     return flops
 
 
-def bench_subject(subject: Subject, cfg: TrainBenchConfig, warmup: int | None = None) -> dict[str, Any]:
+def bench_subject(
+    subject: Subject, cfg: TrainBenchConfig, warmup: int | None = None, flops: bool = True
+) -> dict[str, Any]:
     """Both precisions of one method: step seconds, samples/s, peak memory; plus its FLOPs per step.
 
     The precisions are timed interleaved (one fp32 step, one bf16 step, ...) so that a load change on a
     shared machine hits both alike; peak memory is probed afterwards, one step per precision.
     """
-    result: dict[str, Any] = {"flops_per_step": step_flops(subject)}
+    result: dict[str, Any] = {"flops_per_step": step_flops(subject) if flops else None}
     steps = {precision: make_step(subject, precision) for precision in PRECISIONS}
     times = interleaved_times(steps, cfg.iters, cfg.warmup if warmup is None else warmup, cfg.device)
     for precision, step in steps.items():
