@@ -59,6 +59,7 @@ def test_bench_infer_quick(tmp_path: Path, work: Path) -> None:
         _positive(result["cached_ms"], result["recomputed_ms"], result["cached_over_no_demo"])
 
 
+@pytest.mark.slow  # DataLoader worker processes start torch: ~25 s on a loaded 2-core machine
 def test_bench_data_quick(tmp_path: Path, work: Path) -> None:
     payload = _bench(tmp_path, work, "data", "--batches", "4", "--methods", "seetraceact")
     for result in payload["methods"].values():
