@@ -13,7 +13,8 @@ def _work_dir(args: argparse.Namespace) -> tempfile.TemporaryDirectory | None:
     return None if args.work_dir else tempfile.TemporaryDirectory(prefix="dcvla_bench_")
 
 
-def _run(args: argparse.Namespace, run: Any) -> int:
+def _run(args: argparse.Namespace, run: Any) -> dict[str, Any]:
+    """Run ``run(work_dir)`` in ``--work-dir`` or a temporary directory removed afterwards."""
     tmp = _work_dir(args)
     try:
         work = Path(args.work_dir) if args.work_dir else Path(tmp.name)  # type: ignore[union-attr]
