@@ -39,6 +39,10 @@ class ConfigError(InvalidInputError):
         where = f"{source}: {key_path}" if key_path else source
         super().__init__(f"{where}: {message}")
 
+    def __reduce__(self) -> tuple:
+        """Pickle with the constructor's arguments (e.g. from a DataLoader worker to the main process)."""
+        return type(self), (self.source, self.key_path, self.message)
+
 
 class DatasetError(InvalidInputError):
     """A dataset on disk is malformed or does not match what was asked for.
@@ -52,6 +56,10 @@ class DatasetError(InvalidInputError):
         self.path = str(path)
         self.message = message
         super().__init__(f"{path}: {message}")
+
+    def __reduce__(self) -> tuple:
+        """Pickle with the constructor's arguments (e.g. from a DataLoader worker to the main process)."""
+        return type(self), (self.path, self.message)
 
 
 class NonFiniteLossError(DcvlaError):

@@ -39,8 +39,9 @@ from framework.data.meta import (
     STATS_PATH,
     EpisodeInfo,
     VideoSegment,
+    check_schema,
     check_totals,
-    column_to_numpy,
+    checked_values,
     load_info,
     read_json,
     read_parquet,
@@ -333,9 +334,11 @@ class Gr00tV2Dataset:
         if not path.exists():
             raise DatasetError(path, f"episode {ep.index}: parquet file is missing")
         try:
-            rows = pq.ParquetFile(path).metadata.num_rows
+            parquet = pq.ParquetFile(path)
+            rows, schema = parquet.metadata.num_rows, parquet.schema_arrow
         except Exception as exc:  # pyarrow raises several types for a damaged footer
             raise DatasetError(path, f"cannot read parquet file (truncated or corrupt?): {exc}") from exc
+        check_schema(path, schema, self.info["features"], require_all=False)
         if rows != ep.length:
             raise DatasetError(
                 path,
@@ -361,7 +364,8 @@ class Gr00tV2Dataset:
                 )
             table = read_parquet(path, missing)
             for key in missing:
-                values = column_to_numpy(table.column(key))
+                feature = self.info["features"].get(key)
+                values = checked_values(path, key, feature, table.column(key), f"episode {episode}: ")
                 cached[key] = values[:, 0] if values.ndim == 2 and values.shape[1] == 1 else values
         return {k: cached[k] for k in keys}
 

@@ -10,7 +10,11 @@ from framework.data.dataset import open_dataset
 
 
 def dataset_summary(path: str | Path) -> dict[str, Any]:
-    """Summarize a dataset (metadata, checked against the data files; no frame is decoded).
+    """Summarize a dataset (metadata, checked against the data files).
+
+    A LeRobot v3.0 dataset's numeric columns are read and the last frame of each video file is decoded
+    (:meth:`~framework.data.lerobot_v3.LeRobotV3Dataset.verify_files`), so that a damaged file is reported
+    here rather than in the middle of training.
 
     Args:
         path: Dataset root.
@@ -24,6 +28,8 @@ def dataset_summary(path: str | Path) -> dict[str, Any]:
         DatasetError: The dataset is missing or malformed.
     """
     ds = open_dataset(path)
+    if hasattr(ds, "verify_files"):
+        ds.verify_files()
     meta = ds.root / "meta"
     return {
         "root": str(ds.root),

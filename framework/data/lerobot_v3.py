@@ -30,7 +30,9 @@ from framework.data.meta import (
     INFO_PATH,
     EpisodeInfo,
     VideoSegment,
+    check_schema,
     check_totals,
+    checked_values,
     column_to_numpy,
     load_episodes,
     load_info,
@@ -197,6 +199,7 @@ class LeRobotV3Dataset:
         path = self._data_path(chunk, file)
         in_file = self._by_file[(chunk, file)]
         table = read_parquet(path, ["episode_index", "index"])
+        check_schema(path, pq.read_schema(path), self.features)
         episode_col = column_to_numpy(table.column("episode_index"))
         index_col = column_to_numpy(table.column("index"))
         for ep in in_file:
@@ -212,7 +215,7 @@ class LeRobotV3Dataset:
                 )
             self._rows[ep.index] = (int(rows[0]), int(rows[0]) + ep.length)
 
-    def _file_columns(self, path: Path, keys: list[str]) -> dict[str, Any]:
+    def _file_columns(self, path: Path, keys: list[str], episode: int) -> dict[str, Any]:
         cached = self._files.get(path)
         if cached is None:
             cached = self._files[path] = {}
@@ -227,7 +230,9 @@ class LeRobotV3Dataset:
                 raise DatasetError(path, f"column(s) {absent} declared in meta/info.json are missing")
             table = read_parquet(path, missing)
             for key in missing:
-                cached[key] = column_to_numpy(table.column(key))
+                cached[key] = checked_values(
+                    path, key, self.features.get(key), table.column(key), f"episode {episode}: "
+                )
         return {k: cached[k] for k in keys}
 
     def _image_bytes(self, key: str, episode: int) -> pa.Array:
@@ -263,6 +268,27 @@ class LeRobotV3Dataset:
         start, stop = self._rows[episode]
         return self.data_file(episode), start, stop
 
+    def verify_files(self) -> None:
+        """Read every numeric column of every data file and the last frame of every video file.
+
+        Catches what opening does not (it reads only footers and index columns): rows of the wrong
+        length, and truncated or unreadable mp4 files. Images in parquet are not decoded.
+
+        Raises:
+            DatasetError: Naming the file and the episode.
+        """
+        numeric = [k for k, f in self.features.items() if f["dtype"] not in CAMERA_DTYPES]
+        for episodes in self._by_file.values():
+            self.read_columns(episodes[0].index, numeric)
+        last: dict[tuple[str, int, int], EpisodeInfo] = {}
+        for ep in self._episodes:
+            for key, segment in ep.videos.items():
+                where = (key, segment.chunk_index, segment.file_index)
+                if where not in last or segment.from_timestamp > last[where].videos[key].from_timestamp:
+                    last[where] = ep
+        for (key, _, _), ep in sorted(last.items()):
+            self.read_frames(key, ep.index, [ep.length - 1])
+
     def read_columns(self, episode: int, keys: list[str]) -> dict[str, np.ndarray]:
         """Read numeric features of a whole episode.
 
@@ -279,7 +305,7 @@ class LeRobotV3Dataset:
             if self.features[key]["dtype"] in CAMERA_DTYPES:
                 raise KeyError(f"{key!r} is a camera feature: use read_frames")
         path, start, stop = self._episode_rows(episode)
-        columns = self._file_columns(path, list(keys))
+        columns = self._file_columns(path, list(keys), episode)
         return {k: np.array(v[start:stop]) for k, v in columns.items()}
 
     def read_frames(self, key: str, episode: int, frame_indices: np.ndarray | list[int]) -> np.ndarray:

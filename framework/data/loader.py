@@ -1,14 +1,22 @@
-"""Batching of training samples: ``collate`` and ``make_dataloader``."""
+"""Batching of training samples: ``collate`` and ``make_dataloader``.
+
+With worker processes, a :class:`~framework.errors.DcvlaError` raised while loading a sample (e.g. a
+``DatasetError`` naming a truncated video and its episode) is carried to the main process as a value
+and raised there as itself: torch would otherwise turn it into a ``RuntimeError`` holding the worker's
+traceback text.
+"""
 
 from __future__ import annotations
 
 import signal
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from typing import Any
 
 import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset, Sampler
+
+from framework.errors import DcvlaError
 
 
 def collate(samples: Sequence[dict[str, Any]]) -> dict[str, Any]:
@@ -48,6 +56,44 @@ def collate(samples: Sequence[dict[str, Any]]) -> dict[str, Any]:
     return batch
 
 
+class _WorkerFailure:
+    """A DcvlaError raised in a worker process, sent to the main process in place of a batch."""
+
+    def __init__(self, error: DcvlaError) -> None:
+        self.error = error
+
+
+class _CarryErrors(Dataset):
+    """Wraps a dataset so that a DcvlaError while loading a sample becomes a :class:`_WorkerFailure`."""
+
+    def __init__(self, samples: Dataset) -> None:
+        self.samples = samples
+
+    def __len__(self) -> int:
+        return len(self.samples)
+
+    def __getitem__(self, index: int) -> Any:
+        try:
+            return self.samples[index]
+        except DcvlaError as exc:
+            return _WorkerFailure(exc)
+
+
+def _collate_carrying(samples: Sequence[Any]) -> Any:
+    failure = next((s for s in samples if isinstance(s, _WorkerFailure)), None)
+    return failure if failure is not None else collate(samples)
+
+
+class _RaisingLoader(DataLoader):
+    """A DataLoader over :class:`_CarryErrors` that raises a worker's DcvlaError in the main process."""
+
+    def __iter__(self) -> Iterator[Any]:
+        for batch in super().__iter__():
+            if isinstance(batch, _WorkerFailure):
+                raise batch.error
+            yield batch
+
+
 def _worker_init(_: int) -> None:
     torch.set_num_threads(1)  # workers decode and index; one thread each avoids oversubscribing the cores
     # Ctrl-C reaches the whole process group: the main process turns it into a checkpoint-and-exit, so the
@@ -77,20 +123,23 @@ def make_dataloader(
         drop_last: Drop a last incomplete batch.
 
     Returns:
-        A DataLoader yielding :func:`collate` batches; memory is pinned only when CUDA is available.
+        A DataLoader yielding :func:`collate` batches; memory is pinned only when CUDA is available. With
+        workers, a DcvlaError of a worker is raised as itself by the main process's iteration.
     """
     kwargs: dict[str, Any] = {}
+    loader_class, collate_fn = DataLoader, collate
     if num_workers > 0:
         kwargs.update(persistent_workers=True, prefetch_factor=prefetch_factor, worker_init_fn=_worker_init)
+        loader_class, collate_fn, samples = _RaisingLoader, _collate_carrying, _CarryErrors(samples)
     if seed is not None:
         kwargs["generator"] = torch.Generator().manual_seed(seed)
-    return DataLoader(
+    return loader_class(
         samples,
         batch_size=batch_size,
         sampler=sampler,
         shuffle=False,
         num_workers=num_workers,
-        collate_fn=collate,
+        collate_fn=collate_fn,
         pin_memory=torch.cuda.is_available(),
         drop_last=drop_last,
         **kwargs,

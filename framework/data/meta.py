@@ -81,6 +81,115 @@ def column_to_numpy(column: pa.ChunkedArray | pa.Array) -> np.ndarray:
     return column.to_numpy(zero_copy_only=False)
 
 
+NUMERIC_DTYPES = (
+    "bool",
+    "int8",
+    "int16",
+    "int32",
+    "int64",
+    "uint8",
+    "uint16",
+    "uint32",
+    "uint64",
+    "float16",
+    "float32",
+    "float64",
+)  # feature dtypes whose columns must be numeric
+
+
+def _numeric(arrow_type: pa.DataType) -> bool:
+    return (
+        pa.types.is_integer(arrow_type) or pa.types.is_floating(arrow_type) or pa.types.is_boolean(arrow_type)
+    )
+
+
+def schema_problem(feature: dict, arrow_type: pa.DataType) -> str | None:
+    """Why a parquet column of ``arrow_type`` cannot hold ``feature`` (an ``info.json`` entry), or None.
+
+    Numeric features need a numeric column, or (nested) lists of numbers, with the declared length when
+    the list has a fixed size; ``image`` features need a struct with a ``bytes`` field. Other dtypes
+    (e.g. strings) are not checked.
+    """
+    dtype, shape = feature["dtype"], list(feature["shape"])
+    declared = f"meta/info.json declares {dtype} {shape}"
+    if dtype == "image":
+        if not pa.types.is_struct(arrow_type) or arrow_type.get_field_index("bytes") < 0:
+            return f"expected a struct {{bytes, path}} column, got {arrow_type} ({declared})"
+        return None
+    if dtype not in NUMERIC_DTYPES:
+        return None
+    inner, depth = arrow_type, 0
+    while pa.types.is_list(inner) or pa.types.is_large_list(inner) or pa.types.is_fixed_size_list(inner):
+        if pa.types.is_fixed_size_list(inner) and depth < len(shape) and inner.list_size != shape[depth]:
+            return f"lists of {inner.list_size} values, got type {arrow_type} ({declared})"
+        inner, depth = inner.value_type, depth + 1
+    if not _numeric(inner):
+        return f"holds {inner} values, not numbers (column type {arrow_type}; {declared})"
+    if depth > len(shape) or (depth == 0 and shape != [1]):
+        return f"column type {arrow_type} does not have the declared shape ({declared})"
+    return None
+
+
+def checked_values(
+    path: Path, key: str, feature: dict | None, column: pa.ChunkedArray, where: str = ""
+) -> np.ndarray:
+    """:func:`column_to_numpy` of a column, checked against its ``info.json`` feature.
+
+    Args:
+        path: The parquet file (named in errors).
+        key: The column name.
+        feature: Its ``meta/info.json`` entry (None: not declared, only converted).
+        column: The column.
+        where: Prefix for error messages, e.g. ``"episode 3: "``.
+
+    Returns:
+        array (N,) or (N, *shape).
+
+    Raises:
+        DatasetError: Ragged lists, non-numeric values or a shape other than the declared one.
+    """
+    problem = None if feature is None else schema_problem(feature, column.type)
+    if problem is None:
+        try:
+            values = column_to_numpy(column)
+        except (ValueError, pa.ArrowException) as exc:
+            raise DatasetError(path, f"{where}column {key!r}: cannot convert to an array ({exc})") from exc
+        if feature is not None and feature["dtype"] in NUMERIC_DTYPES:
+            shape = tuple(feature["shape"])
+            if values.shape[1:] != shape and not (shape == (1,) and values.ndim == 1):
+                problem = f"rows have shape {values.shape[1:]}, meta/info.json declares {list(shape)}"
+            elif values.dtype.kind not in "biuf":
+                problem = f"holds {values.dtype} values, not numbers"
+        if problem is None:
+            return values
+    raise DatasetError(path, f"{where}column {key!r}: {problem}")
+
+
+def check_schema(path: Path, schema: pa.Schema, features: dict[str, dict], require_all: bool = True) -> None:
+    """Check that a data file has a column of a fitting type for every declared non-video feature.
+
+    Args:
+        path: The parquet file (named in errors).
+        schema: Its arrow schema.
+        features: ``meta/info.json`` features to look for (video features are skipped).
+        require_all: A declared column that is absent is an error (otherwise only present ones are
+            checked, and an absent one is reported when it is read).
+
+    Raises:
+        DatasetError: A declared column is missing or of a type that cannot hold the feature.
+    """
+    wanted = {k: f for k, f in features.items() if f["dtype"] != "video"}
+    absent = [k for k in wanted if k not in schema.names]
+    if absent and require_all:
+        raise DatasetError(path, f"column(s) {absent} declared in meta/info.json are missing")
+    for key, feature in wanted.items():
+        if key not in schema.names:
+            continue
+        problem = schema_problem(feature, schema.field(key).type)
+        if problem is not None:
+            raise DatasetError(path, f"column {key!r}: {problem}")
+
+
 def read_json(path: Path) -> Any:
     """Parse a JSON file; a missing or malformed file raises DatasetError naming it."""
     try:
@@ -128,6 +237,8 @@ def load_info(root: Path, versions: tuple[str, ...] = (CODEBASE_VERSION,)) -> di
     for key, feature in info["features"].items():
         if not isinstance(feature, dict) or "dtype" not in feature or "shape" not in feature:
             raise DatasetError(path, f"features.{key}: expected an object with 'dtype' and 'shape'")
+        if not isinstance(feature["dtype"], str):
+            raise DatasetError(path, f"features.{key}.dtype: expected a string, got {feature['dtype']!r}")
         shape = feature["shape"]
         if not isinstance(shape, list) or not all(isinstance(s, int) and s > 0 for s in shape):
             raise DatasetError(path, f"features.{key}.shape: expected a list of positive ints, got {shape}")
