@@ -8,7 +8,8 @@ Layout of a run directory::
     run_dir/checkpoints/latest                              # name of the newest complete checkpoint
 
 A checkpoint is written into a hidden temporary directory and renamed into place, and ``latest`` is
-replaced atomically afterwards, so a crash at any moment leaves the previous checkpoint intact.
+replaced atomically afterwards, so a crash at any moment leaves the previous checkpoint intact. The
+hidden directory a killed process leaves behind is never read, and the next checkpoint removes it.
 """
 
 from __future__ import annotations
@@ -104,6 +105,8 @@ def save_checkpoint(
     root = checkpoint_dir(run_dir)
     root.mkdir(parents=True, exist_ok=True)
     final = root / f"step_{step:08d}"
+    for stale in root.glob(".step_*"):  # half-written by a process that was killed (one writer per run)
+        shutil.rmtree(stale, ignore_errors=True)
     tmp = Path(tempfile.mkdtemp(dir=root, prefix=f".{final.name}."))
     try:
         tensors = {k: v.detach().to("cpu").contiguous() for k, v in model_state.items()}

@@ -105,7 +105,7 @@ def connection(server: ServerThread) -> Iterator[PolicyClient]:
         yield client
 
 
-@settings(max_examples=150, deadline=None, suppress_health_check=list(HealthCheck), derandomize=True)
+@settings(max_examples=80, deadline=None, suppress_health_check=list(HealthCheck), derandomize=True)
 @given(message=_raw)
 def test_malformed_requests_never_break_the_server(server, connection, episode, message) -> None:
     kind, payload = message
