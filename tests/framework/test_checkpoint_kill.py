@@ -65,7 +65,7 @@ def test_sigkill_during_checkpoint_keeps_previous_and_resume_finishes(tmp_path, 
         cwd=tmp_path,
         timeout=300,
     )
-    assert proc.returncode == -signal.SIGKILL, proc.stderr  # ~30 s per case on 2 busy cores
+    assert proc.returncode == -signal.SIGKILL, proc.stderr
 
     root = run_dir / "checkpoints"
     assert (root / "latest").read_text().strip() == "step_00000004"
