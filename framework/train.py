@@ -125,7 +125,13 @@ def _to_device(batch: dict[str, Any], device: torch.device) -> dict[str, Any]:
     }
 
 
-def _make_optimizer(policy: Policy, config: Any) -> torch.optim.Optimizer:
+def make_optimizer(policy: Policy, config: Any) -> torch.optim.Optimizer:
+    """The training loop's AdamW over the trainable parameters (fused where torch has it built).
+
+    Args:
+        policy: The policy.
+        config: A :class:`~framework.config.schema.TrainConfig` (lr, betas, eps, weight_decay).
+    """
     params = [p for p in policy.parameters() if p.requires_grad]
     if not params:
         raise InvalidInputError("every parameter is frozen: check backbone.tune_* and the method's config")
@@ -243,7 +249,7 @@ def train(
         seed_everything(tcfg.seed)  # model init does not depend on how much randomness data loading used
         policy = build_policy(cfg, action_dim=data.action_dim)
         data.attach_method(policy.method, device=accelerator.device)
-    optimizer = _make_optimizer(policy, tcfg)
+    optimizer = make_optimizer(policy, tcfg)
     scheduler = make_scheduler(optimizer, tcfg.warmup_steps, tcfg.steps, tcfg.scheduler)
     noise = torch.Generator(device=accelerator.device).manual_seed(tcfg.seed + 1)
 

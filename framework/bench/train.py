@@ -1,7 +1,7 @@
 """``dcvla bench train``: samples/s and peak memory of one training step per method, fp32 and bf16.
 
 Every registered method is built at one backbone size and timed on one fixed batch from the training
-pipeline (cached demo features included), with its own AdamW: forward under the precision's autocast,
+pipeline (cached demo features included), with the training loop's AdamW (fused): forward under autocast,
 backward, optimizer step; warm-up steps are excluded and the median of the timed steps is reported.
 Ratios: bf16 over fp32 per method, each method over ``no_demo``, and model FLOP/s (``FlopCounterMode``
 over one forward + backward) over the bf16 matmul peak measured in the same run.
@@ -73,10 +73,11 @@ def autocast(precision: str, device: torch.device | str) -> contextlib.AbstractC
 
 def make_step(subject: Subject, precision: str) -> Any:
     """A closure running one training step (forward, backward, AdamW step) on the subject's batch."""
+    from framework.train import make_optimizer
+
     policy = subject.policy
     policy.train()
-    params = [p for p in policy.parameters() if p.requires_grad]
-    optimizer = torch.optim.AdamW(params, lr=1e-5, betas=(0.95, 0.999), weight_decay=1e-5)
+    optimizer = make_optimizer(policy, subject.config.train)  # the training loop's own (fused) AdamW
     generator = torch.Generator(device=subject.batch["state"].device).manual_seed(0)
     device = subject.batch["state"].device
 
