@@ -1,4 +1,4 @@
-"""``dcvla bench {train,infer,data}`` (registered by ``framework.cli``)."""
+"""``dcvla bench {train,infer,data,eval}`` (registered by ``framework.cli``)."""
 
 from __future__ import annotations
 
@@ -81,6 +81,19 @@ def _cmd_data(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_eval(args: argparse.Namespace) -> int:
+    from framework.bench.evaluation import EvalBenchConfig, print_eval, run_eval_bench
+    from framework.bench.report import write_json
+
+    cfg = EvalBenchConfig.quick_config() if args.quick else EvalBenchConfig()
+    if args.size:
+        cfg = EvalBenchConfig(**{**cfg.__dict__, "size": args.size})
+    payload = _run(args, lambda work: run_eval_bench(cfg, work))
+    print_eval(payload)
+    write_json(args.out, payload)
+    return 0
+
+
 def _common(p: argparse.ArgumentParser, batch: bool = True) -> None:
     p.add_argument("--quick", action="store_true", help="tiny sizes, a few iterations (what the tests run)")
     p.add_argument("--methods", nargs="+", metavar="NAME", help="methods to bench (default: see the command)")
@@ -95,7 +108,7 @@ def _common(p: argparse.ArgumentParser, batch: bool = True) -> None:
 
 
 def add_bench_command(sub: Any) -> None:
-    """``dcvla bench train|infer|data [--quick] [--methods ...] [--out FILE.json]``."""
+    """``dcvla bench train|infer|data|eval [--quick] [--out FILE.json]``."""
     bench = sub.add_parser("bench", help="performance benches (docs/performance.md)").add_subparsers(
         dest="bench_command", required=True, metavar="BENCH"
     )
@@ -109,3 +122,11 @@ def add_bench_command(sub: Any) -> None:
     _common(p)
     p.add_argument("--batches", type=int, default=8, help="timed loader batches (default: 8)")
     p.set_defaults(func=_cmd_data)
+    p = bench.add_parser(
+        "eval", help="dcvla eval's env steps/s with 1 vs 2 worker processes (batched inference)"
+    )
+    p.add_argument("--quick", action="store_true", help="tiny sizes, one round (what the tests run)")
+    p.add_argument("--size", choices=["tiny", "small"], help="backbone size of the policy (default: small)")
+    p.add_argument("--work-dir", help="keep the benchmark and the run here (default: a temporary directory)")
+    p.add_argument("--out", metavar="FILE.json", help="write the figures to this JSON file (atomically)")
+    p.set_defaults(func=_cmd_eval)

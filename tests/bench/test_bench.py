@@ -82,3 +82,13 @@ def test_gpu_check_dry_run(tmp_path: Path, work: Path) -> None:
 def test_gpu_check_script_calls_the_module() -> None:
     script = Path(__file__).resolve().parents[2] / "scripts" / "gpu_check.sh"
     assert "-m framework.bench.gpu_check" in script.read_text()
+
+
+@pytest.mark.slow  # generates a small tabletop benchmark (~45 s) and starts worker processes
+def test_bench_eval_quick(tmp_path: Path) -> None:
+    out = tmp_path / "eval.json"
+    assert main(["bench", "eval", "--quick", "--work-dir", str(tmp_path / "work"), "--out", str(out)]) == 0
+    payload = json.loads(out.read_text())
+    assert set(payload["workers"]) == {"1", "2"} and payload["speedup"] > 0
+    for figures in payload["workers"].values():
+        assert figures["steps"] == 2 * 16 and figures["steps_per_s"] > 0 and figures["round_s"] > 0
