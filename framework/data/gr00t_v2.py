@@ -27,11 +27,11 @@ from __future__ import annotations
 import json
 from collections import OrderedDict
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pyarrow.parquet as pq
 
+from framework.data.episodic import EpisodicDataset
 from framework.data.images import decode_image
 from framework.data.meta import (
     CAMERA_DTYPES,
@@ -93,7 +93,7 @@ def _load_tasks(root: Path) -> list[str]:
     return [by_index[i] for i in range(len(rows))]
 
 
-class Gr00tV2Dataset:
+class Gr00tV2Dataset(EpisodicDataset):
     """A GR00T-style LeRobot v2.x dataset on disk (same interface as :class:`LeRobotV3Dataset`).
 
     Args:
@@ -192,70 +192,9 @@ class Gr00tV2Dataset:
         return features
 
     @property
-    def codebase_version(self) -> str:
-        """The format version ("v2.0" or "v2.1")."""
-        return self.info["codebase_version"]
-
-    @property
-    def fps(self) -> int:
-        """Frames per second."""
-        return int(self.info["fps"])
-
-    @property
-    def robot_type(self) -> str | None:
-        """The embodiment name recorded by the writer (may be None)."""
-        return self.info.get("robot_type")
-
-    @property
     def features(self) -> dict[str, dict]:
         """The stored features plus the modality slices ``state.<name>`` / ``action.<name>``."""
         return self._features
-
-    @property
-    def video_keys(self) -> list[str]:
-        """Camera features stored as mp4."""
-        return [k for k, f in self.info["features"].items() if f["dtype"] == "video"]
-
-    @property
-    def image_keys(self) -> list[str]:
-        """Camera features stored as PNG in the data parquet."""
-        return [k for k, f in self.info["features"].items() if f["dtype"] == "image"]
-
-    @property
-    def camera_keys(self) -> list[str]:
-        """All camera features under their stored keys, in ``info.json`` order."""
-        return [k for k, f in self.info["features"].items() if f["dtype"] in CAMERA_DTYPES]
-
-    @property
-    def num_episodes(self) -> int:
-        """Number of episodes."""
-        return len(self._episodes)
-
-    @property
-    def num_frames(self) -> int:
-        """Number of frames over all episodes."""
-        return int(self.info["total_frames"])
-
-    @property
-    def episodes(self) -> list[EpisodeInfo]:
-        """Episode metadata, by episode index."""
-        return list(self._episodes)
-
-    @property
-    def tasks(self) -> list[str]:
-        """Task strings, by task_index (``meta/tasks.jsonl``)."""
-        return list(self._tasks)
-
-    def episode(self, index: int) -> EpisodeInfo:
-        """Metadata of one episode."""
-        if not 0 <= index < len(self._episodes):
-            raise IndexError(f"episode {index} out of range (dataset has {len(self._episodes)})")
-        return self._episodes[index]
-
-    def read_meta_json(self, name: str) -> Any | None:
-        """A JSON file of ``meta/`` (e.g. ``pairing.json``), or None."""
-        path = self.root / "meta" / name
-        return read_json(path) if path.exists() else None
 
     # ---------------------------------------------------------------------------------- statistics
 

@@ -24,6 +24,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from framework.data.episodic import EpisodicDataset
 from framework.data.images import decode_image
 from framework.data.meta import (
     CAMERA_DTYPES,
@@ -38,7 +39,6 @@ from framework.data.meta import (
     load_info,
     load_stats,
     load_tasks,
-    read_json,
     read_parquet,
 )
 from framework.data.stats import Stats
@@ -48,7 +48,7 @@ from framework.errors import DatasetError, did_you_mean
 __all__ = ["EpisodeInfo", "LeRobotV3Dataset", "VideoSegment"]
 
 
-class LeRobotV3Dataset:
+class LeRobotV3Dataset(EpisodicDataset):
     """A LeRobotDataset v3.0 on disk.
 
     Args:
@@ -97,70 +97,14 @@ class LeRobotV3Dataset:
         self._init_caches()
 
     @property
-    def codebase_version(self) -> str:
-        """The format version ("v3.0")."""
-        return self.info["codebase_version"]
-
-    @property
-    def fps(self) -> int:
-        """Frames per second."""
-        return int(self.info["fps"])
-
-    @property
-    def robot_type(self) -> str | None:
-        """The embodiment name recorded by the writer (may be None)."""
-        return self.info.get("robot_type")
-
-    @property
     def features(self) -> dict[str, dict]:
         """``meta/info.json`` features: ``{key: {"dtype", "shape", "names", ...}}``."""
         return self.info["features"]
 
     @property
-    def video_keys(self) -> list[str]:
-        """Camera features stored as mp4."""
-        return [k for k, f in self.features.items() if f["dtype"] == "video"]
-
-    @property
-    def image_keys(self) -> list[str]:
-        """Camera features stored as PNG in the data parquet."""
-        return [k for k, f in self.features.items() if f["dtype"] == "image"]
-
-    @property
-    def camera_keys(self) -> list[str]:
-        """All camera features (video and image), in ``info.json`` order."""
-        return [k for k, f in self.features.items() if f["dtype"] in CAMERA_DTYPES]
-
-    @property
-    def num_episodes(self) -> int:
-        """Number of episodes."""
-        return len(self._episodes)
-
-    @property
-    def num_frames(self) -> int:
-        """Number of frames over all episodes."""
-        return int(self.info["total_frames"])
-
-    @property
-    def episodes(self) -> list[EpisodeInfo]:
-        """Episode metadata, by episode index."""
-        return list(self._episodes)
-
-    @property
-    def tasks(self) -> list[str]:
-        """Task strings, by task_index."""
-        return list(self._tasks)
-
-    @property
     def stats(self) -> dict[str, Stats]:
         """``meta/stats.json`` as arrays (``{}`` when the file is absent)."""
         return self._stats
-
-    def episode(self, index: int) -> EpisodeInfo:
-        """Metadata of one episode."""
-        if not 0 <= index < len(self._episodes):
-            raise IndexError(f"episode {index} out of range (dataset has {len(self._episodes)})")
-        return self._episodes[index]
 
     def episode_stats(self, index: int) -> dict[str, Stats]:
         """The per-episode ``stats/<feature>/<stat>`` columns of ``meta/episodes`` as arrays."""
@@ -176,11 +120,6 @@ class LeRobotV3Dataset:
                     parsed.setdefault(feature, {})[stat] = np.asarray(row[name])
                 self._episode_stats[int(row["episode_index"])] = parsed
         return self._episode_stats[index]
-
-    def read_meta_json(self, name: str) -> Any | None:
-        """A JSON file of ``meta/`` (e.g. the ``cameras.json`` / ``pairing.json`` extensions), or None."""
-        path = self.root / "meta" / name
-        return read_json(path) if path.exists() else None
 
     # ------------------------------------------------------------------------------------ frames
 

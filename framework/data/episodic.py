@@ -1,0 +1,85 @@
+"""The metadata accessors every dataset reader shares (LeRobot v3.0 and GR00T LeRobot v2).
+
+A reader sets ``root``, ``info`` (``meta/info.json``), ``_episodes`` (``EpisodeInfo`` by index) and
+``_tasks`` (task strings by ``task_index``); the camera lists read the stored features of ``info.json``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from framework.data.meta import CAMERA_DTYPES, EpisodeInfo, read_json
+
+
+class EpisodicDataset:
+    """Shared read-only metadata of a dataset of episodes."""
+
+    root: Path
+    info: dict[str, Any]
+    _episodes: list[EpisodeInfo]
+    _tasks: list[str]
+
+    @property
+    def codebase_version(self) -> str:
+        """The format version of ``meta/info.json``."""
+        return self.info["codebase_version"]
+
+    @property
+    def fps(self) -> int:
+        """Frames per second."""
+        return int(self.info["fps"])
+
+    @property
+    def robot_type(self) -> str | None:
+        """The embodiment name recorded by the writer (may be None)."""
+        return self.info.get("robot_type")
+
+    def _stored_of(self, dtypes: tuple[str, ...]) -> list[str]:
+        return [k for k, f in self.info["features"].items() if f["dtype"] in dtypes]
+
+    @property
+    def video_keys(self) -> list[str]:
+        """Camera features stored as mp4."""
+        return self._stored_of(("video",))
+
+    @property
+    def image_keys(self) -> list[str]:
+        """Camera features stored as PNG in the data parquet."""
+        return self._stored_of(("image",))
+
+    @property
+    def camera_keys(self) -> list[str]:
+        """All camera features (video and image) under their stored keys, in ``info.json`` order."""
+        return self._stored_of(tuple(CAMERA_DTYPES))
+
+    @property
+    def num_episodes(self) -> int:
+        """Number of episodes."""
+        return len(self._episodes)
+
+    @property
+    def num_frames(self) -> int:
+        """Number of frames over all episodes."""
+        return int(self.info["total_frames"])
+
+    @property
+    def episodes(self) -> list[EpisodeInfo]:
+        """Episode metadata, by episode index."""
+        return list(self._episodes)
+
+    @property
+    def tasks(self) -> list[str]:
+        """Task strings, by task_index."""
+        return list(self._tasks)
+
+    def episode(self, index: int) -> EpisodeInfo:
+        """Metadata of one episode."""
+        if not 0 <= index < len(self._episodes):
+            raise IndexError(f"episode {index} out of range (dataset has {len(self._episodes)})")
+        return self._episodes[index]
+
+    def read_meta_json(self, name: str) -> Any | None:
+        """A JSON file of ``meta/`` (e.g. ``pairing.json``), or None."""
+        path = self.root / "meta" / name
+        return read_json(path) if path.exists() else None
