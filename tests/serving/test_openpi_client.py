@@ -15,8 +15,8 @@ from pathlib import Path
 
 import pytest
 
+from framework.serving.openpi_env import NoNetworkError, openpi_client_python
 from tests.helpers import REPO
-from tests.serving.openpi_env import NoNetworkError, openpi_client_python
 
 CHECK = Path(__file__).with_name("openpi_client_check.py")
 

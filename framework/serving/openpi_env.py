@@ -1,4 +1,10 @@
-"""A separate Python environment with ``openpi-client`` (it pins numpy<2), cached across test runs."""
+"""A separate Python environment with ``openpi-client`` (it pins numpy<2), made once and cached.
+
+The openpi-client acceptance test (``tests/serving/test_openpi_client.py``) and ``dcvla bench serve`` run
+the real ``openpi_client.websocket_client_policy.WebsocketClientPolicy`` in it, as a subprocess: it cannot
+share the dcvla environment (numpy 2). Location: ``~/.cache/dcvla/openpi-client-venv``, or
+``DCVLA_OPENPI_CLIENT_VENV``.
+"""
 
 from __future__ import annotations
 
