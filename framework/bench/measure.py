@@ -1,4 +1,4 @@
-"""Timing and memory probes shared by the benches: median wall time, peak RSS / CUDA memory."""
+"""Timing and memory probes shared by the benches: median wall time, percentiles, peak RSS / CUDA memory."""
 
 from __future__ import annotations
 
@@ -6,9 +6,10 @@ import contextlib
 import resource
 import statistics
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
+import numpy as np
 import torch
 
 _CLEAR_REFS = Path("/proc/self/clear_refs")
@@ -73,6 +74,37 @@ def interleaved_times(
             synchronize(device)
             times[name].append(time.perf_counter() - start)
     return {name: statistics.median(values) for name, values in times.items()}
+
+
+def interleaved_rounds(
+    fns: dict[str, Callable[[], list[float]]], iters: int, warmup: int
+) -> dict[str, list[float]]:
+    """Durations that each of ``fns`` measures itself, collected in rounds (one call of each per round).
+
+    For variants timed where the work happens (e.g. a client in another process reporting its own
+    request times), so that a round can hold several timed calls and percentiles can be taken.
+
+    Args:
+        fns: Variants by name; each call runs one round's work and returns its durations in seconds.
+        iters: Timed rounds (>= 1).
+        warmup: Untimed rounds first (their durations are dropped).
+
+    Returns:
+        ``{name: every duration of the timed rounds, in order}``.
+    """
+    for _ in range(warmup):
+        for fn in fns.values():
+            fn()
+    samples: dict[str, list[float]] = {name: [] for name in fns}
+    for _ in range(max(1, iters)):
+        for name, fn in fns.items():
+            samples[name].extend(fn())
+    return samples
+
+
+def percentile(values: Sequence[float], q: float) -> float:
+    """The ``q``-th percentile (0-100) of ``values``, linearly interpolated (numpy's default)."""
+    return float(np.percentile(np.asarray(values, dtype=np.float64), q))
 
 
 def reset_peak_memory(device: torch.device | str) -> None:
