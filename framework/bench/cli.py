@@ -1,4 +1,4 @@
-"""``dcvla bench {train,infer,data,eval}`` (registered by ``framework.cli``)."""
+"""``dcvla bench {train,infer,data,eval,serve}`` (registered by ``framework.cli``)."""
 
 from __future__ import annotations
 
@@ -94,6 +94,34 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def _at_least(args: argparse.Namespace, **lows: int) -> None:
+    """Raise InvalidInputError for a given option below its lowest value (``--iters 0``)."""
+    from framework.errors import InvalidInputError
+
+    for flag, low in lows.items():
+        value = getattr(args, flag)
+        if value is not None and value < low:
+            raise InvalidInputError(f"--{flag} must be >= {low}, got {value}")
+
+
+def _cmd_serve(args: argparse.Namespace) -> int:
+    from framework.bench.report import write_json
+    from framework.bench.serve import ServeBenchConfig, print_serve, run_serve_bench
+
+    _at_least(args, clients=1, requests=1, warmup=0, iters=1)
+    sizes = _sizes(args)
+    sizes.pop("batch_size")
+    sizes.update(clients=args.clients, requests=args.requests)
+    if args.quick:
+        cfg = ServeBenchConfig.quick_config(**sizes)
+    else:
+        cfg = ServeBenchConfig(**{k: v for k, v in sizes.items() if v is not None})
+    payload = _run(args, lambda work: run_serve_bench(cfg, work))
+    print_serve(payload)
+    write_json(args.out, payload)
+    return 0
+
+
 def _common(p: argparse.ArgumentParser, batch: bool = True) -> None:
     p.add_argument("--quick", action="store_true", help="tiny sizes, a few iterations (what the tests run)")
     p.add_argument("--methods", nargs="+", metavar="NAME", help="methods to bench (default: see the command)")
@@ -108,7 +136,7 @@ def _common(p: argparse.ArgumentParser, batch: bool = True) -> None:
 
 
 def add_bench_command(sub: Any) -> None:
-    """``dcvla bench train|infer|data|eval [--quick] [--out FILE.json]``."""
+    """``dcvla bench train|infer|data|eval|serve [--quick] [--out FILE.json]``."""
     bench = sub.add_parser("bench", help="performance benches (docs/performance.md)").add_subparsers(
         dest="bench_command", required=True, metavar="BENCH"
     )
@@ -130,3 +158,14 @@ def add_bench_command(sub: Any) -> None:
     p.add_argument("--work-dir", help="keep the benchmark and the run here (default: a temporary directory)")
     p.add_argument("--out", metavar="FILE.json", help="write the figures to this JSON file (atomically)")
     p.set_defaults(func=_cmd_eval)
+    p = bench.add_parser(
+        "serve", help="dcvla serve's round trip through openpi-client vs in-process inference; throughput"
+    )
+    _common(p, batch=False)
+    p.add_argument(
+        "--clients", type=int, help="concurrent clients of the throughput phase (default 4; quick 2)"
+    )
+    p.add_argument(
+        "--requests", type=int, help="requests per client per throughput round (default 8; quick 3)"
+    )
+    p.set_defaults(func=_cmd_serve)
