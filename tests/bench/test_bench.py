@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import pytest
@@ -10,6 +11,7 @@ import pytest
 from framework.bench import gpu_check
 from framework.cli import main
 from framework.registry import METHODS
+from framework.serving.openpi_env import OPENPI_CLIENT, VENV, NoNetworkError, openpi_client_python
 
 PAIR = ["no_demo", "seetraceact"]  # the ratios the targets are about; every method runs in the slow test
 
@@ -92,3 +94,64 @@ def test_bench_eval_quick(tmp_path: Path) -> None:
     assert set(payload["workers"]) == {"1", "2"} and payload["speedup"] > 0
     for figures in payload["workers"].values():
         assert figures["steps"] == 2 * 16 and figures["steps_per_s"] > 0 and figures["round_s"] > 0
+
+
+def _finite(*values: float) -> None:
+    assert all(isinstance(v, float) and math.isfinite(v) for v in values), values
+
+
+def test_bench_serve_quick(tmp_path: Path, work: Path) -> None:
+    try:
+        openpi_client_python()
+    except NoNetworkError as exc:
+        pytest.skip(f"openpi-client could not be installed (no network): {exc}")
+    payload = _bench(tmp_path, work, "serve", "--methods", *PAIR, "--clients", "2", "--requests", "3")
+    cfg = payload["config"]
+    calls, clients, requests, iters = cfg["calls"], cfg["clients"], cfg["requests"], cfg["iters"]
+    assert list(payload["methods"]) == PAIR and (clients, requests, iters) == (2, 3, 2)
+    assert payload["client"]["numpy"].startswith("1.")  # the client ran in openpi-client's numpy<2 venv
+    for i, (name, result) in enumerate(payload["methods"].items()):
+        assert result["action_shape"] == [16, 7], name  # tiny backbone: H = 16; synthetic actions: A = 7
+        assert result["client_action_shapes"] == [[16, 7]] and result["client_action_dtypes"] == ["float32"]
+        assert result["client_actions_finite"] is True
+        rounds = iters + cfg["warmup"] * (3 if i == 0 else 1)  # the first method warms up three times
+        assert result["client_replies"] == rounds * (calls + clients * requests)
+        latency = result["latency"]
+        for variant in ("in_process", "in_process_codec", "client"):
+            figures = latency[variant]
+            _positive(figures["median_ms"], figures["p90_ms"])
+            assert figures["p90_ms"] >= figures["median_ms"] and figures["n"] == iters * calls
+        _positive(latency["server_total_ms"], latency["client_over_in_process"])
+        _finite(latency["overhead_ms"])  # client - in_process: may be negative on a noisy machine
+        assert latency["overhead_ms"] == pytest.approx(
+            latency["client"]["median_ms"] - latency["in_process"]["median_ms"]
+        )
+        throughput = result["throughput"]
+        _positive(
+            throughput["in_process_sequential_rps"],
+            throughput["in_process_batched_rps"],
+            throughput["server_rps"],
+            throughput["server_over_sequential"],
+            throughput["server_over_batched"],
+            throughput["latency_under_load"]["median_ms"],
+        )
+        assert 1 <= throughput["mean_batch_size"] <= clients
+        assert (
+            sum(int(size) * n for size, n in throughput["batch_sizes"].items()) == rounds * clients * requests
+        )
+        assert throughput["latency_under_load"]["n"] == iters * clients * requests
+
+
+def test_bench_serve_without_openpi_client_says_how_to_make_it(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture, tmp_path: Path
+) -> None:
+    from framework.bench import openpi_clients
+
+    def offline() -> Path:
+        raise NoNetworkError("pip install openpi-client==0.1.2 could not reach a package index")
+
+    monkeypatch.setattr(openpi_clients, "openpi_client_python", offline)
+    assert main(["bench", "serve", "--quick", "--work-dir", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert OPENPI_CLIENT in err and str(VENV) in err and "openpi_client_python" in err
+    assert not any(tmp_path.iterdir())  # failed before building anything
