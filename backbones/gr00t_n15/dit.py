@@ -14,6 +14,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from backbones.attention import scaled_dot_product_attention
+
 
 def timestep_embedding(timesteps: torch.Tensor, dim: int = 256) -> torch.Tensor:
     """Sinusoidal timestep features (diffusers ``Timesteps(dim, flip_sin_to_cos=True, shift=1)``).
@@ -125,7 +127,7 @@ class Attention(nn.Module):
         k = self.to_k(source).view(b, source.shape[1], self.heads, -1).transpose(1, 2)
         v = self.to_v(source).view(b, source.shape[1], self.heads, -1).transpose(1, 2)
         mask = None if key_mask is None else key_mask[:, None, None, :]
-        out = F.scaled_dot_product_attention(q, k, v, attn_mask=mask)
+        out = scaled_dot_product_attention(q, k, v, attn_mask=mask)
         out = out.transpose(1, 2).reshape(b, t, -1)
         return self.to_out[1](self.to_out[0](out))
 

@@ -14,6 +14,7 @@ import torch.nn.functional as F
 from torch import nn
 from transformers import Qwen3Config, Qwen3Model, SiglipVisionConfig, SiglipVisionModel
 
+from backbones.attention import transformers_attention
 from backbones.gr00t_n15.dims import Gr00tN15Dims
 
 
@@ -109,7 +110,7 @@ class EagleModel(nn.Module):
             layer_norm_eps=1e-6,
             attention_dropout=0.0,
             vision_use_head=False,
-            attn_implementation=attn_implementation,
+            attn_implementation=transformers_attention(attn_implementation),
         )
         text_config = Qwen3Config(
             vocab_size=dims.vocab_size,
@@ -129,7 +130,7 @@ class EagleModel(nn.Module):
             use_cache=False,
             use_sliding_window=False,
             max_window_layers=dims.llm_layers,
-            attn_implementation=attn_implementation,
+            attn_implementation=transformers_attention(attn_implementation),
         )
         self.vision_model = SiglipVisionModel(vision_config)
         self.mlp1 = build_connector(dims)

@@ -25,6 +25,7 @@ import torch.nn.functional as F
 from safetensors.torch import load_file, save_file
 from torch import nn
 
+from backbones.attention import scaled_dot_product_attention
 from backbones.lapa.config import LAQConfig, LAQDims
 from backbones.weights import LoadReport
 from framework.errors import InvalidInputError
@@ -212,7 +213,7 @@ class Attention(nn.Module):
         mask = None
         if bias is not None:
             mask = F.pad(bias.to(q.dtype), (self.num_null_kv, 0)).unsqueeze(0)
-        out = F.scaled_dot_product_attention(q, k, v, attn_mask=mask, scale=self.scale)
+        out = scaled_dot_product_attention(q, k, v, attn_mask=mask, scale=self.scale)
         return self.to_out(out.transpose(1, 2).reshape(b, n, -1))
 
 

@@ -10,8 +10,9 @@ input tokens and ``L`` latents (N = 8,192, L = 32 at full scale).
 from __future__ import annotations
 
 import torch
-import torch.nn.functional as F
 from torch import nn
+
+from backbones.attention import scaled_dot_product_attention
 
 
 class FeedForward(nn.Sequential):
@@ -68,7 +69,7 @@ class PerceiverAttention(nn.Module):
         keys = torch.cat([self.norm_media(media), latents], dim=1)
         q = self.to_q(latents).view(batch, num_latents, self.heads, self.head_dim).transpose(1, 2)
         k, v = self.to_kv(keys).view(batch, -1, 2, self.heads, self.head_dim).permute(2, 0, 3, 1, 4)
-        out = F.scaled_dot_product_attention(q, k, v, attn_mask=key_mask)
+        out = scaled_dot_product_attention(q, k, v, attn_mask=key_mask)
         return self.to_out(out.transpose(1, 2).reshape(batch, num_latents, -1))
 
 
