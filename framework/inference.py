@@ -183,7 +183,8 @@ class BatchedPolicy:
         features = DemoFeatureCache(self.demo_cache_dir).load_or_compute(
             Path(root), episode, key, lambda: encoder(frames)[0].cpu()
         )
-        session.demo = {"demo_features": features.unsqueeze(0).to(self.device)}
+        with torch.no_grad():
+            session.demo = method.prepare_demo_features(features.unsqueeze(0).to(self.device))
         return session
 
     @torch.no_grad()

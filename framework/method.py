@@ -33,6 +33,9 @@ if TYPE_CHECKING:
     from backbones.gr00t_n15.model import Gr00tN15
     from framework.config.schema import DataConfig
 
+# Batch key of demo video tokens computed once per episode at inference (Method.prepare_demo_features).
+DEMO_VIDEO_TOKENS = "demo_video_tokens"
+
 
 @dataclass(frozen=True)
 class ExtraFeature:
@@ -219,7 +222,23 @@ class Method(nn.Module, ABC):
         if encoder is None:
             return {"demo_frames": demo_frames}
         with torch.no_grad():
-            return {"demo_features": encoder(demo_frames)}
+            return self.prepare_demo_features(encoder(demo_frames))
+
+    def prepare_demo_features(self, features: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Per-demo batch entries from frozen-encoder features, once per episode at inference.
+
+        Called by :meth:`prepare_demo` and, when the features come from the demo-feature cache, by
+        :meth:`framework.inference.BatchedPolicy.start`, always in eval mode without gradients. Methods whose
+        video tokens depend on the demo alone override it to compute them here, once per episode instead
+        of at every chunk (:data:`DEMO_VIDEO_TOKENS`); :meth:`hook_inputs` then reads them when not training.
+
+        Args:
+            features: ``(B, N, C)`` output of :meth:`cacheable_demo_encoder`.
+
+        Returns:
+            Entries merged into each step's batch (default: ``demo_features`` only).
+        """
+        return {"demo_features": features}
 
     def auxiliary_losses(self, batch: dict[str, Any], vl: BackboneOutput) -> dict[str, torch.Tensor]:
         """Named scalar auxiliary losses (unweighted) computed from the VLM pass (default: none)."""

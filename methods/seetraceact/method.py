@@ -9,7 +9,7 @@ from torch import nn
 
 from framework.data.traces import EEF_POS_KEY, trace_key, trace_valid_key
 from framework.hooks import BackboneOutput, HookInputs
-from framework.method import DataRequirements, DemoVideo, ExtraFeature, Method
+from framework.method import DEMO_VIDEO_TOKENS, DataRequirements, DemoVideo, ExtraFeature, Method
 from methods.seetraceact.config import SeeTraceActConfig
 from methods.seetraceact.decoder import TraceDecoder
 from methods.seetraceact.losses import masked_l1_loss, trace_losses_2d
@@ -98,12 +98,18 @@ class SeeTraceActMethod(Method):
         with torch.no_grad():
             return self.demo_encoder(demo_frames)
 
+    def prepare_demo_features(self, features: torch.Tensor) -> dict[str, torch.Tensor]:
+        """The resampled video tokens ``(B, 32, D)`` once per episode (they depend on the demo alone)."""
+        return {"demo_features": features, DEMO_VIDEO_TOKENS: self.resampler(features.float())}
+
     def hook_inputs(self, batch: dict[str, Any], training: bool) -> HookInputs:
         """Video tokens ``(B, 32, D)`` from the demo and the query tokens ``(B, N, D)``."""
-        features = batch.get("demo_features")
-        if features is None:
-            features = self.encode_demo(batch["demo_frames"])
-        video = self.resampler(features.float())
+        video = None if training else batch.get(DEMO_VIDEO_TOKENS)
+        if video is None:
+            features = batch.get("demo_features")
+            if features is None:
+                features = self.encode_demo(batch["demo_frames"])
+            video = self.resampler(features.float())
         queries = self.queries.unsqueeze(0).expand(video.shape[0], -1, -1)
         return HookInputs(video_tokens=video, query_tokens=queries)
 

@@ -11,7 +11,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from framework.hooks import BackboneOutput, HookInputs
-from framework.method import DataRequirements, DemoVideo, FramePairLabels, Method
+from framework.method import DEMO_VIDEO_TOKENS, DataRequirements, DemoVideo, FramePairLabels, Method
 from methods.vivla.config import ViVLAConfig
 
 # batch key of the robot token's precomputed label row (B, L, 1 [+ Q]) (training only): LACTRobotLabeller
@@ -318,20 +318,32 @@ class ViVLAMethod(Method):
     def prepare_demo(self, demo_frames: torch.Tensor) -> dict[str, torch.Tensor]:
         """A rollout's per-demo entries: the V-JEPA 2 features only (the LAQ labels are training-only)."""
         with torch.no_grad():
-            return {"demo_features": self.demo_encoder.video(demo_frames)}
+            return self.prepare_demo_features(self.demo_encoder.video(demo_frames))
+
+    def prepare_demo_features(self, features: torch.Tensor) -> dict[str, torch.Tensor]:
+        """The resampled video tokens ``(B, 32, D)`` once per episode (they depend on the demo alone).
+
+        Args:
+            features: ``(B, N, C)`` video features, or the cached encoder output (video features, then
+                segment codes and latents, which rollouts do not use).
+        """
+        video = self.demo_encoder.split(features)[0]
+        return {"demo_features": video, DEMO_VIDEO_TOKENS: self.resampler(video.float())}
 
     # ----------------------------------------------------------------------------------------------------
     # hooks
     # ----------------------------------------------------------------------------------------------------
     def hook_inputs(self, batch: dict[str, Any], training: bool) -> HookInputs:
         """Video tokens ``(B, 32, D)`` from the demo and the LACT query tokens ``(B, S + 1, D)``."""
-        features = batch.get("demo_features")
-        if features is None:
-            with torch.no_grad():
-                features = self.demo_encoder.video(batch["demo_frames"])
-        else:
-            features = self.demo_encoder.split(features)[0]
-        video = self.resampler(features.float())
+        video = None if training else batch.get(DEMO_VIDEO_TOKENS)
+        if video is None:
+            features = batch.get("demo_features")
+            if features is None:
+                with torch.no_grad():
+                    features = self.demo_encoder.video(batch["demo_frames"])
+            else:
+                features = self.demo_encoder.split(features)[0]
+            video = self.resampler(features.float())
         queries = self.queries.unsqueeze(0).expand(video.shape[0], -1, -1)
         return HookInputs(video_tokens=video, query_tokens=queries)
 

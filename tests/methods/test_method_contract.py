@@ -8,7 +8,7 @@ import pytest
 import torch
 from safetensors.torch import load, save
 
-from framework.method import Method, MethodConfig
+from framework.method import DEMO_VIDEO_TOKENS, Method, MethodConfig
 from framework.policy import ACTION_LOSS
 from framework.registry import METHODS
 from tests.helpers import build_tiny_policy
@@ -54,6 +54,23 @@ def test_method_contract(name: str, tiny_datasets, tmp_path) -> None:
         handle.remove()
     assert actions.shape == (2, 16, data.action_dim) and torch.isfinite(actions).all()
     assert not called, f"{name}: training-only modules ran at inference: {called}"
+
+    # Per-episode demo entries (what rollouts compute once in BatchedPolicy.start) give the same chunk.
+    with torch.no_grad():
+        if "demo_features" in infer:
+            prepared = method.prepare_demo_features(infer["demo_features"])
+        elif "demo_frames" in infer:
+            prepared = method.prepare_demo(infer["demo_frames"])
+        else:
+            prepared = {}
+    if DEMO_VIDEO_TOKENS in prepared:
+        with torch.no_grad():
+            once = method.hook_inputs({**infer, **prepared}, training=False).video_tokens
+            every_chunk = method.hook_inputs(infer, training=False).video_tokens
+        torch.testing.assert_close(once, every_chunk)
+        generator = torch.Generator().manual_seed(1)
+        with_prepared = policy.predict_actions({**infer, **prepared}, generator=generator)
+        torch.testing.assert_close(with_prepared, actions)
 
     # Save/load: the state dict round-trips through safetensors and reproduces the actions.
     blob = save({k: v.contiguous() for k, v in policy.state_dict().items()})

@@ -61,17 +61,19 @@ def test_demo_encoder_runs_once_per_demonstration_in_a_rollout(tiny_datasets, tm
     (run,) = load_experiment(exp, _sta_overrides(tmp_path))
     train(run, tmp_path / "run", progress=False)
     runner = PolicyRunner.from_run(tmp_path / "run")
-    calls = []
+    calls, resampled = [], []
     runner.policy.method.demo_encoder.register_forward_hook(lambda *_: calls.append(1))
+    runner.policy.method.resampler.register_forward_hook(lambda *_: resampled.append(1))
     rng = np.random.default_rng(0)
     demo = rng.integers(0, 255, (4, 3, 32, 32), dtype=np.uint8)
     images = rng.integers(0, 255, (3, 3, 32, 32), dtype=np.uint8)
     runner.reset("pick the red block", demo)
     chunks = [runner.predict_chunk(images, np.zeros(8, dtype=np.float32)) for _ in range(5)]
     assert len(calls) == 1, f"demo encoder ran {len(calls)} times for one demonstration"
+    assert len(resampled) == 1, f"video tokens resampled {len(resampled)} times for one demo"
     runner.reset("pick the red block", demo)
     runner.predict_chunk(images, np.zeros(8, dtype=np.float32))
-    assert len(calls) == 2 and all(c.shape == (16, 7) for c in chunks)
+    assert len(calls) == 2 and len(resampled) == 2 and all(c.shape == (16, 7) for c in chunks)
 
 
 def _param_names(policy) -> set[str]:
