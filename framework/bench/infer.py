@@ -4,8 +4,8 @@ One chunk is what a rollout asks for at each replanning step:
 :meth:`framework.inference.BatchedPolicy.predict` for one session (the VLM once, then K action-expert
 passes). "cached" prepares the demo once through :meth:`~framework.inference.BatchedPolicy.start` (as
 rollouts do); "recomputed" calls ``start`` (so :meth:`~framework.method.Method.prepare_demo`, e.g. the
-frozen video encoder) before every chunk. The two are timed interleaved; the headline ratio is
-SeeTraceAct's cached chunk over ``no_demo``'s.
+frozen video encoder) before every chunk. The two are timed interleaved, with ``no_demo``'s cached chunk
+in the same rounds; the headline ratio is SeeTraceAct's cached chunk over that paired ``no_demo`` chunk.
 """
 
 from __future__ import annotations
@@ -98,21 +98,29 @@ def run_infer_bench(cfg: InferBenchConfig, work_dir: Path) -> dict[str, Any]:
     data = QUICK_DATA if cfg.quick else FULL_DATA
     backbone = {"size": cfg.size, "tune_llm": True, "num_inference_steps": cfg.num_steps}
     methods: dict[str, Any] = {}
+    baseline_chunk: Any = None
     for i, name in enumerate(names):
         raw = experiment(work_dir, method_section(name, cfg.size), backbone, data, 1, num_workers=0)
         subject = build_subject(raw, 1, cfg.device)
         warmup = cfg.warmup * 3 if i == 0 else cfg.warmup  # the process's first calls pay one-time set-up
-        times = interleaved_times(chunk_callables(subject, cfg.device), cfg.iters, warmup, cfg.device)
+        fns = chunk_callables(subject, cfg.device)
+        paired = {} if baseline_chunk is None else {BASELINE: baseline_chunk}
+        times = interleaved_times({**fns, **paired}, cfg.iters, warmup, cfg.device)
         methods[name] = {
             "cached_ms": 1e3 * times["cached"],
             "recomputed_ms": 1e3 * times["recomputed"],
             "recomputed_over_cached": ratio(times["recomputed"], times["cached"]),
+            # Paired: the baseline's cached chunk re-timed in the same rounds (the baseline itself: 1).
+            "cached_over_no_demo": ratio(times["cached"], times.get(BASELINE, times["cached"])),
         }
-        del subject
+        if name == BASELINE:  # kept: re-timed beside every other method
+            baseline_chunk = fns["cached"]
+        else:
+            del subject, fns
         gc.collect()
-    base = methods.get(BASELINE)
-    for result in methods.values():
-        result["cached_over_no_demo"] = ratio(result["cached_ms"], base["cached_ms"] if base else None)
+    if BASELINE not in methods:
+        for result in methods.values():
+            result["cached_over_no_demo"] = None
     return {
         "bench": "infer",
         "config": {**cfg.__dict__, "methods": names},

@@ -3,7 +3,8 @@
 Every registered method is built at one backbone size and timed on one fixed batch from the training
 pipeline (cached demo features included), with the training loop's AdamW (fused): forward under autocast,
 backward, optimizer step; warm-up steps are excluded and the median of the timed steps is reported.
-Ratios: bf16 over fp32 per method, each method over ``no_demo``, and model FLOP/s (``FlopCounterMode``
+Ratios: bf16 over fp32 per method, each method over ``no_demo`` (from a second pass in which each
+method's steps and ``no_demo``'s share the same rounds), and model FLOP/s (``FlopCounterMode``
 over one forward + backward) over the bf16 matmul peak measured in the same run.
 """
 
@@ -130,6 +131,25 @@ def bench_subject(
     return result
 
 
+def paired_step_ratios(
+    subject: Subject, baseline: dict[str, Any], cfg: TrainBenchConfig
+) -> dict[str, float | None]:
+    """Each precision's step time over the baseline's, both timed in the same rounds.
+
+    Args:
+        subject: The method.
+        baseline: The baseline's step closures by precision (:func:`make_step`).
+        cfg: Rounds and device.
+
+    Returns:
+        ``{precision: method step / baseline step}``.
+    """
+    steps = {precision: make_step(subject, precision) for precision in PRECISIONS}
+    paired = {f"{BASELINE}/{precision}": fn for precision, fn in baseline.items()}
+    times = interleaved_times({**steps, **paired}, cfg.iters, cfg.warmup, cfg.device)
+    return {p: ratio(times[p], times[f"{BASELINE}/{p}"]) for p in PRECISIONS}
+
+
 def subject_for(name: str, cfg: TrainBenchConfig, work_dir: Path, **data_fields: Any) -> Subject:
     """Build method ``name`` at the bench's size on its synthetic dataset."""
     backbone = {"size": cfg.size, "tune_llm": True}
@@ -158,13 +178,26 @@ def run_train_bench(cfg: TrainBenchConfig, work_dir: Path) -> dict[str, Any]:
     # The peak is probed again after the models so that a machine slowed meanwhile shows in the spread.
     peak["bf16_flops_per_s_after"] = matmul_peak(cfg.device, cfg.matmul_n, iters=max(3, cfg.iters))
     best_peak = max(peak["bf16_flops_per_s"], peak["bf16_flops_per_s_after"])
-    base = methods.get(BASELINE)
     for result in methods.values():
         for precision in PRECISIONS:
-            denominator = base[precision]["step_s"] if base else None
-            result[precision]["step_over_no_demo"] = ratio(result[precision]["step_s"], denominator)
+            result[precision]["step_over_no_demo"] = None
         result["bf16_flops_per_s"] = result["flops_per_step"] / result["bf16"]["step_s"]
         result["mfu"] = result["bf16_flops_per_s"] / best_peak
+    if BASELINE in methods:
+        # Ratios to the baseline come from a second pass in which each method's steps and the baseline's
+        # share the same rounds (the separate passes above drift with the machine's load).
+        base = subject_for(BASELINE, cfg, work_dir, num_workers=0)
+        baseline_steps = {precision: make_step(base, precision) for precision in PRECISIONS}
+        for precision in PRECISIONS:
+            methods[BASELINE][precision]["step_over_no_demo"] = 1.0
+        for name in names:
+            if name == BASELINE:
+                continue
+            subject = subject_for(name, cfg, work_dir, num_workers=0)
+            for precision, value in paired_step_ratios(subject, baseline_steps, cfg).items():
+                methods[name][precision]["step_over_no_demo"] = value
+            del subject
+            gc.collect()
     return {
         "bench": "train",
         "config": {**cfg.__dict__, "methods": names},
