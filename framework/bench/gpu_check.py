@@ -96,7 +96,9 @@ def chunk_latency(subject: Subject, device: torch.device, mode: str, warmup: int
 
     policy = subject.policy
     if mode == "bf16_weights":
-        policy = policy.to(torch.bfloat16)
+        from framework.precision import to_inference_dtype
+
+        policy = to_inference_dtype(policy.eval(), torch.bfloat16)
     cfg = subject.config.data
     runner = BatchedPolicy(
         policy, subject.data.normalizer, cfg.state_key, cfg.action_key, cfg.embodiment_id, device

@@ -77,7 +77,9 @@ def test_gpu_check_dry_run(tmp_path: Path, work: Path) -> None:
     assert payload["dry_run"] and payload["anchor_gr00t_n15_h100"]["chunk_ms"] == 47.88
     autocast = payload["inference"]["autocast"]
     _positive(autocast["chunk_ms"], autocast["vlm_ms"], autocast["action_expert_pass_ms"])
-    assert "bf16_weights" in payload["inference"]  # figures or the error of that dtype path
+    weights = payload["inference"]["bf16_weights"]  # framework.precision: runs on CPU too
+    assert "error" not in weights, weights
+    _positive(weights["chunk_ms"], weights["vlm_ms"], weights["action_expert_pass_ms"])
     _positive(payload["training"]["samples_per_s"])
 
 

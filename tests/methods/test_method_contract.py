@@ -10,6 +10,7 @@ from safetensors.torch import load, save
 
 from framework.method import DEMO_VIDEO_TOKENS, Method, MethodConfig
 from framework.policy import ACTION_LOSS
+from framework.precision import to_inference_dtype
 from framework.registry import METHODS
 from tests.helpers import build_tiny_policy
 
@@ -79,3 +80,10 @@ def test_method_contract(name: str, tiny_datasets, tmp_path) -> None:
     fresh.eval()
     again = fresh.predict_actions(infer, generator=torch.Generator().manual_seed(1))
     torch.testing.assert_close(again, actions)
+
+    # bf16 weights (framework.precision, how GR00T N1.5 is deployed): finite actions close to fp32's.
+    to_inference_dtype(fresh)
+    low = fresh.predict_actions(infer, generator=torch.Generator().manual_seed(1))
+    assert all(p.dtype == torch.bfloat16 for p in fresh.parameters()) and torch.isfinite(low).all()
+    scale = actions.abs().max()
+    assert (low.float() - actions).abs().max() <= 0.05 * scale, f"{name}: bf16 weights moved the actions"
