@@ -50,6 +50,7 @@ from framework.bench.setup import (
     experiment,
     method_section,
 )
+from framework.serving.model_thread import ModelThread
 
 if TYPE_CHECKING:
     from framework.inference import BatchedPolicy, EpisodeSession
@@ -213,6 +214,18 @@ def _timed(fn: Callable[[], object], calls: int) -> list[float]:
     return times
 
 
+def on_model_thread(
+    server: PolicyServer, fns: dict[str, Callable[[], object]]
+) -> dict[str, Callable[[], object]]:
+    """``fns`` run on the server's model thread, where its own steps run.
+
+    The whole bench keeps torch on that one thread: a second thread in torch slows both on CPU
+    (:mod:`framework.serving.model_thread`).
+    """
+    run = server.batcher.model_thread.run
+    return {name: partial(run, fn) for name, fn in fns.items()}
+
+
 def in_process_calls(
     policy: BatchedPolicy, spec: ServingSpec, request: ServeRequest
 ) -> dict[str, Callable[[], object]]:
@@ -220,7 +233,7 @@ def in_process_calls(
 
     ``in_process_codec`` is the server's work for a step without the network, the event loop and the
     batcher: decode the msgpack request, validate it (:func:`framework.serving.requests.parse_request`),
-    predict, encode the reply.
+    predict, encode the reply. The bench runs both on the server's model thread (:func:`on_model_thread`).
     """
     from framework.serving.codec import packb, unpackb
     from framework.serving.requests import StepRequest, parse_request
@@ -256,15 +269,15 @@ def _timed_bursts(client: OpenpiClient, warmup: int) -> list[dict[str, Any]]:
 
 
 def latency_phase(
-    policy: BatchedPolicy,
-    spec: ServingSpec,
+    server: PolicyServer,
     request: ServeRequest,
     client: OpenpiClient,
     cfg: ServeBenchConfig,
     warmup: int,
 ) -> dict[str, Any]:
     """Per round ``calls`` chunks in process, ``calls`` through the codec, ``calls`` client round trips."""
-    local = in_process_calls(policy, spec, request)
+    calls = server.batcher.model_thread.run(in_process_calls, server.policy, server.spec, request)
+    local = on_model_thread(server, calls)
     calls: dict[str, Callable[[], list[float]]] = {
         k: partial(_timed, fn, cfg.calls) for k, fn in local.items()
     }
@@ -290,8 +303,9 @@ def throughput_phase(
 ) -> dict[str, Any]:
     """Requests/s of ``clients x requests`` chunks: sequential and batched in process, through the server."""
     policy, spec, n = server.policy, server.spec, len(clients)
-    one = _start(policy, spec, request)
-    sessions = [_start(policy, spec, request) for _ in range(n)]
+    run = server.batcher.model_thread.run
+    one = run(_start, policy, spec, request)
+    sessions = [run(_start, policy, spec, request) for _ in range(n)]
     views, states, views_n, states_n = request.views(), request.states(), request.views(n), request.states(n)
 
     def sequential() -> None:
@@ -309,7 +323,8 @@ def throughput_phase(
             client.receive()
 
     before = Counter(server.batcher.batch_sizes)
-    variants = {"in_process_sequential": sequential, "in_process_batched": batched, "server": served}
+    local = on_model_thread(server, {"in_process_sequential": sequential, "in_process_batched": batched})
+    variants = {**local, "server": served}
     seconds = interleaved_times(variants, cfg.iters, warmup, cfg.device)
     passes = Counter(server.batcher.batch_sizes) - before
     rps = {f"{name}_rps": n * cfg.requests / s for name, s in seconds.items()}
@@ -380,19 +395,22 @@ def prepare(name: str, cfg: ServeBenchConfig, work: Path) -> tuple[BatchedPolicy
 
 
 def bench_method(
-    name: str, cfg: ServeBenchConfig, work: Path, python: Path, warmup: int
+    name: str, cfg: ServeBenchConfig, work: Path, python: Path, warmup: int, model: ModelThread
 ) -> tuple[dict[str, Any], str]:
-    """Serve method ``name`` and time both phases; returns ``(figures, the clients' numpy version)``."""
+    """Serve method ``name`` and time both phases; returns ``(figures, the clients' numpy version)``.
+
+    Everything torch runs on ``model`` (build, save, load, in-process calls, the server's own work).
+    """
     from framework.serving.server import PolicyServer, ServerThread
 
-    policy, spec, request = prepare(name, cfg, work)
+    policy, spec, request = model.run(prepare, name, cfg, work)
     npz = request.save(work / f"serve_request_{name}.npz")
     logs = work / f"serve_logs_{name}"
     logs.mkdir(parents=True, exist_ok=True)
-    server = PolicyServer(policy, spec, cfg.max_batch, cfg.batch_timeout_ms)
+    server = PolicyServer(policy, spec, cfg.max_batch, cfg.batch_timeout_ms, model_thread=model)
     with ServerThread(server) as thread:
         with open_clients(python, thread.port, npz, [logs / "latency.log"]) as every:
-            latency = latency_phase(policy, spec, request, every[0], cfg, warmup)
+            latency = latency_phase(server, request, every[0], cfg, warmup)
         _wait_disconnected(server)
         names = [logs / f"throughput_{i}.log" for i in range(cfg.clients)]
         with open_clients(python, thread.port, npz, names) as clients:
@@ -415,12 +433,16 @@ def run_serve_bench(cfg: ServeBenchConfig, work_dir: Path) -> dict[str, Any]:
         names.insert(0, BASELINE)
     methods: dict[str, Any] = {}
     client: dict[str, Any] = {}
-    with _quiet_server_logs():
-        for i, name in enumerate(names):
-            warmup = cfg.warmup * 3 if i == 0 else cfg.warmup  # the process's first calls pay set-up
-            methods[name], numpy_version = bench_method(name, cfg, work_dir, python, warmup)
-            client = {"package": OPENPI_CLIENT, "python": str(python), "numpy": numpy_version}
-            gc.collect()
+    model = ModelThread("dcvla-bench-model")
+    try:
+        with _quiet_server_logs():
+            for i, name in enumerate(names):
+                warmup = cfg.warmup * 3 if i == 0 else cfg.warmup  # the process's first calls pay set-up
+                methods[name], numpy_version = bench_method(name, cfg, work_dir, python, warmup, model)
+                client = {"package": OPENPI_CLIENT, "python": str(python), "numpy": numpy_version}
+                model.run(gc.collect)
+    finally:
+        model.shutdown()
     return {
         "bench": "serve",
         "config": {**cfg.__dict__, "methods": names},

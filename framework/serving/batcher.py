@@ -11,13 +11,13 @@ import asyncio
 import time
 from collections import Counter
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any, TypeVar
 
 import numpy as np
 
 from framework.inference import BatchedPolicy, EpisodeSession
+from framework.serving.model_thread import ModelThread
 
 T = TypeVar("T")
 
@@ -61,9 +61,17 @@ class StepBatcher:
         policy: The policy; used only from the model thread.
         max_batch: Most requests per forward pass.
         timeout_s: Longest wait for more requests after the first one of a batch.
+        model_thread: The thread that loaded the policy (:mod:`framework.serving.model_thread`; None: a
+            new one, ended by :meth:`stop`).
     """
 
-    def __init__(self, policy: BatchedPolicy, max_batch: int = 8, timeout_s: float = 0.005) -> None:
+    def __init__(
+        self,
+        policy: BatchedPolicy,
+        max_batch: int = 8,
+        timeout_s: float = 0.005,
+        model_thread: ModelThread | None = None,
+    ) -> None:
         if max_batch < 1:
             raise ValueError(f"max_batch must be >= 1, got {max_batch}")
         if timeout_s < 0:
@@ -75,7 +83,8 @@ class StepBatcher:
         # episodes that may send steps (kept current by the server): a batch holding that many requests
         # stops waiting, so a lone client never waits for the timeout (None: always wait)
         self.open_episodes: int | None = None
-        self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="dcvla-policy")
+        self._owns_thread = model_thread is None
+        self.model_thread = model_thread or ModelThread()
         self._queue: asyncio.Queue[_Pending] | None = None
         self._task: asyncio.Task | None = None
 
@@ -98,11 +107,12 @@ class StepBatcher:
             pending = self._queue.get_nowait()
             if not pending.future.done():
                 pending.future.set_exception(RuntimeError("the server is shutting down"))
-        self._executor.shutdown(wait=True)
+        if self._owns_thread:
+            self.model_thread.shutdown()
 
     async def call(self, fn: Callable[..., T], *args: Any) -> T:
         """Run ``fn(*args)`` on the model thread (e.g. :meth:`BatchedPolicy.start`)."""
-        return await asyncio.get_running_loop().run_in_executor(self._executor, fn, *args)
+        return await self.model_thread.call(fn, *args)
 
     async def predict(
         self, session: EpisodeSession, images: np.ndarray, state: np.ndarray, executed: int | None

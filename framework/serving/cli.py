@@ -15,6 +15,7 @@ from framework.errors import InvalidInputError
 
 def _cmd_serve(args: argparse.Namespace) -> int:
     from framework.serving.load import load_policy
+    from framework.serving.model_thread import ModelThread
     from framework.serving.server import PolicyServer
 
     if args.max_batch < 1:
@@ -25,8 +26,12 @@ def _cmd_serve(args: argparse.Namespace) -> int:
         raise InvalidInputError(f"--port must be in [0, 65535], got {args.port}")
     if not args.verbose:  # websockets logs every connection and health check at INFO
         logging.getLogger("websockets").setLevel(logging.WARNING)
-    policy, spec = load_policy(Path(args.checkpoint), args.device, args.seed, args.max_batch)
-    server = PolicyServer(policy, spec, args.max_batch, args.batch_timeout_ms, args.max_message_mb)
+    model_thread = ModelThread()  # loads and runs the policy: the only thread of this process in torch
+    checkpoint = Path(args.checkpoint)
+    policy, spec = model_thread.run(load_policy, checkpoint, args.device, args.seed, args.max_batch)
+    server = PolicyServer(
+        policy, spec, args.max_batch, args.batch_timeout_ms, args.max_message_mb, model_thread=model_thread
+    )
 
     def ready(host: str, port: int) -> None:
         print(f"serving {spec.run} ({spec.method}, step {spec.step}) on ws://{host}:{port}", flush=True)

@@ -24,6 +24,7 @@ from framework.inference import BatchedPolicy, EpisodeSession
 from framework.serving.batcher import StepBatcher, StepResult
 from framework.serving.codec import CodecError, packb, unpackb
 from framework.serving.frames import sample_demo
+from framework.serving.model_thread import ModelThread
 from framework.serving.requests import Observation, ResetRequest, parse_request
 from framework.serving.spec import DEFAULT_MAX_MESSAGE_MB, ProtocolError, ServingSpec
 
@@ -53,6 +54,8 @@ class PolicyServer:
         max_batch: Most step requests per forward pass.
         batch_timeout_ms: Longest wait for more requests once one is pending.
         max_message_mb: Largest accepted message (a demo video travels in one message).
+        model_thread: The thread the policy was loaded on, which then runs all its work (None: a new
+            one); see :mod:`framework.serving.model_thread` for why it matters on CPU.
     """
 
     def __init__(
@@ -62,10 +65,13 @@ class PolicyServer:
         max_batch: int = 8,
         batch_timeout_ms: float = 5.0,
         max_message_mb: float = DEFAULT_MAX_MESSAGE_MB,
+        model_thread: ModelThread | None = None,
     ) -> None:
         self.policy = policy
         self.spec = spec
-        self.batcher = StepBatcher(policy, max_batch=max_batch, timeout_s=batch_timeout_ms / 1000)
+        self.batcher = StepBatcher(
+            policy, max_batch=max_batch, timeout_s=batch_timeout_ms / 1000, model_thread=model_thread
+        )
         self.max_message_bytes = int(max_message_mb * 2**20)
         self.connections = 0
 
