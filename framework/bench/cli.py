@@ -39,10 +39,7 @@ def _sizes(args: argparse.Namespace) -> dict[str, Any]:
 def _train_config(args: argparse.Namespace) -> Any:
     from framework.bench.train import TrainBenchConfig
 
-    sizes = _sizes(args)
-    if args.quick:
-        return TrainBenchConfig.quick_config(**sizes)
-    return TrainBenchConfig(**{k: v for k, v in sizes.items() if v is not None})
+    return TrainBenchConfig.from_sizes(args.quick, **_sizes(args))
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
@@ -61,10 +58,7 @@ def _cmd_infer(args: argparse.Namespace) -> int:
 
     sizes = _sizes(args)
     sizes.pop("batch_size")
-    if args.quick:
-        cfg = InferBenchConfig.quick_config(**sizes)
-    else:
-        cfg = InferBenchConfig(**{k: v for k, v in sizes.items() if v is not None})
+    cfg = InferBenchConfig.from_sizes(args.quick, **sizes)
     payload = _run(args, lambda work: run_infer_bench(cfg, work))
     print_infer(payload)
     write_json(args.out, payload)
@@ -112,10 +106,7 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     sizes = _sizes(args)
     sizes.pop("batch_size")
     sizes.update(clients=args.clients, requests=args.requests)
-    if args.quick:
-        cfg = ServeBenchConfig.quick_config(**sizes)
-    else:
-        cfg = ServeBenchConfig(**{k: v for k, v in sizes.items() if v is not None})
+    cfg = ServeBenchConfig.from_sizes(args.quick, **sizes)
     payload = _run(args, lambda work: run_serve_bench(cfg, work))
     print_serve(payload)
     write_json(args.out, payload)

@@ -23,6 +23,7 @@ from framework.bench.setup import (
     FULL_DATA,
     QUICK_DATA,
     Subject,
+    bench_config,
     build_subject,
     demo_input,
     experiment,
@@ -30,6 +31,9 @@ from framework.bench.setup import (
 )
 
 TARGETS = {"cached_over_no_demo_seetraceact": 1.15}
+
+
+QUICK_SIZES: dict[str, Any] = {"size": "tiny", "warmup": 2, "iters": 5}
 
 
 @dataclass(frozen=True)
@@ -55,10 +59,12 @@ class InferBenchConfig:
     quick: bool = False
 
     @classmethod
-    def quick_config(cls, **overrides: Any) -> InferBenchConfig:
-        """The ``--quick`` sizes: tiny backbone, 2 warm-up + 5 timed rounds."""
-        base = {"size": "tiny", "warmup": 2, "iters": 5, "quick": True}
-        return cls(**{**base, **{k: v for k, v in overrides.items() if v is not None}})
+    def from_sizes(cls, quick: bool, **sizes: Any) -> InferBenchConfig:
+        """From command-line sizes (None: the default), over :data:`QUICK_SIZES` with ``--quick``.
+
+        ``--quick``: tiny backbone, 2 warm-up + 5 timed rounds.
+        """
+        return bench_config(cls, quick, QUICK_SIZES, **sizes)
 
 
 def chunk_callables(subject: Subject, device: str) -> dict[str, Any]:

@@ -45,6 +45,7 @@ from framework.bench.setup import (
     FULL_DATA,
     QUICK_DATA,
     Subject,
+    bench_config,
     build_subject,
     demo_input,
     experiment,
@@ -60,6 +61,16 @@ if TYPE_CHECKING:
 DEFAULT_METHODS = (BASELINE, "seetraceact")
 TARGETS: dict[str, float] = {}  # none set for serving yet (docs/performance.md "Targets")
 QUIET_LOGGERS = ("websockets", "framework.serving.server")  # a line per connection at INFO
+
+
+QUICK_SIZES: dict[str, Any] = {
+    "size": "tiny",
+    "clients": 2,
+    "requests": 3,
+    "calls": 2,
+    "warmup": 1,
+    "iters": 3,
+}
 
 
 @dataclass(frozen=True)
@@ -95,10 +106,12 @@ class ServeBenchConfig:
     quick: bool = False
 
     @classmethod
-    def quick_config(cls, **overrides: Any) -> ServeBenchConfig:
-        """The ``--quick`` sizes: tiny backbone, 2 clients x 3 requests, 1 warm-up + 3 timed rounds."""
-        base = {"size": "tiny", "clients": 2, "requests": 3, "calls": 2, "warmup": 1, "iters": 3}
-        return cls(**{**base, "quick": True, **{k: v for k, v in overrides.items() if v is not None}})
+    def from_sizes(cls, quick: bool, **sizes: Any) -> ServeBenchConfig:
+        """From command-line sizes (None: the default), over :data:`QUICK_SIZES` with ``--quick``.
+
+        ``--quick``: tiny backbone, 2 clients x 3 requests, 1 warm-up + 3 timed rounds.
+        """
+        return bench_config(cls, quick, QUICK_SIZES, **sizes)
 
 
 @dataclass

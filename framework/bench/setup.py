@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 import torch
@@ -32,6 +32,20 @@ SMALL_METHODS: dict[str, dict[str, Any]] = {
     "seetraceact": {"encoder_size": "small", "num_frames": 16},
 }
 BASELINE = "no_demo"  # the method every other is compared with
+T = TypeVar("T")
+
+
+def bench_config(cls: type[T], quick: bool, base: dict[str, Any], **sizes: Any) -> T:
+    """A bench config from command-line sizes (None: the default), over ``base`` with ``--quick``.
+
+    Args:
+        cls: The bench's config dataclass.
+        quick: Whether ``--quick`` was given (then ``base`` and ``quick=True`` apply first).
+        base: The ``--quick`` sizes.
+        **sizes: Sizes from the command line; None leaves the field at its (quick) default.
+    """
+    given = {k: v for k, v in sizes.items() if v is not None}
+    return cls(**({**base, "quick": True, **given} if quick else given))
 
 
 @dataclass(frozen=True)

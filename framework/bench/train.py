@@ -25,6 +25,7 @@ from framework.bench.setup import (
     FULL_DATA,
     QUICK_DATA,
     Subject,
+    bench_config,
     build_subject,
     experiment,
     method_section,
@@ -32,6 +33,9 @@ from framework.bench.setup import (
 
 PRECISIONS = ("fp32", "bf16")
 TARGETS = {"bf16_speedup": 2.0, "step_over_no_demo_seetraceact": 1.25, "mfu": 0.30}
+
+
+QUICK_SIZES: dict[str, Any] = {"size": "tiny", "batch_size": 2, "warmup": 2, "iters": 3, "matmul_n": 256}
 
 
 @dataclass(frozen=True)
@@ -59,10 +63,12 @@ class TrainBenchConfig:
     quick: bool = False
 
     @classmethod
-    def quick_config(cls, **overrides: Any) -> TrainBenchConfig:
-        """The ``--quick`` sizes: tiny backbone, batch 2, 2 warm-up + 3 timed steps per precision."""
-        base = {"size": "tiny", "batch_size": 2, "warmup": 2, "iters": 3, "matmul_n": 256, "quick": True}
-        return cls(**{**base, **{k: v for k, v in overrides.items() if v is not None}})
+    def from_sizes(cls, quick: bool, **sizes: Any) -> TrainBenchConfig:
+        """From command-line sizes (None: the default), over :data:`QUICK_SIZES` with ``--quick``.
+
+        ``--quick``: tiny backbone, batch 2, 2 warm-up + 3 timed steps per precision.
+        """
+        return bench_config(cls, quick, QUICK_SIZES, **sizes)
 
 
 def autocast(precision: str, device: torch.device | str) -> contextlib.AbstractContextManager:

@@ -28,7 +28,9 @@ def _cmd_serve(args: argparse.Namespace) -> int:
         logging.getLogger("websockets").setLevel(logging.WARNING)
     model_thread = ModelThread()  # loads and runs the policy: the only thread of this process in torch
     checkpoint = Path(args.checkpoint)
-    policy, spec = model_thread.run(load_policy, checkpoint, args.device, args.seed, args.max_batch)
+    policy, spec = model_thread.run(
+        load_policy, checkpoint, args.device, args.seed, args.max_batch, args.weights_dtype
+    )
     server = PolicyServer(
         policy, spec, args.max_batch, args.batch_timeout_ms, args.max_message_mb, model_thread=model_thread
     )
@@ -86,5 +88,11 @@ def add_serve_command(sub: Any) -> None:
         type=float,
         default=DEFAULT_MAX_MESSAGE_MB,
         help=f"largest accepted message, e.g. a demo video (default {DEFAULT_MAX_MESSAGE_MB})",
+    )
+    p.add_argument(
+        "--weights-dtype",
+        choices=["fp32", "bf16", "fp16"],
+        default="fp32",
+        help="dtype of the served weights (default fp32, as trained; bf16 as GR00T N1.5 is deployed on GPUs)",
     )
     p.set_defaults(func=_cmd_serve)

@@ -69,8 +69,15 @@ def _demo_contract(method: Any) -> tuple[DemoMode, int | None, int | None]:
     return "none", None, None
 
 
+WEIGHT_DTYPES = {"fp32": torch.float32, "bf16": torch.bfloat16, "fp16": torch.float16}  # --weights-dtype
+
+
 def load_policy(
-    path: Path, device: torch.device | str | None = None, seed: int = 0, max_batch: int = 1
+    path: Path,
+    device: torch.device | str | None = None,
+    seed: int = 0,
+    max_batch: int = 1,
+    weights_dtype: str = "fp32",
 ) -> tuple[BatchedPolicy, ServingSpec]:
     """The policy of a run directory (latest checkpoint) or of one ``checkpoints/step_XXXXXXXX``.
 
@@ -79,6 +86,8 @@ def load_policy(
         device: Where the policy runs (None: see :func:`resolve_device`).
         seed: Base seed of episodes started without their own seed.
         max_batch: Recorded in the spec (most steps per forward pass).
+        weights_dtype: ``fp32`` (as trained), or ``bf16`` / ``fp16`` weights
+            (:func:`framework.precision.to_inference_dtype`, as GR00T N1.5 is deployed on GPUs).
 
     Returns:
         ``(policy, spec)``.
@@ -86,8 +95,17 @@ def load_policy(
     Raises:
         InvalidInputError: No checkpoint or no run config there; an unavailable device.
     """
+    if weights_dtype not in WEIGHT_DTYPES:
+        from framework.errors import InvalidInputError
+
+        choices = sorted(WEIGHT_DTYPES)
+        raise InvalidInputError(f"--weights-dtype must be one of {choices}, got {weights_dtype!r}")
     policy = BatchedPolicy.from_run(Path(path), device=resolve_device(device), seed=seed)
     meta, model = policy.meta, policy.policy
+    if weights_dtype != "fp32":
+        from framework.precision import to_inference_dtype
+
+        to_inference_dtype(model.eval(), WEIGHT_DTYPES[weights_dtype])
     demo_mode, num_frames, demo_size = _demo_contract(model.method)
     spec = ServingSpec(
         run=str(meta.get("run", meta["run_name"])),

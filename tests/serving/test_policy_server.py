@@ -9,7 +9,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
+from framework.errors import InvalidInputError
 from framework.inference import BatchedPolicy
 from framework.serving.client import PolicyClient, ServerError
 from framework.serving.codec import packb
@@ -176,3 +178,18 @@ def test_methods_without_demo_ignore_a_sent_demo(no_demo_run: Path, episode) -> 
         assert not client.reset(episode["prompt"])["demo_ignored"]
         info = client.reset(episode["prompt"], demo=episode["demo"], images=images, state=state)
         assert info["demo_ignored"] and info["demo_frames"] == 0 and info["actions"].shape == (16, 7)
+
+
+def test_bf16_weights_serve_chunks_close_to_fp32(demo_run: Path, episode) -> None:
+    policy, spec = load_policy(demo_run, "cpu", seed=0, weights_dtype="bf16")
+    assert all(p.dtype == torch.bfloat16 for p in policy.policy.parameters())
+    (images0, state0), _ = episode["observations"]
+    with ServerThread(PolicyServer(policy, spec)) as thread, PolicyClient(thread.url) as client:
+        client.reset(episode["prompt"], demo=episode["demo"], seed=5, episode_length=40)
+        reply = client.step(images0, state0, executed=4)
+    assert reply["actions"].dtype == np.float32 and np.isfinite(reply["actions"]).all()
+    expected = _reference_chunks(demo_run, episode, seed=5, executed=[4, None], episode_length=40)[0]
+    scale = np.abs(expected).max()
+    assert np.abs(reply["actions"] - expected).max() <= 0.05 * scale  # bf16 rounding, not another policy
+    with pytest.raises(InvalidInputError, match="--weights-dtype"):
+        load_policy(demo_run, "cpu", weights_dtype="int8")
