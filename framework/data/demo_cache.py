@@ -34,6 +34,7 @@ import torch
 from safetensors import safe_open
 from safetensors.torch import save_file
 
+from framework.atomic import replace_into
 from framework.errors import DatasetError
 
 log = logging.getLogger(__name__)
@@ -229,7 +230,7 @@ class DemoFeatureCache:
             save_file({_TENSOR: stored}, tmp, metadata=metadata)
             with open(tmp, "rb") as handle:
                 os.fsync(handle.fileno())
-            os.replace(tmp, path)
+            replace_into(tmp, path)
         except BaseException:
             Path(tmp).unlink(missing_ok=True)
             raise
