@@ -142,7 +142,18 @@ class TrainingData:
             "action_dim": self.action_dim,
             "embodiment_id": data.embodiment_id,
             "fps": self.dataset.fps,
+            "camera_size": _image_size(self.dataset, self.cameras[0]) if self.cameras else None,
         }
+
+
+def _image_size(dataset: Dataset, key: str) -> list[int] | None:
+    """``[H, W]`` of camera ``key`` from its feature's ``shape`` and ``names`` (None: not stated)."""
+    feature = dataset.features.get(key, {})
+    shape, names = list(feature.get("shape", [])), feature.get("names") or ["height", "width", "channels"]
+    try:
+        return [int(shape[names.index("height")]), int(shape[names.index("width")])]
+    except (ValueError, IndexError, TypeError):
+        return None
 
 
 def _vector_dim(dataset: Dataset, key: str, field_name: str) -> int:

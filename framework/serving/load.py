@@ -39,11 +39,14 @@ def resolve_device(name: str | torch.device | None) -> torch.device:
 
 
 def _camera_size(meta: dict[str, Any], fallback: int) -> tuple[int, int]:
-    """``(H, W)`` of the training cameras, from the training dataset's ``meta/info.json`` if present.
+    """``(H, W)`` of the training cameras: the checkpoint's ``camera_size``, else the dataset's info.json.
 
-    Checkpoints record the dataset path, not the image size; on a machine without that dataset the
-    backbone's input resolution (every view is resized to it inside the backbone) stands in.
+    Checkpoints written before ``camera_size`` was recorded name only the dataset path; on a machine without
+    that dataset the backbone's input resolution (every view is resized to it inside the backbone) stands in.
     """
+    if meta.get("camera_size"):
+        height, width = meta["camera_size"]
+        return int(height), int(width)
     info = Path(str(meta.get("dataset", ""))) / "meta" / "info.json"
     try:
         feature = json.loads(info.read_text())["features"][meta["cameras"][0]]

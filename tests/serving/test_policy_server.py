@@ -193,3 +193,20 @@ def test_bf16_weights_serve_chunks_close_to_fp32(demo_run: Path, episode) -> Non
     assert np.abs(reply["actions"] - expected).max() <= 0.05 * scale  # bf16 rounding, not another policy
     with pytest.raises(InvalidInputError, match="--weights-dtype"):
         load_policy(demo_run, "cpu", weights_dtype="int8")
+
+
+def test_camera_size_comes_from_the_checkpoint_without_the_dataset(demo_run: Path, tmp_path: Path) -> None:
+    import json
+    import shutil
+
+    from framework.checkpoint import META_FILE
+
+    run = tmp_path / "moved_run"
+    shutil.copytree(demo_run, run)
+    for meta_path in run.glob(f"checkpoints/*/{META_FILE}"):
+        meta = json.loads(meta_path.read_text())
+        assert meta["camera_size"] == [32, 32]  # recorded at training
+        meta["dataset"] = str(tmp_path / "no_such_dataset")  # the training data is not on this machine
+        meta_path.write_text(json.dumps(meta))
+    _, spec = load_policy(run, "cpu")
+    assert spec.image_size == (32, 32)
