@@ -26,6 +26,7 @@ import contextlib
 import inspect
 import multiprocessing
 import signal
+import time
 from collections.abc import Callable, Sequence
 from multiprocessing.connection import Connection, wait
 from typing import Any
@@ -33,6 +34,7 @@ from typing import Any
 import numpy as np
 
 MAX_MESSAGE = 500  # characters of an exception message kept in a failure
+REPLY_TIMEOUT_S = 600.0  # a worker silent this long on one reset or one chunk is hung (terminated)
 
 
 class WorkerDied(RuntimeError):
@@ -197,9 +199,25 @@ def _worker_main(
 
 
 class ProcessWorker:
-    """A worker in a spawned process, talking over a pipe."""
+    """A worker in a spawned process, talking over a pipe.
 
-    def __init__(self, cameras: Sequence[str], image_size: int, make_env: Callable[..., Any] | None) -> None:
+    A worker that has not answered within ``reply_timeout_s`` (a hung simulator or renderer) is
+    terminated, and reads as a dead one: its episode fails, a fresh process takes its place.
+
+    Args:
+        cameras: Cameras to render.
+        image_size: Rendered image side.
+        make_env: Environment factory (None: the Panda tabletop env).
+        reply_timeout_s: Longest wait for one reply (a reset or one chunk's steps).
+    """
+
+    def __init__(
+        self,
+        cameras: Sequence[str],
+        image_size: int,
+        make_env: Callable[..., Any] | None,
+        reply_timeout_s: float = REPLY_TIMEOUT_S,
+    ) -> None:
         context = multiprocessing.get_context("spawn")  # MuJoCo's GL contexts do not survive a fork
         self.conn, child = context.Pipe()
         self.process = context.Process(
@@ -208,31 +226,47 @@ class ProcessWorker:
         self.process.start()
         child.close()  # the child's end lives in the child only, so its death reads as EOF here
         self._broken = False
+        self.reply_timeout_s = reply_timeout_s
+        self._sent_at: float | None = None
         self.waitables = (self.conn, self.process.sentinel)
 
     def send(self, message: tuple) -> None:
         """Send ``message`` (a dead process shows up at :meth:`recv`)."""
+        self._sent_at = time.monotonic()
         try:
             self.conn.send(message)
         except OSError:
             self._broken = True
 
+    def _overdue(self) -> bool:
+        return self._sent_at is not None and time.monotonic() - self._sent_at > self.reply_timeout_s
+
     def ready(self) -> bool:
-        """Whether a reply (or the process's death) is waiting."""
-        return self._broken or self.conn.poll() or not self.process.is_alive()
+        """Whether a reply, the process's death or an overdue reply is waiting."""
+        return self._broken or self.conn.poll() or not self.process.is_alive() or self._overdue()
 
     def recv(self) -> tuple[str, dict[str, Any]]:
         """The reply to the last message.
 
         Raises:
-            WorkerDied: The process ended (killed, crashed, ``os._exit``) without replying.
+            WorkerDied: The process ended (killed, crashed, ``os._exit``) without replying, or did not
+                reply within ``reply_timeout_s`` (then it is terminated).
         """
         if not self._broken:
             try:
-                if self.conn.poll() or self.process.is_alive():
-                    return self.conn.recv()
+                if self.conn.poll() or (self.process.is_alive() and not self._overdue()):
+                    reply = self.conn.recv()
+                    self._sent_at = None
+                    return reply
             except (EOFError, OSError):
                 pass
+        if self.process.is_alive() and self._overdue():
+            self.process.terminate()
+            self.process.join(timeout=10)
+            raise WorkerDied(
+                f"environment worker process did not reply within {self.reply_timeout_s:g} s (hung); "
+                "terminated"
+            )
         self.process.join(timeout=10)
         raise WorkerDied(f"environment worker process died (exit code {self.process.exitcode})")
 

@@ -7,6 +7,7 @@ processes can unpickle them.
 from __future__ import annotations
 
 import os
+import time
 from pathlib import Path
 from typing import Any
 
@@ -103,10 +104,10 @@ class FakeEnv:
     step of that seed (``os._exit``; -1: of every seed).
     """
 
-    def __init__(self, cameras: Any, image_size: int, die_on: int | None) -> None:
+    def __init__(self, cameras: Any, image_size: int, die_on: int | None, hang_on: int | None = None) -> None:
         import numpy as np
 
-        self.cameras, self.size, self.die_on = tuple(cameras), image_size, die_on
+        self.cameras, self.size, self.die_on, self.hang_on = tuple(cameras), image_size, die_on, hang_on
         self.action_space = type("Box", (), {"shape": (7,)})()
         self._np = np
         self.seed, self.steps = 0, 0
@@ -128,6 +129,8 @@ class FakeEnv:
         """One step (images only with ``render``, as TabletopEnv); succeeds per the class rule."""
         if self.die_on in (self.seed, -1):
             os._exit(5)
+        if self.hang_on == self.seed:  # a simulator that never returns
+            time.sleep(3600)
         self.steps += 1
         success = self.seed % 2 == 0 and self.steps >= 2 + self.seed % 4
         return self._obs(render), float(success), success, False, {"success": success}
@@ -136,6 +139,8 @@ class FakeEnv:
         """Nothing to free."""
 
 
-def fake_env(task: str, cameras: Any, image_size: int, *, die_on: int | None = None) -> FakeEnv:
-    """``make_env`` building a :class:`FakeEnv`."""
-    return FakeEnv(cameras, image_size, die_on)
+def fake_env(
+    task: str, cameras: Any, image_size: int, *, die_on: int | None = None, hang_on: int | None = None
+) -> FakeEnv:
+    """``make_env`` building a :class:`FakeEnv` (``hang_on``: the first step of that seed never returns)."""
+    return FakeEnv(cameras, image_size, die_on, hang_on)

@@ -14,6 +14,7 @@ from framework.errors import DcvlaError
 from framework.evaluation.benchmark import EvalEpisode
 from framework.evaluation.demos import Demo
 from framework.evaluation.rollout import Rollouts
+from framework.evaluation.workers import ProcessWorker, WorkerDied, wait_ready
 from tests.evaluation.helpers import fake_env
 
 H, A = 4, 7
@@ -88,3 +89,18 @@ def test_a_dead_worker_fails_its_episode_is_replaced_and_the_rest_match_one_work
 def test_workers_that_keep_dying_stop_the_evaluation() -> None:
     with pytest.raises(DcvlaError, match="3 environment worker processes died in a row"):
         _run([0, 1, 2, 3, 4], workers=2, die_on=-1)
+
+
+def test_a_hung_worker_is_terminated_and_reads_as_dead() -> None:
+    worker = ProcessWorker(("front",), 8, functools.partial(fake_env, hang_on=7), reply_timeout_s=1.0)
+    try:
+        job = {"task": "pick_block", "seed": 7, "initial_state": {}, "max_steps": 5, "record": False}
+        worker.send(("reset", job))
+        assert worker.recv()[0] == "obs"  # resets fine; its first step never returns
+        worker.send(("act", np.zeros((2, A), np.float32)))
+        assert wait_ready([worker]) == [worker]  # overdue counts as ready
+        with pytest.raises(WorkerDied, match=r"did not reply within 1 s \(hung\); terminated"):
+            worker.recv()
+        assert not worker.process.is_alive()
+    finally:
+        worker.close()
