@@ -49,6 +49,8 @@ def _cmd_serve(args: argparse.Namespace) -> int:
         asyncio.run(main())
     except OSError as exc:  # e.g. the port is taken
         raise InvalidInputError(f"cannot listen on {args.host}:{args.port}: {exc.strerror or exc}") from exc
+    finally:
+        model_thread.shutdown()
     print("server stopped", flush=True)
     return 0
 
