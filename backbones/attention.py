@@ -15,6 +15,7 @@ transformers' ``AttentionInterface`` and selected by :func:`transformers_attenti
 
 from __future__ import annotations
 
+import os
 from typing import Any
 
 import torch
@@ -23,8 +24,9 @@ from transformers import AttentionInterface
 from transformers.integrations.sdpa_attention import sdpa_attention_forward
 from transformers.masking_utils import AttentionMaskInterface, sdpa_mask
 
-# Largest L_q * L_k computed in fp32 on CPU (measured crossover between 137^2 and 300^2, module docstring).
-CPU_UPCAST_MAX_SCORES = 256 * 256
+# Largest L_q * L_k computed in fp32 on CPU (measured crossover between 137^2 and 300^2, module docstring);
+# DCVLA_CPU_ATTENTION_UPCAST=0 switches the fp32 path off (to reproduce the bf16-kernel figures).
+CPU_UPCAST_MAX_SCORES = 0 if os.environ.get("DCVLA_CPU_ATTENTION_UPCAST", "1") == "0" else 256 * 256
 TRANSFORMERS_SDPA = "dcvla_sdpa"  # name of the registered transformers attention function
 _LOW_PRECISION = (torch.bfloat16, torch.float16)
 

@@ -1,4 +1,4 @@
-"""``dcvla bench {train,infer,data,eval,serve}`` (registered by ``framework.cli``)."""
+"""``dcvla bench {train,infer,data,eval,serve,profile}`` (registered by ``framework.cli``)."""
 
 from __future__ import annotations
 
@@ -113,6 +113,26 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_profile(args: argparse.Namespace) -> int:
+    from framework.bench.profile import ProfileConfig, print_profile, run_profile
+    from framework.bench.report import write_json
+
+    cfg = ProfileConfig(
+        method=args.method,
+        size=args.size,
+        batch_size=args.batch_size,
+        steps=args.steps,
+        by_shape=args.by_shape,
+        rows=args.rows,
+        device=args.device,
+        quick=args.quick,
+    )
+    payload = _run(args, lambda work: run_profile(cfg, work))
+    print_profile(payload)
+    write_json(args.out, payload)
+    return 0
+
+
 def _common(p: argparse.ArgumentParser, batch: bool = True) -> None:
     p.add_argument("--quick", action="store_true", help="tiny sizes, a few iterations (what the tests run)")
     p.add_argument("--methods", nargs="+", metavar="NAME", help="methods to bench (default: see the command)")
@@ -127,7 +147,7 @@ def _common(p: argparse.ArgumentParser, batch: bool = True) -> None:
 
 
 def add_bench_command(sub: Any) -> None:
-    """``dcvla bench train|infer|data|eval|serve [--quick] [--out FILE.json]``."""
+    """``dcvla bench train|infer|data|eval|serve|profile [--quick] [--out FILE.json]``."""
     bench = sub.add_parser("bench", help="performance benches (docs/performance.md)").add_subparsers(
         dest="bench_command", required=True, metavar="BENCH"
     )
@@ -141,6 +161,20 @@ def add_bench_command(sub: Any) -> None:
     _common(p)
     p.add_argument("--batches", type=int, default=8, help="timed loader batches (default: 8)")
     p.set_defaults(func=_cmd_data)
+    p = bench.add_parser(
+        "profile", help="torch.profiler of one method's training step: self time per op, fp32 and bf16"
+    )
+    p.add_argument("--quick", action="store_true", help="tiny sizes (what the tests run)")
+    p.add_argument("--method", default="no_demo", help="method to profile (default: no_demo)")
+    p.add_argument("--size", choices=["tiny", "small", "n1.5"], help="backbone size (default: small)")
+    p.add_argument("--batch-size", type=int, help="samples per training step (default: 8)")
+    p.add_argument("--steps", type=int, default=3, help="profiled steps per precision (default: 3)")
+    p.add_argument("--by-shape", action="store_true", help="group by op and input shapes")
+    p.add_argument("--rows", type=int, default=25, help="table rows (default: 25)")
+    p.add_argument("--device", choices=["cpu", "cuda"], default="cpu", help="where to run (default: cpu)")
+    p.add_argument("--work-dir", help="keep datasets and caches here (default: a temporary directory)")
+    p.add_argument("--out", metavar="FILE.json", help="write the table to this JSON file (atomically)")
+    p.set_defaults(func=_cmd_profile)
     p = bench.add_parser(
         "eval", help="dcvla eval's env steps/s with 1 vs 2 worker processes (batched inference)"
     )

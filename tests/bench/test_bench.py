@@ -157,3 +157,17 @@ def test_bench_serve_without_openpi_client_says_how_to_make_it(
     err = capsys.readouterr().err
     assert OPENPI_CLIENT in err and str(VENV) in err and "openpi_client_python" in err
     assert not any(tmp_path.iterdir())  # failed before building anything
+
+
+def test_bench_profile_quick(tmp_path: Path, work: Path) -> None:
+    out = tmp_path / "profile.json"
+    argv = ["bench", "profile", "--quick", "--method", "seetraceact", "--steps", "1", "--rows", "10"]
+    assert main([*argv, "--out", str(out), "--work-dir", str(work)]) == 0
+    payload = json.loads(out.read_text())
+    assert payload["bench"] == "profile" and payload["config"]["size"] == "tiny"
+    assert len(payload["ops"]) == 10
+    _positive(*payload["total_self_ms"].values())
+    ops = {row["op"] for row in payload["ops"]}
+    assert ops & {"aten::mm", "aten::addmm", "aten::bmm"}  # the linears show up among the largest
+    larger = [max(row["fp32"]["ms"], row["bf16"]["ms"]) for row in payload["ops"]]
+    assert larger == sorted(larger, reverse=True)
