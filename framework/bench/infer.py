@@ -13,7 +13,7 @@ from __future__ import annotations
 import gc
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -22,8 +22,8 @@ from framework.bench.setup import (
     BASELINE,
     FULL_DATA,
     QUICK_DATA,
+    FromSizes,
     Subject,
-    bench_config,
     build_subject,
     demo_input,
     experiment,
@@ -33,11 +33,8 @@ from framework.bench.setup import (
 TARGETS = {"cached_over_no_demo_seetraceact": 1.15}
 
 
-QUICK_SIZES: dict[str, Any] = {"size": "tiny", "warmup": 2, "iters": 5}
-
-
 @dataclass(frozen=True)
-class InferBenchConfig:
+class InferBenchConfig(FromSizes):
     """Sizes of one ``bench infer`` run.
 
     Attributes:
@@ -58,13 +55,8 @@ class InferBenchConfig:
     device: str = "cpu"
     quick: bool = False
 
-    @classmethod
-    def from_sizes(cls, quick: bool, **sizes: Any) -> InferBenchConfig:
-        """From command-line sizes (None: the default), over :data:`QUICK_SIZES` with ``--quick``.
-
-        ``--quick``: tiny backbone, 2 warm-up + 5 timed rounds.
-        """
-        return bench_config(cls, quick, QUICK_SIZES, **sizes)
+    # --quick: tiny backbone, 2 warm-up + 5 timed rounds
+    QUICK_SIZES: ClassVar[dict[str, Any]] = {"size": "tiny", "warmup": 2, "iters": 5}
 
 
 def chunk_callables(subject: Subject, device: str) -> dict[str, Any]:

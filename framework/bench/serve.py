@@ -33,7 +33,7 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
@@ -44,8 +44,8 @@ from framework.bench.setup import (
     BASELINE,
     FULL_DATA,
     QUICK_DATA,
+    FromSizes,
     Subject,
-    bench_config,
     build_subject,
     demo_input,
     experiment,
@@ -63,18 +63,8 @@ TARGETS: dict[str, float] = {}  # none set for serving yet (docs/performance.md 
 QUIET_LOGGERS = ("websockets", "framework.serving.server")  # a line per connection at INFO
 
 
-QUICK_SIZES: dict[str, Any] = {
-    "size": "tiny",
-    "clients": 2,
-    "requests": 3,
-    "calls": 2,
-    "warmup": 1,
-    "iters": 3,
-}
-
-
 @dataclass(frozen=True)
-class ServeBenchConfig:
+class ServeBenchConfig(FromSizes):
     """Sizes of one ``bench serve`` run.
 
     Attributes:
@@ -105,13 +95,15 @@ class ServeBenchConfig:
     device: str = "cpu"
     quick: bool = False
 
-    @classmethod
-    def from_sizes(cls, quick: bool, **sizes: Any) -> ServeBenchConfig:
-        """From command-line sizes (None: the default), over :data:`QUICK_SIZES` with ``--quick``.
-
-        ``--quick``: tiny backbone, 2 clients x 3 requests, 1 warm-up + 3 timed rounds.
-        """
-        return bench_config(cls, quick, QUICK_SIZES, **sizes)
+    # --quick: tiny backbone, 2 clients x 3 requests, 1 warm-up + 3 timed rounds
+    QUICK_SIZES: ClassVar[dict[str, Any]] = {
+        "size": "tiny",
+        "clients": 2,
+        "requests": 3,
+        "calls": 2,
+        "warmup": 1,
+        "iters": 3,
+    }
 
 
 @dataclass

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 import torch
@@ -32,20 +32,24 @@ SMALL_METHODS: dict[str, dict[str, Any]] = {
     "seetraceact": {"encoder_size": "small", "num_frames": 16},
 }
 BASELINE = "no_demo"  # the method every other is compared with
-T = TypeVar("T")
+T = TypeVar("T", bound="FromSizes")
 
 
-def bench_config(cls: type[T], quick: bool, base: dict[str, Any], **sizes: Any) -> T:
-    """A bench config from command-line sizes (None: the default), over ``base`` with ``--quick``.
+class FromSizes:
+    """Mixin of the bench configs: built from command-line sizes, over ``QUICK_SIZES`` with ``--quick``."""
 
-    Args:
-        cls: The bench's config dataclass.
-        quick: Whether ``--quick`` was given (then ``base`` and ``quick=True`` apply first).
-        base: The ``--quick`` sizes.
-        **sizes: Sizes from the command line; None leaves the field at its (quick) default.
-    """
-    given = {k: v for k, v in sizes.items() if v is not None}
-    return cls(**({**base, "quick": True, **given} if quick else given))
+    QUICK_SIZES: ClassVar[dict[str, Any]] = {}  # the --quick sizes (each config sets its own)
+
+    @classmethod
+    def from_sizes(cls: type[T], quick: bool, **sizes: Any) -> T:
+        """From command-line sizes (None: the field's default), over ``QUICK_SIZES`` with ``--quick``.
+
+        Args:
+            quick: Whether ``--quick`` was given (then ``QUICK_SIZES`` and ``quick=True`` apply first).
+            **sizes: Sizes from the command line; None leaves the field at its (quick) default.
+        """
+        given = {k: v for k, v in sizes.items() if v is not None}
+        return cls(**({**cls.QUICK_SIZES, "quick": True, **given} if quick else given))
 
 
 @dataclass(frozen=True)

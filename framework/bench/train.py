@@ -14,7 +14,7 @@ import contextlib
 import gc
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import torch
 
@@ -24,8 +24,8 @@ from framework.bench.setup import (
     BASELINE,
     FULL_DATA,
     QUICK_DATA,
+    FromSizes,
     Subject,
-    bench_config,
     build_subject,
     experiment,
     method_section,
@@ -35,11 +35,8 @@ PRECISIONS = ("fp32", "bf16")
 TARGETS = {"bf16_speedup": 2.0, "step_over_no_demo_seetraceact": 1.25, "mfu": 0.30}
 
 
-QUICK_SIZES: dict[str, Any] = {"size": "tiny", "batch_size": 2, "warmup": 2, "iters": 3, "matmul_n": 256}
-
-
 @dataclass(frozen=True)
-class TrainBenchConfig:
+class TrainBenchConfig(FromSizes):
     """Sizes of one ``bench train`` run.
 
     Attributes:
@@ -62,13 +59,14 @@ class TrainBenchConfig:
     device: str = "cpu"
     quick: bool = False
 
-    @classmethod
-    def from_sizes(cls, quick: bool, **sizes: Any) -> TrainBenchConfig:
-        """From command-line sizes (None: the default), over :data:`QUICK_SIZES` with ``--quick``.
-
-        ``--quick``: tiny backbone, batch 2, 2 warm-up + 3 timed steps per precision.
-        """
-        return bench_config(cls, quick, QUICK_SIZES, **sizes)
+    # --quick: tiny backbone, batch 2, 2 warm-up + 3 timed steps per precision
+    QUICK_SIZES: ClassVar[dict[str, Any]] = {
+        "size": "tiny",
+        "batch_size": 2,
+        "warmup": 2,
+        "iters": 3,
+        "matmul_n": 256,
+    }
 
 
 def autocast(precision: str, device: torch.device | str) -> contextlib.AbstractContextManager:
