@@ -8,11 +8,13 @@ share the dcvla environment (numpy 2). Location: ``~/.cache/dcvla/openpi-client-
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
 import socket
 import subprocess
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 from urllib.parse import urlsplit
 
@@ -65,10 +67,40 @@ def openpi_client_python(venv: Path = VENV, timeout_s: float = 600) -> Path:
         NoNetworkError: The install failed for lack of network (the caller skips).
         RuntimeError: Any other failure (with pip's output).
     """
+    if _ready(venv):
+        return _python(venv)
+    with _exclusive(venv.parent / f".{venv.name}.lock"):  # parallel test workers build it once
+        if not _ready(venv):
+            _build(venv, timeout_s)
+    return _python(venv)
+
+
+def _ready(venv: Path) -> bool:
+    marker = venv / _READY
+    return marker.is_file() and marker.read_text().split() == list(REQUIREMENTS) and _python(venv).is_file()
+
+
+@contextlib.contextmanager
+def _exclusive(lock_path: Path) -> Iterator[None]:
+    """Hold an exclusive ``flock`` on ``lock_path`` (no lock where ``fcntl`` does not exist)."""
+    lock_path.parent.mkdir(parents=True, exist_ok=True)
+    with open(lock_path, "w") as handle:
+        try:
+            import fcntl
+        except ImportError:  # not POSIX
+            yield
+            return
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
+
+
+def _build(venv: Path, timeout_s: float) -> None:
+    """Make the venv and install :data:`REQUIREMENTS` (the ready marker last)."""
     python = _python(venv)
     marker = venv / _READY
-    if marker.is_file() and marker.read_text().split() == list(REQUIREMENTS) and python.is_file():
-        return python
     shutil.rmtree(venv, ignore_errors=True)
     venv.parent.mkdir(parents=True, exist_ok=True)
     subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, capture_output=True, timeout=120)
@@ -87,4 +119,3 @@ def openpi_client_python(venv: Path = VENV, timeout_s: float = 600) -> Path:
             )
         raise RuntimeError(f"pip install {OPENPI_CLIENT} failed:\n{log[-4000:]}")
     marker.write_text("\n".join(REQUIREMENTS) + "\n")
-    return python
