@@ -24,6 +24,7 @@ from framework.bench.setup import (
     QUICK_DATA,
     FromSizes,
     Subject,
+    baseline_first,
     build_subject,
     demo_input,
     experiment,
@@ -87,12 +88,7 @@ def chunk_callables(subject: Subject, device: str) -> dict[str, Any]:
 
 def run_infer_bench(cfg: InferBenchConfig, work_dir: Path) -> dict[str, Any]:
     """Bench every method of ``cfg``; returns the JSON payload."""
-    from framework.registry import METHODS
-
-    names = list(cfg.methods) if cfg.methods else METHODS.names()
-    if BASELINE in names:
-        names.remove(BASELINE)
-        names.insert(0, BASELINE)
+    names = baseline_first(cfg.methods)
     data = QUICK_DATA if cfg.quick else FULL_DATA
     backbone = {"size": cfg.size, "tune_llm": True, "num_inference_steps": cfg.num_steps}
     methods: dict[str, Any] = {}
@@ -109,16 +105,13 @@ def run_infer_bench(cfg: InferBenchConfig, work_dir: Path) -> dict[str, Any]:
             "recomputed_ms": 1e3 * times["recomputed"],
             "recomputed_over_cached": ratio(times["recomputed"], times["cached"]),
             # Paired: the baseline's cached chunk re-timed in the same rounds (the baseline itself: 1).
-            "cached_over_no_demo": ratio(times["cached"], times.get(BASELINE, times["cached"])),
+            "cached_over_no_demo": 1.0 if name == BASELINE else ratio(times["cached"], times.get(BASELINE)),
         }
         if name == BASELINE:  # kept: re-timed beside every other method
             baseline_chunk = fns["cached"]
         else:
             del subject, fns
         gc.collect()
-    if BASELINE not in methods:
-        for result in methods.values():
-            result["cached_over_no_demo"] = None
     return {
         "bench": "infer",
         "config": {**cfg.__dict__, "methods": names},

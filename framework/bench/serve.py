@@ -46,6 +46,7 @@ from framework.bench.setup import (
     QUICK_DATA,
     FromSizes,
     Subject,
+    baseline_first,
     build_subject,
     demo_input,
     experiment,
@@ -432,10 +433,7 @@ def run_serve_bench(cfg: ServeBenchConfig, work_dir: Path) -> dict[str, Any]:
     from framework.serving.openpi_env import OPENPI_CLIENT
 
     python = client_python()
-    names = list(cfg.methods or DEFAULT_METHODS)
-    if BASELINE in names:
-        names.remove(BASELINE)
-        names.insert(0, BASELINE)
+    names = baseline_first(cfg.methods, DEFAULT_METHODS)
     methods: dict[str, Any] = {}
     client: dict[str, Any] = {}
     model = ModelThread("dcvla-bench-model")

@@ -35,6 +35,20 @@ BASELINE = "no_demo"  # the method every other is compared with
 T = TypeVar("T", bound="FromSizes")
 
 
+def baseline_first(
+    methods: tuple[str, ...] | list[str] | None, default: tuple[str, ...] | None = None
+) -> list[str]:
+    """The methods to bench (``methods``, else ``default``, else every registered one), ``BASELINE`` first.
+
+    The baseline goes first so that every ratio to it has its denominator when the method is timed.
+    """
+    names = list(methods or default or METHODS.names())
+    if BASELINE in names:
+        names.remove(BASELINE)
+        names.insert(0, BASELINE)
+    return names
+
+
 class FromSizes:
     """Mixin of the bench configs: built from command-line sizes, over ``QUICK_SIZES`` with ``--quick``."""
 

@@ -26,6 +26,7 @@ from framework.bench.setup import (
     QUICK_DATA,
     FromSizes,
     Subject,
+    baseline_first,
     build_subject,
     experiment,
     method_section,
@@ -164,12 +165,7 @@ def subject_for(name: str, cfg: TrainBenchConfig, work_dir: Path, **data_fields:
 
 def run_train_bench(cfg: TrainBenchConfig, work_dir: Path) -> dict[str, Any]:
     """Bench every method of ``cfg``; returns the JSON payload (``methods``, ``matmul_peak``, ratios)."""
-    from framework.registry import METHODS
-
-    names = list(cfg.methods) if cfg.methods else METHODS.names()
-    if BASELINE in names:  # the baseline first, so every ratio has its denominator early
-        names.remove(BASELINE)
-        names.insert(0, BASELINE)
+    names = baseline_first(cfg.methods)
     torch.manual_seed(0)
     peak = {"bf16_flops_per_s": matmul_peak(cfg.device, cfg.matmul_n, iters=max(3, cfg.iters))}
     methods: dict[str, Any] = {}
