@@ -14,6 +14,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
+from framework.data.meta import camera_image_size
 from framework.errors import InvalidInputError
 
 if TYPE_CHECKING:
@@ -142,18 +143,13 @@ class TrainingData:
             "action_dim": self.action_dim,
             "embodiment_id": data.embodiment_id,
             "fps": self.dataset.fps,
-            "camera_size": _image_size(self.dataset, self.cameras[0]) if self.cameras else None,
+            "camera_size": self._camera_size(),
         }
 
-
-def _image_size(dataset: Dataset, key: str) -> list[int] | None:
-    """``[H, W]`` of camera ``key`` from its feature's ``shape`` and ``names`` (None: not stated)."""
-    feature = dataset.features.get(key, {})
-    shape, names = list(feature.get("shape", [])), feature.get("names") or ["height", "width", "channels"]
-    try:
-        return [int(shape[names.index("height")]), int(shape[names.index("width")])]
-    except (ValueError, IndexError, TypeError):
-        return None
+    def _camera_size(self) -> list[int] | None:
+        """``[H, W]`` of the first training camera as ``info.json`` states it (None: not stated)."""
+        size = camera_image_size(self.dataset.features.get(self.cameras[0], {})) if self.cameras else None
+        return None if size is None else list(size)
 
 
 def _vector_dim(dataset: Dataset, key: str, field_name: str) -> int:

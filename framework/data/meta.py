@@ -60,6 +60,19 @@ class EpisodeInfo:
     videos: dict[str, VideoSegment] = field(default_factory=dict)  # camera key -> segment
 
 
+def camera_image_size(feature: dict[str, Any]) -> tuple[int, int] | None:
+    """``(H, W)`` of a camera feature of ``info.json`` from its ``shape`` and ``names`` (None: not stated).
+
+    ``names`` default to ``["height", "width", "channels"]``, the layout lerobot writes.
+    """
+    shape = list(feature.get("shape", []))
+    names = feature.get("names") or ["height", "width", "channels"]
+    try:
+        return int(shape[names.index("height")]), int(shape[names.index("width")])
+    except (ValueError, IndexError, TypeError):
+        return None
+
+
 def column_to_numpy(column: pa.ChunkedArray | pa.Array) -> np.ndarray:
     """Convert a numeric parquet column to numpy.
 

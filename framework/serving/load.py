@@ -9,6 +9,7 @@ from typing import Any
 
 import torch
 
+from framework.data.meta import camera_image_size
 from framework.inference import BatchedPolicy
 from framework.serving.spec import DemoMode, ServingSpec
 
@@ -49,10 +50,10 @@ def _camera_size(meta: dict[str, Any], fallback: int) -> tuple[int, int]:
         return int(height), int(width)
     info = Path(str(meta.get("dataset", ""))) / "meta" / "info.json"
     try:
-        feature = json.loads(info.read_text())["features"][meta["cameras"][0]]
-        shape, names = list(feature["shape"]), feature.get("names") or ["height", "width", "channels"]
-        return int(shape[names.index("height")]), int(shape[names.index("width")])
-    except (OSError, KeyError, ValueError, IndexError, TypeError, json.JSONDecodeError):
+        size = camera_image_size(json.loads(info.read_text())["features"][meta["cameras"][0]])
+    except (OSError, KeyError, IndexError, TypeError, AttributeError, json.JSONDecodeError):
+        size = None
+    if size is None:
         log.warning(
             "training dataset %s not readable: expecting %dx%d camera images (the backbone's input size)",
             info,
@@ -60,6 +61,7 @@ def _camera_size(meta: dict[str, Any], fallback: int) -> tuple[int, int]:
             fallback,
         )
         return fallback, fallback
+    return size
 
 
 def _demo_contract(method: Any) -> tuple[DemoMode, int | None, int | None]:
