@@ -42,7 +42,7 @@ def upcasts(query: torch.Tensor, key: torch.Tensor) -> bool:
     """
     if query.device.type != "cpu" or query.shape[-2] * key.shape[-2] > CPU_UPCAST_MAX_SCORES:
         return False
-    return query.dtype in _LOW_PRECISION or _compute_dtype(query) in _LOW_PRECISION
+    return _compute_dtype(query) in _LOW_PRECISION
 
 
 def _compute_dtype(tensor: torch.Tensor) -> torch.dtype:
