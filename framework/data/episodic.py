@@ -1,15 +1,21 @@
 """The metadata accessors every dataset reader shares (LeRobot v3.0 and GR00T LeRobot v2).
 
-A reader sets ``root``, ``info`` (``meta/info.json``), ``_episodes`` (``EpisodeInfo`` by index) and
-``_tasks`` (task strings by ``task_index``); the camera lists read the stored features of ``info.json``.
+A reader sets ``root``, ``info`` (``meta/info.json``), ``_episodes`` (``EpisodeInfo`` by index),
+``_tasks`` (task strings by ``task_index``), ``_files`` (an empty ``OrderedDict``) and
+``max_cached_files``; the camera lists read the stored features of ``info.json``, and
+:meth:`EpisodicDataset._cached_file_columns` is the per-file column cache both readers use.
 """
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from pathlib import Path
 from typing import Any
 
-from framework.data.meta import CAMERA_DTYPES, EpisodeInfo, read_json
+import pyarrow.parquet as pq
+
+from framework.data.meta import CAMERA_DTYPES, EpisodeInfo, checked_values, read_json, read_parquet
+from framework.errors import DatasetError
 
 
 class EpisodicDataset:
@@ -19,6 +25,8 @@ class EpisodicDataset:
     info: dict[str, Any]
     _episodes: list[EpisodeInfo]
     _tasks: list[str]
+    _files: OrderedDict[Path, dict[str, Any]]  # decoded columns per data file, least recently used first
+    max_cached_files: int
 
     @property
     def codebase_version(self) -> str:
@@ -83,3 +91,37 @@ class EpisodicDataset:
         """A JSON file of ``meta/`` (e.g. ``pairing.json``), or None."""
         path = self.root / "meta" / name
         return read_json(path) if path.exists() else None
+
+    def _cached_file_columns(
+        self, path: Path, keys: list[str], episode: int, missing_message: str
+    ) -> dict[str, Any]:
+        """Stored columns ``keys`` of data file ``path``, each decoded and checked once.
+
+        The decoded columns of the last ``max_cached_files`` files are kept (least recently used out).
+
+        Args:
+            path: A data parquet file.
+            keys: Its columns to return.
+            episode: The episode being read (named in errors).
+            missing_message: Rest of the error message on missing columns, after their names.
+
+        Raises:
+            DatasetError: A column is missing from the file, or its values do not match its feature.
+        """
+        cached = self._files.get(path)
+        if cached is None:
+            cached = self._files[path] = {}
+            while len(self._files) > self.max_cached_files:
+                self._files.popitem(last=False)
+        self._files.move_to_end(path)
+        missing = [k for k in keys if k not in cached]
+        if missing:
+            names = pq.read_schema(path).names if path.exists() else []
+            absent = [k for k in missing if k not in names]
+            if absent and names:
+                raise DatasetError(path, f"column(s) {absent} {missing_message}")
+            table = read_parquet(path, missing)
+            for key in missing:
+                feature = self.info["features"].get(key)
+                cached[key] = checked_values(path, key, feature, table.column(key), f"episode {episode}: ")
+        return {k: cached[k] for k in keys}

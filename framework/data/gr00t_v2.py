@@ -41,7 +41,6 @@ from framework.data.meta import (
     VideoSegment,
     check_schema,
     check_totals,
-    checked_values,
     load_info,
     read_json,
     read_parquet,
@@ -286,27 +285,9 @@ class Gr00tV2Dataset(EpisodicDataset):
 
     def _read_stored(self, episode: int, keys: list[str]) -> dict[str, np.ndarray]:
         """Stored columns of one episode's parquet file (scalar (N, 1) lists flattened to (N,))."""
-        path = self.data_file(episode)
-        cached = self._files.get(path)
-        if cached is None:
-            cached = self._files[path] = {}
-            while len(self._files) > self.max_cached_files:
-                self._files.popitem(last=False)
-        self._files.move_to_end(path)
-        missing = [k for k in keys if k not in cached]
-        if missing:
-            names = pq.read_schema(path).names if path.exists() else []
-            absent = [k for k in missing if k not in names]
-            if absent and names:
-                raise DatasetError(
-                    path, f"column(s) {absent} are missing (declared in meta/info.json or modality.json)"
-                )
-            table = read_parquet(path, missing)
-            for key in missing:
-                feature = self.info["features"].get(key)
-                values = checked_values(path, key, feature, table.column(key), f"episode {episode}: ")
-                cached[key] = values[:, 0] if values.ndim == 2 and values.shape[1] == 1 else values
-        return {k: cached[k] for k in keys}
+        declared = "are missing (declared in meta/info.json or modality.json)"
+        columns = self._cached_file_columns(self.data_file(episode), keys, episode, declared)
+        return {k: v[:, 0] if v.ndim == 2 and v.shape[1] == 1 else v for k, v in columns.items()}
 
     def read_columns(self, episode: int, keys: list[str]) -> dict[str, np.ndarray]:
         """Read numeric features of a whole episode.

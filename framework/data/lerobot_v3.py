@@ -33,7 +33,6 @@ from framework.data.meta import (
     VideoSegment,
     check_schema,
     check_totals,
-    checked_values,
     column_to_numpy,
     load_episodes,
     load_info,
@@ -155,24 +154,7 @@ class LeRobotV3Dataset(EpisodicDataset):
             self._rows[ep.index] = (int(rows[0]), int(rows[0]) + ep.length)
 
     def _file_columns(self, path: Path, keys: list[str], episode: int) -> dict[str, Any]:
-        cached = self._files.get(path)
-        if cached is None:
-            cached = self._files[path] = {}
-            while len(self._files) > self.max_cached_files:
-                self._files.popitem(last=False)
-        self._files.move_to_end(path)
-        missing = [k for k in keys if k not in cached]
-        if missing:
-            names = pq.read_schema(path).names if path.exists() else []
-            absent = [k for k in missing if k not in names]
-            if absent and names:
-                raise DatasetError(path, f"column(s) {absent} declared in meta/info.json are missing")
-            table = read_parquet(path, missing)
-            for key in missing:
-                cached[key] = checked_values(
-                    path, key, self.features.get(key), table.column(key), f"episode {episode}: "
-                )
-        return {k: cached[k] for k in keys}
+        return self._cached_file_columns(path, keys, episode, "declared in meta/info.json are missing")
 
     def _image_bytes(self, key: str, episode: int) -> pa.Array:
         """The PNG bytes of one episode's frames, read from the row groups that hold them only."""
