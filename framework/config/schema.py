@@ -48,10 +48,11 @@ class TabletopDataConfig(StrictModel):
     ``<dir>`` by ``dcvla data generate tabletop`` (``framework.benchmarks.tabletop.generate``).
     """
 
-    split: str | None = "real_world"  # train on its seen tasks, eval seeds for its unseen ones (None: all)
+    # train on its seen tasks; eval seeds for its unseen tasks and held-out seeds of its seen ones (None: all)
+    split: str | None = "real_world"
     tasks: list[str] | None = None  # restrict to these tasks (None: every task of the split)
     episodes: int = Field(10, ge=1)  # Panda training episodes per training task (each with a GR1 demo)
-    eval_seeds: int = Field(5, ge=0)  # evaluation seeds per evaluation task
+    eval_seeds: int = Field(5, ge=0)  # evaluation seeds per task (unseen tasks and held-out seen-task seeds)
     image_size: int = Field(128, ge=16)  # square camera images, pixels
     seed: int = 0  # generation seed: same seed, same datasets
     workers: int = Field(1, ge=1)  # parallel generation processes (rendering dominates; 2 give ~1.5x)
@@ -157,7 +158,10 @@ class EvalConfig(StrictModel):
     """
 
     demos: Literal["cross", "same"] | None = None  # conditioning demos (None: data.tabletop.demos)
-    tasks: list[str] | None = None  # evaluation tasks (None: every task with evaluation seeds)
+    # which seeds: "seen" (held-out initial states of the training tasks), "unseen" (tasks never trained
+    # on) or "all"
+    split: Literal["seen", "unseen", "all"] = "all"
+    tasks: list[str] | None = None  # evaluation tasks (None: every task with evaluation seeds of `split`)
     episodes: int | None = Field(None, ge=1)  # evaluation seeds per task (None: every generated seed)
     executed_steps: int = Field(8, ge=1)  # actions of each chunk executed before re-planning (<= H)
     max_steps: int | None = Field(None, ge=1)  # step limit of every episode (None: each task's own limit)

@@ -12,7 +12,7 @@ import json
 import logging
 import zlib
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -41,6 +41,7 @@ class EvalEpisode:
     max_steps: int  # step limit
     noise_seed: int  # seed of the policy's sampling noise for this episode
     record_video: bool  # write a rollout video of it
+    split: str = "unseen"  # "seen": a held-out state of a task the benchmark trains on; "unseen": a new task
 
     @property
     def key(self) -> tuple[str, int]:
@@ -55,7 +56,8 @@ class Benchmark:
     root: Path  # the benchmark directory
     image_size: int  # side of every camera image it was generated with
     fps: int  # control frequency = frames per second of its datasets
-    seeds: list[dict[str, Any]]  # eval/seeds.json "seeds"
+    seeds: list[dict[str, Any]]  # eval/seeds.json "seeds", each with its "split" ("seen" | "unseen")
+    generation: dict[str, Any] = field(default_factory=dict)  # benchmark.json "generation" (the settings)
 
     def demo_root(self, demos: str) -> Path:
         """The evaluation demo dataset of ``demos`` (``"cross"``: the GR1's, ``"same"``: the Panda's)."""
@@ -65,6 +67,42 @@ class Benchmark:
     def tasks(self) -> list[str]:
         """Tasks with evaluation seeds, in the order of ``seeds.json``."""
         return list(dict.fromkeys(s["task"] for s in self.seeds))
+
+    @property
+    def trained_tasks(self) -> list[str]:
+        """Tasks with training episodes: the split's seen tasks among the generated ones, or all of them."""
+        tasks = list(self.generation.get("tasks") or [])
+        split = self.generation.get("split")
+        if split is None:
+            return tasks
+        from framework.benchmarks.tabletop.splits import get_split
+
+        seen = get_split(split).seen
+        return [t for t in tasks if t in seen]
+
+    def split_of(self, task: str) -> str:
+        """``"seen"`` for a task the benchmark trains on, else ``"unseen"``."""
+        return "seen" if task in self.trained_tasks else "unseen"
+
+    def generate_command(self) -> str:
+        """The ``dcvla data generate tabletop`` command of this benchmark's settings (rerun: completes it)."""
+        g = self.generation
+        parts = ["dcvla data generate tabletop"]
+        if g.get("split") is not None:
+            parts.append(f"--split {g['split']}")
+        from framework.benchmarks.tabletop.splits import generation_tasks
+
+        tasks = list(g.get("tasks") or [])
+        if tasks and tasks != list(generation_tasks(g.get("split"), None)):
+            parts.append("--tasks " + " ".join(tasks))
+        flags = {"episodes": 10, "eval_seeds": 5, "image_size": 128, "seed": 0, "max_attempts": 8}
+        for key, default in flags.items():
+            if g.get(key, default) != default:
+                parts.append(f"--{key.replace('_', '-')} {g[key]}")
+        if g.get("vcodec", "libsvtav1") != "libsvtav1":
+            parts.append(f"--vcodec {g['vcodec']}")
+        parts.append(f"--out {self.root}")
+        return " ".join(parts)
 
 
 def _read_json(path: Path, what: str) -> dict[str, Any]:
@@ -112,7 +150,10 @@ def load_benchmark(root: Path) -> Benchmark:
                 + ", ".join(f"{k}: {t.__name__}" for k, t in required.items())
                 + ")"
             )
-    return Benchmark(root, int(generation["image_size"]), int(generation.get("fps", 20)), seeds)
+    bench = Benchmark(root, int(generation["image_size"]), int(generation.get("fps", 20)), seeds, generation)
+    for entry in seeds:  # seeds.json written before seen tasks had seeds has no split: from the settings
+        entry.setdefault("split", bench.split_of(entry["task"]))
+    return bench
 
 
 def noise_seed(seed: int, task: str, eval_seed: int) -> int:
@@ -129,6 +170,7 @@ def select_episodes(
     max_steps: int | None,
     eval_seed: int,
     videos_per_task: int,
+    split: str = "all",
 ) -> list[EvalEpisode]:
     """The episodes of an evaluation, task-major in seed order.
 
@@ -140,18 +182,37 @@ def select_episodes(
         max_steps: Step limit of every episode (None: each task's ``TaskSpec.max_steps``).
         eval_seed: ``eval.seed`` (folded into each episode's noise seed).
         videos_per_task: The first this many episodes of each task get a rollout video.
+        split: ``"seen"`` (held-out seeds of the training tasks), ``"unseen"`` (tasks never trained on) or
+            ``"all"``.
 
     Raises:
-        InvalidInputError: A task without evaluation seeds.
+        InvalidInputError: A task without evaluation seeds, or a split without any (a benchmark generated
+            before seen tasks had seeds: the message gives the command that adds them).
     """
     from framework.benchmarks.tabletop.tasks import get_task
 
-    available = bench.tasks
+    if split not in ("seen", "unseen", "all"):
+        raise InvalidInputError(f"eval.split: expected seen, unseen or all, got {split!r}")
+    available = [t for t in bench.tasks if split == "all" or bench.split_of(t) == split]
+    lacking = [t for t in bench.trained_tasks if t not in bench.tasks]
+    if lacking and split in ("seen", "all"):
+        hint = (
+            f"{bench.root / SEEDS_FILE}: no evaluation seeds for the seen (training) task(s) "
+            f"{', '.join(lacking)}: the benchmark was generated before seen tasks got held-out seeds. Add "
+            "them (the training episodes are kept, the existing seeds stay the same): "
+            + bench.generate_command()
+        )
+        if split == "seen" and not available:
+            raise InvalidInputError(hint)
+        log.warning("%s", hint)
+    if not available and tasks is None:
+        raise InvalidInputError(f"{bench.root / SEEDS_FILE}: no evaluation seeds of split {split!r}")
     chosen = list(available if tasks is None else tasks)
     for task in chosen:
         if task not in available:
+            where = "" if split == "all" else f" of split {split!r}"
             raise InvalidInputError(
-                f"eval.tasks: {task!r} has no evaluation seeds in {bench.root / SEEDS_FILE}"
+                f"eval.tasks: {task!r} has no evaluation seeds{where} in {bench.root / SEEDS_FILE}"
                 f"{did_you_mean(task, available)}; tasks with seeds: {', '.join(available) or '(none)'}"
             )
     key = DEMO_SETS[demos][1]
@@ -174,6 +235,7 @@ def select_episodes(
                     max_steps=max_steps or get_task(task).max_steps,
                     noise_seed=noise_seed(entry["seed"], task, eval_seed),
                     record_video=entry["index"] < videos_per_task,
+                    split=entry["split"],
                 )
             )
     return out

@@ -18,6 +18,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     flags = {
         "episodes": args.episodes,
         "tasks": args.tasks,
+        "split": args.split,
         "workers": args.workers,
         "videos_per_task": args.videos,
         "demos": args.demos,
@@ -46,13 +47,35 @@ def print_summary(summary: dict[str, Any], eval_dir: Path) -> None:
 
     console = Console(width=None if sys.stdout.isatty() else 160)
     title = f"{summary['run_dir']} (step {summary['checkpoint_step']}, {summary['demos']} demos)"
-    table = Table("task", "n", "success rate", "failures", title=title)
+    from framework.results.stats import wilson_interval
+
+    def rate(k: int, n: int) -> str:
+        if not n:
+            return "-"
+        low, high = wilson_interval(k, n)
+        return f"{100 * k / n:.1f} % [{100 * low:.0f}, {100 * high:.0f}]"
+
+    table = Table("task", "split", "n", "success rate [95% CI]", "failures", title=title)
     for task, entry in summary["tasks"].items():
-        rate = "-" if entry["success_rate"] is None else f"{100 * entry['success_rate']:.1f} %"
         failures = ", ".join(f"{k} {v}" for k, v in sorted(entry["failures"].items()))
-        table.add_row(task, str(entry["episodes"]), rate, failures)
+        table.add_row(
+            task,
+            entry.get("split", "unseen"),
+            str(entry["episodes"]),
+            rate(entry["successes"], entry["episodes"]),
+            failures,
+        )
+    for split, pooled in summary.get("splits", {}).items():
+        table.add_row(
+            f"{split} tasks",
+            split,
+            str(pooled["episodes"]),
+            rate(pooled["successes"], pooled["episodes"]),
+            "",
+            style="bold",
+        )
     n, k = summary["episodes"], summary["successes"]
-    table.add_row("all", str(n), f"{100 * k / n:.1f} %" if n else "-", "", style="bold")
+    table.add_row("all", "", str(n), rate(k, n), "", style="bold")
     console.print(table)
     if not summary["complete"]:
         console.print("[yellow]incomplete: rerun the same command to finish the remaining episodes")
@@ -70,6 +93,12 @@ def add_eval_command(sub: Any) -> None:
     )
     p.add_argument("run_dir", help="run directory of `dcvla train` (config.yaml, checkpoints)")
     p.add_argument("--episodes", type=int, help="the first N evaluation seeds per task (default: all)")
+    p.add_argument(
+        "--split",
+        choices=["seen", "unseen", "all"],
+        help="seen: held-out seeds of the training tasks; unseen: tasks never trained on (default: the run's "
+        "eval.split, all)",
+    )
     p.add_argument("--tasks", nargs="+", help="evaluation tasks (default: every task with evaluation seeds)")
     p.add_argument("--workers", type=int, help="environment processes (1: in this process)")
     p.add_argument("--videos", type=int, help="rollout videos of each task's first N episodes")

@@ -103,12 +103,14 @@ def evaluate(
     cameras = env_cameras(meta["cameras"], run_dir)
     check_image_size(bench, Path(meta.get("dataset", data.dataset)), meta["cameras"])
     episodes = select_episodes(
-        bench, demos, cfg.tasks, cfg.episodes, cfg.max_steps, cfg.seed, cfg.videos_per_task
+        bench, demos, cfg.tasks, cfg.episodes, cfg.max_steps, cfg.seed, cfg.videos_per_task, cfg.split
     )
     tasks = list(dict.fromkeys(e.task for e in episodes))
+    splits = {e.task: e.split for e in episodes}
     settings = {
         "checkpoint_step": int(meta["step"]),
         "demos": demos,
+        "split": cfg.split,
         "tasks": tasks,
         "episodes": cfg.episodes,
         "executed_steps": cfg.executed_steps,
@@ -144,6 +146,7 @@ def evaluate(
             "task": result.episode.task,
             "seed": result.episode.seed,
             "seed_index": result.episode.seed_index,
+            "split": result.episode.split,
             "demos": demos,
             "success": result.success,
             "steps": result.steps,
@@ -164,7 +167,7 @@ def evaluate(
         writer.close()
         bar.close()
         complete = {(r["task"], r["seed_index"]) for r in done} >= wanted
-        summary = rec.summarize(run_dir, settings, tasks, done, complete)
+        summary = rec.summarize(run_dir, settings, tasks, done, complete, splits)
         rec.write_summary(eval_dir, summary)
     elapsed = time.perf_counter() - started
     if todo and elapsed > 0:

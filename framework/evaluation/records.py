@@ -6,7 +6,11 @@ half line, and a rerun continues with the episodes that have no record. ``settin
 records depend on; ``summary.json`` (written atomically) is the contract with the results tables::
 
     {"run_dir", "checkpoint_step", "demos", "complete", "settings", "episodes", "successes",
-     "tasks": {task: {"episodes", "successes", "success_rate", "failures": {kind: count}}}}
+     "tasks": {task: {"split", "episodes", "successes", "success_rate", "failures": {kind: count}}},
+     "splits": {"seen" | "unseen": {"tasks", "episodes", "successes", "success_rate"}}}
+
+A task's split is ``"seen"`` (held-out seeds of a task the policy trained on) or ``"unseen"``; records keep
+it (``"split"``; records written before it existed read as unseen).
 """
 
 from __future__ import annotations
@@ -133,23 +137,50 @@ def summarize(
     tasks: Sequence[str],
     records: Iterable[Mapping[str, Any]],
     complete: bool,
+    splits: Mapping[str, str] | None = None,
 ) -> dict[str, Any]:
-    """The summary of ``records`` (see the module docstring); every task of ``tasks`` has an entry."""
-    per_task: dict[str, dict[str, Any]] = {
-        t: {"episodes": 0, "successes": 0, "success_rate": None, "failures": {}} for t in tasks
-    }
+    """The summary of ``records`` (see the module docstring); every task of ``tasks`` has an entry.
+
+    Args:
+        run_dir: The run directory.
+        settings: The evaluation's settings (``settings.json``).
+        tasks: The evaluated tasks.
+        records: The episode records.
+        complete: Whether every selected episode has a record.
+        splits: ``{task: "seen" | "unseen"}`` (None, or a task missing: the records' own ``split``, else
+            unseen).
+    """
+    splits = dict(splits or {})
+
+    def empty(task: str) -> dict[str, Any]:
+        return {
+            "split": splits.get(task, "unseen"),
+            "episodes": 0,
+            "successes": 0,
+            "success_rate": None,
+            "failures": {},
+        }
+
+    per_task: dict[str, dict[str, Any]] = {t: empty(t) for t in tasks}
     for record in records:
-        entry = per_task.setdefault(
-            record["task"], {"episodes": 0, "successes": 0, "success_rate": None, "failures": {}}
-        )
+        entry = per_task.setdefault(record["task"], empty(record["task"]))
+        if record["task"] not in splits and record.get("split") in ("seen", "unseen"):
+            entry["split"] = record["split"]
         entry["episodes"] += 1
         entry["successes"] += int(bool(record["success"]))
         kind = failure_kind(record["failure"])
         if kind is not None:
             entry["failures"][kind] = entry["failures"].get(kind, 0) + 1
-    for entry in per_task.values():
+    by_split: dict[str, dict[str, Any]] = {}
+    for task, entry in per_task.items():
         if entry["episodes"]:
             entry["success_rate"] = entry["successes"] / entry["episodes"]
+        pooled = by_split.setdefault(entry["split"], {"tasks": [], "episodes": 0, "successes": 0})
+        pooled["tasks"].append(task)
+        pooled["episodes"] += entry["episodes"]
+        pooled["successes"] += entry["successes"]
+    for pooled in by_split.values():
+        pooled["success_rate"] = pooled["successes"] / pooled["episodes"] if pooled["episodes"] else None
     return {
         "run_dir": str(run_dir),
         "checkpoint_step": settings["checkpoint_step"],
@@ -159,6 +190,7 @@ def summarize(
         "episodes": sum(e["episodes"] for e in per_task.values()),
         "successes": sum(e["successes"] for e in per_task.values()),
         "tasks": per_task,
+        "splits": dict(sorted(by_split.items(), key=lambda item: item[0] != "seen")),
     }
 
 

@@ -30,6 +30,7 @@ class RunResult:
     labels: dict[str, str]  # grid point as {axis: label} (empty without a grid)
     run_dir: Path  # the run directory
     summary: EvalSummary | None  # its evaluation (None: not evaluated yet)
+    demos: str | None = None  # the conditioning demos its config asks for (eval.demos; None: unknown)
 
 
 @dataclass(frozen=True)
@@ -70,7 +71,8 @@ def _from_experiment(path: Path) -> ResultSet:
     results = []
     for run in runs:
         run_dir = Path(run.config.output_dir) / run.name
-        results.append(RunResult(run.name, run.labels, run_dir, load_eval_summary(run_dir)))
+        demos = run.config.eval.demos
+        results.append(RunResult(run.name, run.labels, run_dir, load_eval_summary(run_dir), demos))
     first = runs[0]
     root = Path(first.config.output_dir) / first.config.name
     return ResultSet(
@@ -123,5 +125,6 @@ def _from_runs_dir(root: Path) -> ResultSet:
     runs = []
     for run_dir in run_dirs:
         name = _run_name(run_dir)
-        runs.append(RunResult(name, labels_of(name), run_dir, load_eval_summary(run_dir)))
+        demos = load_experiment(run_dir / "config.yaml")[0].config.eval.demos
+        runs.append(RunResult(name, labels_of(name), run_dir, load_eval_summary(run_dir), demos))
     return ResultSet(source=str(root), runs=tuple(runs), table=table, root=root, grid_order=False)

@@ -1,14 +1,16 @@
 """Reading a run's evaluation summary (``<run_dir>/eval/summary.json``, written by ``dcvla eval``).
 
-Only the counts are read: ``complete`` (false: a partial evaluation), ``episodes``, ``successes`` and
-``tasks`` (``{task: {episodes, successes, ...}}``). Other keys (``settings``, ``failures``, ...) are
-ignored, so the evaluation module may add fields without breaking the tables.
+Read: ``complete`` (false: a partial evaluation), ``episodes``, ``successes``, ``tasks`` (``{task:
+{episodes, successes, split, ...}}``; a task without ``split`` is unseen, as every evaluated task was before
+seen tasks had evaluation seeds), and, to check that a table cell holds what it claims, ``demos`` and
+``settings``. Other keys (``failures``, ...) are ignored, so the evaluation module may add fields without
+breaking the tables.
 """
 
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -23,6 +25,7 @@ class TaskCounts:
 
     episodes: int  # evaluated episodes of the task
     successes: int  # successful ones among them
+    split: str = "unseen"  # "seen": held-out seeds of a training task; "unseen": a task never trained on
 
 
 @dataclass(frozen=True)
@@ -35,6 +38,13 @@ class EvalSummary:
     successes: int  # successful episodes, all tasks
     tasks: dict[str, TaskCounts]  # per-task counts, in the file's order
     checkpoint_step: int | None  # training step of the evaluated checkpoint (None: not recorded)
+    demos: str | None = None  # the conditioning demos of the evaluation ("cross" | "same"; None: unknown)
+    settings: dict[str, Any] = field(default_factory=dict)  # the evaluation's settings.json (may be empty)
+
+    @property
+    def splits(self) -> tuple[str, ...]:
+        """The splits of the evaluated tasks, seen first."""
+        return tuple(sorted({c.split for c in self.tasks.values()}, key=lambda s: s != "seen"))
 
 
 def _count(value: Any, path: Path, key: str) -> int:
@@ -46,16 +56,19 @@ def _count(value: Any, path: Path, key: str) -> int:
 def _counts(entry: Any, path: Path, key: str) -> TaskCounts:
     if not isinstance(entry, dict):
         raise InvalidInputError(f"{path}: {key}: expected a mapping with episodes and successes")
-    for field in ("episodes", "successes"):
-        if field not in entry:
-            raise InvalidInputError(f"{path}: {key}.{field}: required key missing")
+    for name in ("episodes", "successes"):
+        if name not in entry:
+            raise InvalidInputError(f"{path}: {key}.{name}: required key missing")
     episodes = _count(entry["episodes"], path, f"{key}.episodes")
     successes = _count(entry["successes"], path, f"{key}.successes")
     if successes > episodes:
         raise InvalidInputError(
             f"{path}: {key}.successes: {successes} successes of {episodes} episodes (expected <= episodes)"
         )
-    return TaskCounts(episodes=episodes, successes=successes)
+    split = entry.get("split", "unseen")
+    if split not in ("seen", "unseen"):
+        raise InvalidInputError(f"{path}: {key}.split: expected seen or unseen, got {split!r}")
+    return TaskCounts(episodes=episodes, successes=successes, split=split)
 
 
 def parse_eval_summary(data: Any, path: Path) -> EvalSummary:
@@ -89,6 +102,8 @@ def parse_eval_summary(data: Any, path: Path) -> EvalSummary:
             f"are successes={total.successes}, episodes={total.episodes}"
         )
     step = data.get("checkpoint_step")
+    demos = data.get("demos")
+    settings = data.get("settings")
     return EvalSummary(
         path=path,
         complete=data["complete"],
@@ -96,6 +111,8 @@ def parse_eval_summary(data: Any, path: Path) -> EvalSummary:
         successes=total.successes,
         tasks=tasks,
         checkpoint_step=step if isinstance(step, int) and not isinstance(step, bool) else None,
+        demos=demos if isinstance(demos, str) else None,
+        settings=dict(settings) if isinstance(settings, dict) else {},
     )
 
 

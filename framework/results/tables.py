@@ -22,6 +22,7 @@ A cell without any evaluated episode is missing (an em dash); a cell with a part
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -33,6 +34,7 @@ from framework.results.collect import ResultSet, RunResult
 from framework.results.stats import wilson_interval
 
 AVERAGE = "(average)"  # row key of the per_task table's Average row
+ROW_FLAG = "‡"  # marks the note of a row whose runs were evaluated differently
 SUCCESS = "success"  # column key of the one-column tables (ablation, flat)
 
 
@@ -138,12 +140,13 @@ def _unique(names: Iterable[str]) -> tuple[str, ...]:
 # ----------------------------------------------------------------------------------------------- pooling
 
 
-def pool_runs(runs: Sequence[RunResult], task: str | None = None) -> Pool:
-    """Counts of ``runs`` over all their tasks, or over one ``task``.
+def pool_runs(runs: Sequence[RunResult], task: str | None = None, split: str | None = None) -> Pool:
+    """Counts of ``runs`` over all their tasks, over one ``task``, or over the tasks of one ``split``.
 
     Args:
         runs: The runs of one cell.
         task: Only this task's episodes (None: every task of each summary).
+        split: Only the tasks of this split (``"seen"`` | ``"unseen"``; None: every task).
     """
     total = Pool()
     for run in runs:
@@ -151,7 +154,13 @@ def pool_runs(runs: Sequence[RunResult], task: str | None = None) -> Pool:
         if summary is None:
             total += Pool(missing=(run.name,))
             continue
-        if task is None:
+        if split is not None and task is None:
+            counts = [c for c in summary.tasks.values() if c.split == split]
+            if not counts:
+                total += Pool(missing=(f"{run.name} ({split} tasks)",))
+                continue
+            successes, episodes = sum(c.successes for c in counts), sum(c.episodes for c in counts)
+        elif task is None:
             successes, episodes = summary.successes, summary.episodes
         elif task in summary.tasks:
             successes, episodes = summary.tasks[task].successes, summary.tasks[task].episodes
@@ -235,8 +244,71 @@ def _describe(point: Mapping[str, str]) -> str:
     return "no run with " + ",".join(f"{axis}={label}" for axis, label in point.items())
 
 
-def _cell(runs: Sequence[RunResult], point: Mapping[str, str], task: str | None = None) -> Pool:
-    return pool_runs(runs, task) if runs else Pool(missing=(_describe(point),))
+def _cell(
+    runs: Sequence[RunResult], point: Mapping[str, str], task: str | None = None, split: str | None = None
+) -> Pool:
+    return pool_runs(runs, task, split) if runs else Pool(missing=(_describe(point),))
+
+
+# ------------------------------------------------------------------------------------ splits and checks
+
+SPLIT_TITLES = {"seen": "Seen tasks", "unseen": "Unseen tasks"}  # column headers of the split columns
+COMPARED_SETTINGS = ("checkpoint_step", "executed_steps", "max_steps", "episodes", "seed")  # within a row
+
+
+def splits_of(runs: Iterable[RunResult]) -> tuple[str, ...]:
+    """The task splits the runs' evaluations cover, seen first (two: the tables show them side by side)."""
+    found = {c.split for run in runs if run.summary for c in run.summary.tasks.values()}
+    return tuple(sorted(found, key=lambda split: split != "seen"))
+
+
+def _split_columns(base: Column, splits: Sequence[str]) -> list[tuple[Column, str | None]]:
+    """``base`` itself (one split or none), or one column per split under it."""
+    if len(splits) < 2:
+        return [(base, None)]
+    out = []
+    for split in splits:
+        key = f"split={split}" if base.key == SUCCESS else f"{base.key},split={split}"
+        levels = (SPLIT_TITLES[split],) if base.key == SUCCESS else (*base.levels, SPLIT_TITLES[split])
+        out.append((Column(key, levels, base.ours), split))
+    return out
+
+
+def check_demos(results: ResultSet) -> None:
+    """Refuse a run whose evaluation used other demos than its config (its cell would claim them).
+
+    Raises:
+        InvalidInputError: e.g. a same-embodiment-demo cell filled from a cross-embodiment evaluation.
+    """
+    for run in results.runs:
+        summary = run.summary
+        if summary is None or summary.demos is None or run.demos is None or summary.demos == run.demos:
+            continue
+        raise InvalidInputError(
+            f"{summary.path}: demos: run {run.name!r} asks for {run.demos!r} demos (its config's eval.demos) "
+            f"but was evaluated with {summary.demos!r} demos, so its cell would claim an evaluation it does "
+            f"not hold; re-evaluate it: dcvla eval {run.run_dir} --demos {run.demos} --overwrite"
+        )
+
+
+def row_setting_notes(rows: Sequence[Row], runs_of_row: Mapping[str, Sequence[RunResult]]) -> list[str]:
+    """A note for every row whose runs were evaluated with different settings or checkpoint steps."""
+    notes = []
+    for row in rows:
+        runs = [run for run in runs_of_row.get(row.key, ()) if run.summary is not None]
+        for key in COMPARED_SETTINGS:
+            values: dict[str, list[str]] = {}
+            for run in runs:
+                value = (
+                    run.summary.checkpoint_step if key == "checkpoint_step" else run.summary.settings.get(key)
+                )
+                values.setdefault(repr(value), []).append(run.name)
+            if len(values) > 1:
+                detail = "; ".join(f"{value}: {', '.join(names)}" for value, names in values.items())
+                notes.append(
+                    f"{ROW_FLAG} {row.title}: its runs were evaluated with different {key} ({detail})"
+                )
+    return notes
 
 
 # ----------------------------------------------------------------------------------------------- shapes
@@ -259,8 +331,14 @@ def build_table(results: ResultSet, tir: Mapping[str, float] | None = None) -> T
         return _flat(results)
     axes = _axes(results)
     _check_axes(results, table, axes)
+    check_demos(results)
     build = {"main": _main, "ablation": _ablation, "per_task": _per_task}[table.kind]
-    return build(results, table, axes, tir)
+    built = build(results, table, axes, tir)
+    if table.kind == "per_task":
+        return built
+    runs_of_row = {row.key: _select(results.runs, {table.rows: row.key}) for row in built.rows}
+    notes = row_setting_notes(built.rows, runs_of_row)
+    return dataclasses.replace(built, notes=(*built.notes, *notes)) if notes else built
 
 
 def _display(table: TableConfig, label: str) -> str:
@@ -296,21 +374,28 @@ def _main(results: ResultSet, table: TableConfig, axes: dict, tir: Mapping | Non
         dict(zip(table.columns, combo, strict=True))
         for combo in itertools.product(*(axes[a] for a in table.columns))
     ]
-    columns = tuple(
+    bases = [
         Column(
             ",".join(f"{a}={label}" for a, label in point.items()) or SUCCESS,
             tuple(_display(table, v) for v in point.values()) or ("Success rate",),
         )
         for point in points
-    )
+    ]
+    splits = splits_of(results.runs)
+    columns_out: list[Column] = []
     cells, panels = {}, []
-    for column, point in zip(columns, points, strict=True):
+    for base, point in zip(bases, points, strict=True):
         runs_of = {}
         for row in rows:
             where = {table.rows: row.key, **point}
             runs_of[row.key] = _select(results.runs, where)
-            cells[row.key, column.key] = _cell(runs_of[row.key], where)
-        panels.append(_panel(" / ".join(column.levels) if point else "", rows, runs_of))
+        for column, split in _split_columns(base, splits):
+            columns_out.append(column)
+            for row in rows:
+                where = {table.rows: row.key, **point}
+                cells[row.key, column.key] = _cell(runs_of[row.key], where, split=split)
+        panels.append(_panel(" / ".join(base.levels) if point else "", rows, runs_of))
+    columns = tuple(columns_out)
     best = _best(cells, ([(r.key, c.key) for r in rows] for c in columns))
     return Table(
         "main",
@@ -328,13 +413,14 @@ def _main(results: ResultSet, table: TableConfig, axes: dict, tir: Mapping | Non
 
 def _ablation(results: ResultSet, table: TableConfig, axes: dict, tir: Mapping | None) -> Table:
     rows = _method_rows(table, axes[table.rows])
-    column = Column(SUCCESS, ("Success rate",))
+    columns = _split_columns(Column(SUCCESS, ("Success rate",)), splits_of(results.runs))
     cells, runs_of = {}, {}
     for row in rows:
         where = {table.rows: row.key}
         runs_of[row.key] = _select(results.runs, where)
-        cells[row.key, SUCCESS] = _cell(runs_of[row.key], where)
-    best = _best(cells, [[(r.key, SUCCESS) for r in rows]])
+        for column, split in columns:
+            cells[row.key, column.key] = _cell(runs_of[row.key], where, split=split)
+    best = _best(cells, ([(r.key, c.key) for r in rows] for c, _ in columns))
     panel = _panel("", rows, runs_of)
     return Table(
         "ablation",
@@ -342,7 +428,7 @@ def _ablation(results: ResultSet, table: TableConfig, axes: dict, tir: Mapping |
         results.source,
         _row_header(table),
         rows,
-        (column,),
+        tuple(c for c, _ in columns),
         cells,
         best,
         (panel,),
@@ -355,7 +441,16 @@ def _per_task(results: ResultSet, table: TableConfig, axes: dict, tir: Mapping |
     columns = tuple(Column(m.key, (m.title,), ours=m.ours) for m in methods)
     runs_of = {m.key: _select(results.runs, {table.rows: m.key}) for m in methods}
     tasks = _tasks_of(results.runs)
-    rows = (*(Row(task, task) for task in tasks), Row(AVERAGE, "Average", rule_before=bool(tasks)))
+    seen = {
+        task
+        for run in results.runs
+        if run.summary
+        for task, counts in run.summary.tasks.items()
+        if counts.split == "seen"
+    }
+    mark = len(splits_of(results.runs)) > 1  # both splits: the seen tasks' rows say so
+    titles = {task: f"{task} (seen)" if mark and task in seen else task for task in tasks}
+    rows = (*(Row(task, titles[task]) for task in tasks), Row(AVERAGE, "Average", rule_before=bool(tasks)))
     cells: dict[tuple[str, str], Pool] = {}
     for m in methods:
         where = {table.rows: m.key}
@@ -386,10 +481,14 @@ def _per_task(results: ResultSet, table: TableConfig, axes: dict, tir: Mapping |
 
 
 def _flat(results: ResultSet) -> Table:
+    check_demos(results)
     rows = tuple(Row(run.name, run.name) for run in results.runs)
-    cells = {(run.name, SUCCESS): pool_runs([run]) for run in results.runs}
-    best = _best(cells, [[(r.key, SUCCESS) for r in rows]])
+    columns = _split_columns(Column(SUCCESS, ("Success rate",)), splits_of(results.runs))
+    cells = {
+        (run.name, column.key): pool_runs([run], split=split)
+        for run in results.runs
+        for column, split in columns
+    }
+    best = _best(cells, ([(r.key, c.key) for r in rows] for c, _ in columns))
     panel = _panel("", rows, {run.name: [run] for run in results.runs})
-    return Table(
-        "flat", "", results.source, "Run", rows, (Column(SUCCESS, ("Success rate",)),), cells, best, (panel,)
-    )
+    return Table("flat", "", results.source, "Run", rows, tuple(c for c, _ in columns), cells, best, (panel,))

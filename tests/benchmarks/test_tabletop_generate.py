@@ -46,6 +46,29 @@ def test_slots_order_and_bad_settings() -> None:
         _config(episodes=-1)
 
 
+def test_a_split_gives_its_seen_tasks_held_out_evaluation_seeds() -> None:
+    config = GenerationConfig(
+        tasks=("close_laptop", "press_button"), split="real_world", episodes=3, eval_seeds=2
+    )
+    assert [s.name for s in slots(config)] == [
+        "close_laptop-train-00000",  # close_laptop is a seen task of real_world, press_button an unseen one
+        "close_laptop-train-00001",
+        "close_laptop-train-00002",
+        "close_laptop-eval-00000",  # held-out seeds of the seen task
+        "close_laptop-eval-00001",
+        "press_button-eval-00000",
+        "press_button-eval-00001",
+    ]
+    assert (gen.eval_split(config, "close_laptop"), gen.eval_split(config, "press_button")) == (
+        "seen",
+        "unseen",
+    )
+    assert gen.eval_split(_config(), TASK) == "seen"  # without a split every task trains
+    train = {candidate_seed(config, s, k) for s in slots(config) if s.split == "train" for k in range(8)}
+    held_out = {candidate_seed(config, s, k) for s in slots(config) if s.split == "eval" for k in range(8)}
+    assert not train & held_out
+
+
 def test_staging_round_trip_and_corrupt_file(tmp_path: Path) -> None:
     slot = Slot(TASK, "train", 3)
     result = gen.SlotResult(slot, 42, {"panda": 1, "demo": 1}, {"panda": 1, "demo": 1}, {"robot": 5}, 0.1)
@@ -151,3 +174,68 @@ def test_cli_generation_killed_midway_resumes_to_the_same_datasets(
     assert gen.generate(config, parts, progress=False)["episodes"] == manifest["episodes"]
     with pytest.raises(InvalidInputError, match="episodes"):
         gen.generate(_config(episodes=3), parts, progress=False)
+
+
+def test_split_generation_writes_seen_seeds_and_completes_an_old_benchmark(tmp_path: Path) -> None:
+    """Acceptance 1 at test size: a split's seen task gets held-out seeds (states unlike any training
+    episode's); a benchmark from before (no seen seeds) is completed without touching its training sets."""
+    pytest.importorskip("robosuite")
+    from framework.cli import main
+
+    out = tmp_path / "bench"
+    argv = [
+        "data",
+        "generate",
+        "tabletop",
+        "--split",
+        "real_world",
+        "--tasks",
+        "pick_coke",
+        "press_button",
+    ]
+    argv += ["--episodes", "1", "--eval-seeds", "1", "--image-size", "32", "--vcodec", "h264"]
+    assert main([*argv, "--no-progress", "--out", str(out)]) == 0
+    seeds = json.loads((out / gen.SEEDS_FILE).read_text())["seeds"]
+    assert [(s["task"], s["split"]) for s in seeds] == [("pick_coke", "seen"), ("press_button", "unseen")]
+    robot = json.loads((out / gen.ROBOT_SET / "meta" / "benchmark.json").read_text())["episodes"]
+    assert {e["task"] for e in robot} == {"pick_coke"}
+    assert seeds[0]["seed"] not in {e["seed"] for e in robot}
+    moved = [
+        max(abs(a - b) for a, b in zip(seeds[0]["initial_state"][k], e["initial_state"][k], strict=True))
+        for e in robot
+        for k in e["initial_state"]
+    ]
+    assert max(moved) > 1e-3  # another layout, not a training episode's
+
+    # a benchmark written before seen tasks had seeds: seeds.json without them, no split keys
+    manifest = json.loads((out / gen.MANIFEST).read_text())
+    before = {
+        name: (out / name / "meta" / "info.json").stat().st_mtime_ns for name in (gen.ROBOT_SET, gen.DEMO_SET)
+    }
+    old = [{k: v for k, v in s.items() if k != "split"} for s in seeds if s["task"] == "press_button"]
+    (out / gen.SEEDS_FILE).write_text(json.dumps({"benchmark": "tabletop", "seeds": old}))
+    config = GenerationConfig(
+        tasks=("pick_coke", "press_button"),
+        split="real_world",
+        episodes=1,
+        eval_seeds=1,
+        image_size=32,
+        vcodec="h264",
+    )
+    assert [s.name for s in gen.missing_eval_slots(config, out, manifest)] == ["pick_coke-eval-00000"]
+    from framework.evaluation.benchmark import load_benchmark, select_episodes
+
+    bench = load_benchmark(out)
+    with pytest.raises(
+        InvalidInputError, match=r"no evaluation seeds for the seen .*pick_coke.*--split real_world"
+    ):
+        select_episodes(bench, "cross", None, None, None, 0, 0, split="seen")
+    assert [e.split for e in select_episodes(bench, "cross", None, None, None, 0, 0)] == ["unseen"]
+    assert main([*argv, "--no-progress", "--out", str(out)]) == 0  # the command the message gives
+    assert json.loads((out / gen.SEEDS_FILE).read_text())["seeds"] == seeds  # the same seeds come back
+    after = {
+        name: (out / name / "meta" / "info.json").stat().st_mtime_ns for name in (gen.ROBOT_SET, gen.DEMO_SET)
+    }
+    assert after == before  # training sets untouched
+    assert json.loads((out / gen.MANIFEST).read_text())["eval_remade"]["slots_made"] == 2
+    assert not (out / gen.STAGING).exists() and not (out / ".eval_previous").exists()

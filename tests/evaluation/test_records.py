@@ -62,23 +62,30 @@ def test_summary_shape_and_failure_kinds(tmp_path: Path) -> None:
         {**RECORD, "seed_index": 1, "success": False, "failure": "timeout"},
         {**RECORD, "seed_index": 2, "success": False, "failure": "error: RuntimeError: bad: qacc"},
     ]
-    summary = rec.summarize(tmp_path, SETTINGS, ["t", "u"], records, complete=False)
+    records.append({**RECORD, "task": "s", "split": "seen", "success": True, "failure": None})
+    summary = rec.summarize(tmp_path, SETTINGS, ["t", "u", "s"], records, complete=False)
     assert summary == {
         "run_dir": str(tmp_path),
         "checkpoint_step": 4,
         "demos": "cross",
         "complete": False,
         "settings": SETTINGS,
-        "episodes": 3,
-        "successes": 1,
+        "episodes": 4,
+        "successes": 2,
         "tasks": {
             "t": {
+                "split": "unseen",
                 "episodes": 3,
                 "successes": 1,
                 "success_rate": 1 / 3,
                 "failures": {"timeout": 1, "error: RuntimeError": 1},
             },
-            "u": {"episodes": 0, "successes": 0, "success_rate": None, "failures": {}},
+            "u": {"split": "unseen", "episodes": 0, "successes": 0, "success_rate": None, "failures": {}},
+            "s": {"split": "seen", "episodes": 1, "successes": 1, "success_rate": 1.0, "failures": {}},
+        },
+        "splits": {  # seen first; a record without a split (written before splits existed) is unseen
+            "seen": {"tasks": ["s"], "episodes": 1, "successes": 1, "success_rate": 1.0},
+            "unseen": {"tasks": ["t", "u"], "episodes": 3, "successes": 1, "success_rate": 1 / 3},
         },
     }
     path = rec.write_summary(tmp_path, summary)

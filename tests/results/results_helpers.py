@@ -36,10 +36,21 @@ def write_grid(tmp_path: Path, grid: dict[str, Any], table: dict[str, Any] | Non
     return path
 
 
-def write_summary(run_dir: Path, tasks: dict[str, tuple[int, int]], complete: bool = True) -> Path:
-    """``run_dir/eval/summary.json`` with ``{task: (successes, episodes)}``, in the evaluation's format."""
+def write_summary(
+    run_dir: Path,
+    tasks: dict[str, tuple[int, int]],
+    complete: bool = True,
+    demos: str = "cross",
+    splits: dict[str, str] | None = None,
+    checkpoint_step: int = 150,
+) -> Path:
+    """``run_dir/eval/summary.json`` with ``{task: (successes, episodes)}``, in the evaluation's format.
+
+    ``splits``: ``{task: "seen"}`` for held-out seeds of training tasks (the others are unseen).
+    """
     entries = {
         task: {
+            "split": (splits or {}).get(task, "unseen"),
             "episodes": episodes,
             "successes": successes,
             "success_rate": successes / episodes if episodes else 0.0,
@@ -49,8 +60,8 @@ def write_summary(run_dir: Path, tasks: dict[str, tuple[int, int]], complete: bo
     }
     summary = {
         "run_dir": str(run_dir),
-        "checkpoint_step": 150,
-        "demos": "cross",
+        "checkpoint_step": checkpoint_step,
+        "demos": demos,
         "complete": complete,
         "settings": {"executed_steps": 8},
         "episodes": sum(e["episodes"] for e in entries.values()),
@@ -99,6 +110,6 @@ def main_experiment(tmp_path: Path) -> Path:
     path = write_grid(tmp_path, MAIN_GRID, MAIN_TABLE)
     for (method, split, demos), (tasks, complete) in MAIN_RESULTS.items():
         write_summary(
-            run_dir(tmp_path, "tbl", f"method={method},split={split},demos={demos}"), tasks, complete
+            run_dir(tmp_path, "tbl", f"method={method},split={split},demos={demos}"), tasks, complete, demos
         )
     return path

@@ -308,3 +308,49 @@ def test_no_runs_in_a_folder(tmp_path: Path) -> None:
         collect_results(tmp_path)
     with pytest.raises(InvalidInputError, match="no such file or directory"):
         collect_results(tmp_path / "missing.yaml")
+
+
+def _seen_unseen_grid(tmp_path: Path) -> Path:
+    """Two methods, each evaluated on held-out seeds of a training task and on an unseen task."""
+    path = write_grid(
+        tmp_path,
+        {"method": {"description": ["vid2robot", "seetraceact"]}},
+        {"kind": "main", "rows": "method", "labels": LABELS},
+        name="su",
+    )
+    counts = {"vid2robot": ((7, 10), (1, 10)), "seetraceact": ((9, 10), (3, 10))}
+    for method, (seen, unseen) in counts.items():
+        tasks = {"pick_coke": seen, "pick_cup": unseen}
+        write_summary(run_dir(tmp_path, "su", f"method={method}"), tasks, splits={"pick_coke": "seen"})
+    return path
+
+
+def test_seen_and_unseen_tasks_get_columns_side_by_side(tmp_path: Path) -> None:
+    table = build_table(collect_results(_seen_unseen_grid(tmp_path)))
+    assert [c.key for c in table.columns] == ["split=seen", "split=unseen"]
+    assert [c.levels for c in table.columns] == [("Seen tasks",), ("Unseen tasks",)]
+    seen, unseen = table.cells["seetraceact", "split=seen"], table.cells["seetraceact", "split=unseen"]
+    assert (seen.successes, seen.episodes, unseen.successes, unseen.episodes) == (9, 10, 3, 10)
+    assert seen.interval == wilson_interval(9, 10)  # pooled over the split's tasks only
+    md = render_table(table, "md")
+    assert "Seen tasks" in md and "Unseen tasks" in md and "**90.0%** [59.6, 98.2] n=10" in md
+
+
+def test_a_cell_filled_from_other_demos_is_refused(tmp_path: Path) -> None:
+    path = main_experiment(tmp_path)  # every run's summary says the demos its cell claims
+    build_table(collect_results(path))
+    wrong = run_dir(tmp_path, "tbl", "method=seetraceact,split=category_balanced,demos=same")
+    write_summary(wrong, {"pick_cup": (5, 10), "push_can": (4, 10)}, demos="cross")
+    with pytest.raises(InvalidInputError, match=r"asks for 'same' demos .* evaluated with 'cross'"):
+        build_table(collect_results(path))
+
+
+def test_a_row_evaluated_at_different_checkpoints_is_flagged(tmp_path: Path) -> None:
+    path = main_experiment(tmp_path)
+    assert not build_table(collect_results(path)).notes
+    late = run_dir(tmp_path, "tbl", "method=seetraceact,split=category_balanced,demos=cross")
+    write_summary(late, {"pick_cup": (3, 10), "push_can": (3, 10)}, checkpoint_step=300)
+    (note,) = build_table(collect_results(path)).notes
+    assert note.startswith("‡ SeeTraceAct (Ours): its runs were evaluated with different checkpoint_step")
+    assert "300: tbl/method=seetraceact,split=category_balanced,demos=cross" in note
+    assert note in render_table(build_table(collect_results(path)), "md")

@@ -88,7 +88,8 @@ def add_generate_command(data: Any) -> None:
     )
     p.add_argument(
         "--split",
-        help="training episodes for this split's seen tasks, evaluation seeds for its unseen ones "
+        help="training episodes for this split's seen tasks; evaluation seeds for its unseen tasks and "
+        "held-out seeds for its seen ones "
         "(real_world, category_balanced, precision_sensitive; default: both for every task)",
     )
     p.add_argument("--episodes", type=int, default=10, help="Panda training episodes per task")

@@ -10,8 +10,9 @@ Output layout (``out``)::
                          meta/pairing.json pairs each with its robot episode
     demos_panda/         the same-embodiment demos of the robot episodes: each episode itself, seen by
                          its task's demo camera (a copy of that camera's frames, no extra rendering)
-    eval/seeds.json      the evaluation seeds per task, each with its initial object state and the episode
-                         index of its paired demos below
+    eval/seeds.json      the evaluation seeds per task, each with its initial object state, the episode
+                         index of its paired demos below and its split: "unseen" (a task without training
+                         episodes) or "seen" (a held-out initial state of a training task)
     eval/demos_gr1/      the cross-embodiment demo of each evaluation seed (GR1)
     eval/demos_panda/    the same-embodiment demo of each evaluation seed (Panda, randomized visuals so the
                          policy never sees its own first frame copied)
@@ -27,7 +28,9 @@ one; a disagreement is reported, not hidden). Failed episodes are counted and ne
 Resuming: every finished slot is written atomically to ``out/.staging/`` (one compressed ``.npz`` each,
 failures included), so a killed run restarts where it stopped and, because each slot depends only on the
 settings and its own identity, yields the same datasets as an uninterrupted one, with any number of
-workers. The datasets are assembled from the staged slots at the end, each one atomically.
+workers. The datasets are assembled from the staged slots at the end, each one atomically. A finished
+benchmark that lacks evaluation seeds the settings ask for (made before the seen tasks got held-out seeds)
+gets its evaluation part made again, the training episodes kept (:func:`missing_eval_slots`).
 """
 
 from __future__ import annotations
@@ -70,8 +73,8 @@ class GenerationConfig:
     """What ``dcvla data generate tabletop`` writes."""
 
     tasks: tuple[str, ...]  # task names (``framework.benchmarks.tabletop.tasks.TASKS``), in output order
-    split: str | None = None  # a split (splits.SPLITS): training episodes only for its seen tasks, eval
-    # seeds only for its unseen ones (None: both for every task)
+    split: str | None = None  # a split (splits.SPLITS): training episodes only for its seen tasks; eval
+    # seeds for its unseen tasks and held-out seeds for its seen ones (None: both for every task)
     episodes: int = 10  # Panda training episodes per task, each paired with a GR1 demo
     eval_seeds: int = 5  # evaluation seeds per task, each with a GR1 and a Panda demo
     image_size: int = 128  # square camera images, pixels
@@ -130,17 +133,30 @@ def candidate_seed(config: GenerationConfig, slot: Slot, attempt: int) -> int:
     return int(sequence.generate_state(1, np.uint32)[0] & 0x7FFFFFFF)
 
 
-def slots(config: GenerationConfig) -> list[Slot]:
-    """Every slot of a generation, in output order (task-major, training then evaluation)."""
-    train, evaluate = list(config.tasks), list(config.tasks)
-    if config.split is not None:
-        from framework.benchmarks.tabletop.splits import get_split
+def trained_tasks(config: GenerationConfig) -> tuple[str, ...]:
+    """The tasks that get training episodes: the split's seen tasks, or every task without a split."""
+    if config.split is None:
+        return tuple(config.tasks)
+    from framework.benchmarks.tabletop.splits import get_split
 
-        split = get_split(config.split)
-        train = [t for t in train if t in split.seen]
-        evaluate = [t for t in evaluate if t in split.unseen]
-    out = [Slot(t, "train", i) for t in train for i in range(config.episodes)]
-    return out + [Slot(t, "eval", i) for t in evaluate for i in range(config.eval_seeds)]
+    seen = get_split(config.split).seen
+    return tuple(t for t in config.tasks if t in seen)
+
+
+def eval_split(config: GenerationConfig, task: str) -> str:
+    """``"seen"`` for a task the benchmark trains on (its seeds are held-out states), else ``"unseen"``."""
+    return "seen" if task in trained_tasks(config) else "unseen"
+
+
+def slots(config: GenerationConfig) -> list[Slot]:
+    """Every slot of a generation, in output order (task-major, training then evaluation).
+
+    Every task gets evaluation seeds: the unseen tasks of a split, and held-out seeds of the trained tasks,
+    whose initial states are disjoint from the training episodes' (their seeds come from another part of
+    the seed sequence, :func:`candidate_seed`).
+    """
+    out = [Slot(t, "train", i) for t in trained_tasks(config) for i in range(config.episodes)]
+    return out + [Slot(t, "eval", i) for t in config.tasks for i in range(config.eval_seeds)]
 
 
 # ----------------------------------------------------------------------------------------- rollouts
@@ -528,6 +544,7 @@ def assemble(
                 seeds.append(
                     {
                         "task": slot.task,
+                        "split": eval_split(config, slot.task),
                         "instruction": TASKS[slot.task].instruction,
                         "index": slot.index,
                         "seed": result.seed,
@@ -630,12 +647,22 @@ def generate(
     from tqdm.auto import tqdm
 
     out = Path(out)
-    finished = _check_manifest(config, out)
-    if finished is not None:
-        log.info("%s: already generated; nothing to do", out)
-        return finished
     if workers < 1:
         raise InvalidInputError(f"--workers: must be >= 1, got {workers}")
+    finished = _check_manifest(config, out)
+    if finished is not None:
+        missing = missing_eval_slots(config, out, finished)
+        if not missing:
+            log.info("%s: already generated; nothing to do", out)
+            return finished
+        log.warning(
+            "%s: %d evaluation seed(s) missing (%s...; generated before every task got evaluation seeds): "
+            "making the evaluation part again, the training episodes are kept",
+            out,
+            len(missing),
+            missing[0].name,
+        )
+        return _remake_eval(config, out, finished, workers, progress)
     (out / STAGING).mkdir(parents=True, exist_ok=True)
     _write_json(out / STAGING / MANIFEST, {"generation": config.to_json()})
     every = slots(config)
@@ -685,6 +712,83 @@ def generate(
         },
     }
     _write_json(out / MANIFEST, manifest)
+    shutil.rmtree(out / STAGING, ignore_errors=True)
+    return manifest
+
+
+def missing_eval_slots(config: GenerationConfig, out: Path, manifest: Mapping[str, Any]) -> list[Slot]:
+    """Evaluation slots of ``config`` that a finished generation at ``out`` has no seed for.
+
+    Slots given up at generation (``failed_slots`` of the manifest) are not missing. A benchmark generated
+    before held-out seeds of the seen tasks existed lacks those.
+    """
+    path = out / SEEDS_FILE
+    try:
+        seeds = json.loads(path.read_text()).get("seeds", []) if path.is_file() else []
+    except json.JSONDecodeError as exc:
+        raise InvalidInputError(
+            f"{path}: not valid JSON ({exc}); delete {out / EVAL_DIR} to remake it"
+        ) from exc
+    have = {(s.get("task"), s.get("index")) for s in seeds if isinstance(s, dict)}
+    given_up = set(manifest.get("failed_slots", []))
+    return [
+        slot
+        for slot in slots(config)
+        if slot.split == "eval" and (slot.task, slot.index) not in have and slot.name not in given_up
+    ]
+
+
+def _remake_eval(
+    config: GenerationConfig, out: Path, manifest: dict[str, Any], workers: int, progress: bool
+) -> dict[str, Any]:
+    """Make every evaluation slot of ``config`` again and replace ``out/eval`` (training sets untouched).
+
+    The evaluation slots are deterministic, so the seeds already there come back unchanged (same seed,
+    same initial state, same demo frames) beside the missing ones. The old ``eval/`` is moved aside first
+    and removed at the end; a killed run resumes from the staged slots.
+    """
+    from tqdm.auto import tqdm
+
+    previous = out / f".{EVAL_DIR}_previous"
+    if (out / EVAL_DIR).exists() and not previous.exists():
+        (out / EVAL_DIR).rename(previous)  # from now on eval/ only holds datasets of this remake
+    (out / STAGING).mkdir(parents=True, exist_ok=True)
+    _write_json(out / STAGING / MANIFEST, {"generation": config.to_json()})
+    every = [slot for slot in slots(config) if slot.split == "eval"]
+    todo = [slot for slot in every if not _staged_path(out, slot).is_file()]
+    started = time.perf_counter()
+    with tqdm(
+        total=len(every), initial=len(every) - len(todo), desc="evaluation seeds", disable=not progress
+    ) as bar:
+        run_slots(config, out, todo, workers, lambda result: bar.update(1))
+    elapsed = time.perf_counter() - started
+    results = []
+
+    def staged() -> Iterator[tuple[SlotResult, dict]]:
+        for slot in every:
+            loaded = load_staged(out, slot)
+            if loaded is None:
+                raise RuntimeError(f"{_staged_path(out, slot)}: missing after generation")
+            results.append(loaded[0])
+            yield loaded
+
+    written = assemble(config, out, staged())
+    manifest = dict(manifest)
+    manifest["episodes"] = {
+        **manifest.get("episodes", {}),
+        EVAL_GR1_SET: written["episodes"][EVAL_GR1_SET],
+        EVAL_PANDA_SET: written["episodes"][EVAL_PANDA_SET],
+    }
+    manifest["eval_seeds"] = written["seeds"]
+    kept = [name for name in manifest.get("failed_slots", []) if "-eval-" not in name]
+    manifest["failed_slots"] = kept + [r.slot.name for r in results if r.seed is None]
+    manifest["eval_remade"] = {  # the experts' counts above are those of the original generation
+        "slots_made": len(todo),
+        "seconds": round(elapsed, 2),
+        "experts": expert_counts(results),
+    }
+    _write_json(out / MANIFEST, manifest)
+    shutil.rmtree(previous, ignore_errors=True)
     shutil.rmtree(out / STAGING, ignore_errors=True)
     return manifest
 
