@@ -19,6 +19,7 @@ import json
 import logging
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -54,14 +55,12 @@ class DemoSource:
 
     def __init__(self, requirements: DataRequirements, root: Path, benchmark_root: Path, demos: str) -> None:
         self.root = Path(root)
-        if not (self.root / "meta" / "info.json").is_file():
-            raise InvalidInputError(f"{self.root}: no evaluation demo dataset (meta/info.json missing)")
-        self.dataset = open_dataset(self.root)
         self.video = requirements.demo
         self.pair = requirements.demo_pair if self.video is None else None
         request = self.video or self.pair
         self.camera: str | None = None
-        if request is not None:
+        self._dataset = None
+        if request is not None:  # a method without a demo needs no demo dataset (until a video shows one)
             cameras = self.dataset.camera_keys
             self.camera = request.camera if request.camera is not None else next(iter(cameras), None)
             if self.camera not in cameras:
@@ -87,6 +86,15 @@ class DemoSource:
             )
             return Demo(frames, None, max(1, round(length * self.length_ratio)))
         return Demo(None, None, None)
+
+    @property
+    def dataset(self) -> Any:
+        """The evaluation demo dataset (opened on first use)."""
+        if self._dataset is None:
+            if not (self.root / "meta" / "info.json").is_file():
+                raise InvalidInputError(f"{self.root}: no evaluation demo dataset (meta/info.json missing)")
+            self._dataset = open_dataset(self.root)
+        return self._dataset
 
     def raw_frames(self, episode: int) -> np.ndarray:
         """The whole demo at its native size, ``(L, H, W, 3)`` uint8 (for rollout videos)."""

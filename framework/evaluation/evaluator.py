@@ -23,6 +23,7 @@ from framework.evaluation.benchmark import check_image_size, env_cameras, load_b
 if TYPE_CHECKING:
     from framework.evaluation.demos import DemoSource
     from framework.evaluation.rollout import EpisodeResult
+    from framework.inference import BatchedPolicy
 
 log = logging.getLogger(__name__)
 
@@ -49,6 +50,7 @@ def evaluate(
     overwrite: bool = False,
     make_env: Callable[..., Any] | None = None,
     on_record: Callable[[dict[str, Any]], None] | None = None,
+    policy: BatchedPolicy | None = None,
 ) -> dict[str, Any]:
     """Evaluate the latest checkpoint of ``run_dir`` on the evaluation seeds of its tabletop benchmark.
 
@@ -61,6 +63,8 @@ def evaluate(
         make_env: ``make_env(task, cameras, image_size)`` environment factory (None: the Panda tabletop
             env); must be picklable (a module-level function) for several workers.
         on_record: Called with each record after it is written (e.g. to report progress elsewhere).
+        policy: A policy already loaded, with the checkpoint ``meta`` of :meth:`BatchedPolicy.from_run`
+            (``step``, ``cameras``, ``state_dim``, ``action_dim``; None: the run's latest checkpoint).
 
     Returns:
         The summary (also ``RUN_DIR/eval/summary.json``).
@@ -93,7 +97,8 @@ def evaluate(
         if data.cache_demo_features
         else None
     )
-    policy = BatchedPolicy.from_run(run_dir, _device(cfg.device), seed=cfg.seed, demo_cache_dir=cache)
+    if policy is None:
+        policy = BatchedPolicy.from_run(run_dir, _device(cfg.device), seed=cfg.seed, demo_cache_dir=cache)
     meta = policy.meta
     if cfg.executed_steps > policy.action_horizon:
         raise InvalidInputError(

@@ -57,7 +57,17 @@ def test_evaluation_writes_one_record_per_seed_and_the_summary(reference: Path) 
     records = _records(reference)
     assert [(r["task"], r["seed_index"]) for r in records] == [(TASK, 0), (TASK, 1)]
     for r in records:
-        assert set(r) == {"task", "seed", "seed_index", "split", "demos", "success", "steps", "wall_s", "failure"}
+        assert set(r) == {
+            "task",
+            "seed",
+            "seed_index",
+            "split",
+            "demos",
+            "success",
+            "steps",
+            "wall_s",
+            "failure",
+        }
         assert r["demos"] == "cross" and r["wall_s"] > 0
         assert (r["success"], r["failure"]) in ((True, None), (False, "timeout"))
         assert 1 <= r["steps"] <= 4 and (r["steps"] == 4 or r["success"])

@@ -1,0 +1,138 @@
+"""The oracle check of the action path: the scripted expert's actions, served through everything a trained
+policy goes through (normalizer, chunking and executed steps, env worker processes, camera mapping, success
+predicate), succeed exactly where the expert succeeds (:mod:`tests.evaluation.oracle`)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from framework.data.normalize import Normalizer
+from tests.evaluation.oracle import ExpertOracle, expert_normalizer, record_experts, round_trip
+
+CAMERAS = ("front", "side", "wrist")
+IMAGE_SIZE = 32
+EXECUTED = 8
+
+
+def oracle_benchmark(
+    root: Path, tasks: dict[str, list[int]]
+) -> tuple[Path, list, dict[str, str], Normalizer]:
+    """``root`` as a benchmark of evaluation seeds only (``benchmark.json``, ``eval/seeds.json``), a run
+    directory evaluating it, the expert rollouts of every seed and the normalizer of their data."""
+    from framework.benchmarks.tabletop.tasks import TASKS
+
+    raw = [
+        e for task, task_seeds in tasks.items() for e in record_experts(task, task_seeds, (), IMAGE_SIZE)[1]
+    ]
+    normalizer = expert_normalizer(raw)  # min-max over the experts' data, as training computes it
+    seeds, episodes = [], []
+    for task, task_seeds in tasks.items():
+        entries, recorded = record_experts(task, task_seeds, CAMERAS, IMAGE_SIZE, round_trip(normalizer))
+        episodes += recorded
+        for index, entry in enumerate(entries):
+            seeds.append(
+                {
+                    "task": task,
+                    "split": "seen",
+                    "instruction": TASKS[task].instruction,
+                    "index": index,
+                    "demo_camera": TASKS[task].demo_camera,
+                    "demos": {"gr1": index, "panda": index},
+                    **entry,
+                }
+            )
+    generation = {"tasks": list(tasks), "split": None, "image_size": IMAGE_SIZE, "fps": 20}
+    (root / "eval").mkdir(parents=True)
+    (root / "benchmark.json").write_text(json.dumps({"benchmark": "tabletop", "generation": generation}))
+    (root / "eval" / "seeds.json").write_text(json.dumps({"benchmark": "tabletop", "seeds": seeds}))
+    run = root.parent / "run"
+    run.mkdir()
+    config = {
+        "name": "oracle",
+        "output_dir": str(root.parent),
+        "backbone": {"type": "gr00t_n15", "size": "tiny"},
+        "method": {"type": "no_demo"},
+        "data": {"dataset": str(root / "robot"), "cameras": [f"observation.images.{c}" for c in CAMERAS]},
+        "eval": {"executed_steps": EXECUTED, "workers": 2, "device": "cpu"},
+    }
+    (run / "config.yaml").write_text(yaml.safe_dump(config))
+    return run, episodes, {TASKS[t].instruction: t for t in tasks}, normalizer
+
+
+def run_oracle(tmp_path: Path, tasks: dict[str, list[int]]) -> tuple[dict, list, ExpertOracle]:
+    from framework.evaluation import evaluate
+    from framework.inference import BatchedPolicy
+
+    run, episodes, instructions, normalizer = oracle_benchmark(tmp_path / "bench", tasks)
+    oracle = ExpertOracle(episodes, instructions, normalizer)
+    policy = BatchedPolicy(oracle, normalizer, "observation.state", "action", embodiment_id=0)
+    policy.meta = {
+        "step": 0,
+        "cameras": [f"observation.images.{c}" for c in CAMERAS],
+        "state_dim": int(episodes[0].states.shape[1]),
+        "action_dim": int(episodes[0].actions.shape[1]),
+        "dataset": str(tmp_path / "bench" / "robot"),
+    }
+    summary = evaluate(run, progress=False, policy=policy)
+    return summary, episodes, oracle
+
+
+def check_oracle(summary: dict, episodes: list, oracle: ExpertOracle) -> None:
+    records = {
+        (r["task"], r["seed"]): r
+        for r in map(
+            json.loads, (Path(summary["run_dir"]) / "eval" / "episodes.jsonl").read_text().splitlines()
+        )
+    }
+    assert len(records) == len(episodes)
+    for episode in episodes:
+        record = records[episode.task, episode.seed]
+        assert record["failure"] in (None, "timeout"), record
+        assert record["success"] == episode.success, (episode.task, episode.seed, record)
+        if episode.success:  # it replayed the expert to the step: its length, chunk by chunk
+            assert record["steps"] == len(episode.actions), (episode.task, episode.seed, record)
+            asked = [t for task, seed, t in oracle.requests if (task, seed) == (episode.task, episode.seed)]
+            assert asked == list(range(0, len(episode.actions), EXECUTED))
+    assert sum(e.success for e in episodes) >= 0.8 * len(episodes)  # the experts solve these seeds
+
+
+# every task, two seeds each, with two env worker processes (the default run)
+EVERY_TASK = [
+    "pick_coke",
+    "stack_blocks",
+    "stack_cups",
+    "close_laptop",
+    "pick_block",
+    "pick_cup",
+    "press_button",
+    "stack_blocks_swapped",
+    "press_blue_button",
+    "push_block",
+    "push_can",
+    "place_block_on_plate",
+]
+
+
+def test_expert_oracle_succeeds_through_the_whole_action_path(tmp_path: Path) -> None:
+    pytest.importorskip("robosuite")
+    import os
+
+    from framework.benchmarks.tabletop.tasks import TASKS
+
+    assert sorted(EVERY_TASK) == sorted(TASKS)
+    tasks = os.environ.get("ORACLE_TASKS", ",".join(EVERY_TASK)).split(",")
+    summary, episodes, oracle = run_oracle(tmp_path, {task: [0, 1] for task in tasks})
+    check_oracle(summary, episodes, oracle)
+
+
+@pytest.mark.slow
+def test_expert_oracle_on_five_seeds_of_every_task(tmp_path: Path) -> None:
+    pytest.importorskip("robosuite")
+    summary, episodes, oracle = run_oracle(tmp_path, {task: list(range(2, 7)) for task in EVERY_TASK})
+    check_oracle(summary, episodes, oracle)
+    assert np.mean([e.success for e in episodes]) >= 0.9
