@@ -168,3 +168,66 @@ def test_overfits_a_fixed_tiny_batch(build_tiny, make_batch):
         losses.append(loss.item())
     assert all(torch.isfinite(torch.tensor(losses)))
     assert min(losses[-10:]) < losses[0] / 10, (losses[0], losses[-10:])
+
+
+def _head_inputs(model, batch=2, seed=0):
+    """VL tokens, mask, padded state and clean padded actions as the action head receives them."""
+    gen = torch.Generator().manual_seed(seed)
+    head, cfg = model.action_head, model.config
+    width = head.vlln.normalized_shape[0] if hasattr(head, "vlln") else model.dims.llm_hidden
+    vl = torch.randn(batch, 5, width, generator=gen)
+    state = torch.randn(batch, 1, cfg.max_state_dim, generator=gen)
+    actions = torch.rand(batch, cfg.action_horizon, cfg.max_action_dim, generator=gen) * 2 - 1
+    return vl, torch.ones(batch, 5, dtype=torch.bool), state, actions, torch.zeros(batch, dtype=torch.long)
+
+
+def test_flow_matching_regresses_the_velocity_from_noise_to_the_actions(build_tiny, monkeypatch):
+    """Sign-sensitive, without the parity venv: GR00T N1.5's convention is x_tau = (1 - tau) noise + tau
+    actions with the velocity target actions - noise. A velocity model that returns exactly that target has
+    zero loss; one that returns the opposite sign has a large one."""
+    model = build_tiny()
+    head = model.action_head
+    vl, mask, state, actions, emb = _head_inputs(model)
+    replay = torch.Generator().manual_seed(9)  # the loss draws the noise, then tau, from its generator
+    noise = torch.randn(actions.shape, generator=replay)
+    tau = sample_tau(actions.shape[0], torch.device("cpu"), replay)[:, None, None]
+    seen = {}
+
+    def velocity(sign):
+        def predict(tokens, key_mask, state_features, noisy, timestep, embodiment_id):
+            seen["noisy"], seen["timestep"] = noisy, timestep
+            return sign * (actions - noise)
+
+        return predict
+
+    with torch.no_grad():
+        monkeypatch.setattr(head, "velocity", velocity(+1))
+        right = head.loss(
+            vl, mask, state, actions, torch.ones_like(actions), emb, torch.Generator().manual_seed(9)
+        )
+        torch.testing.assert_close(seen["noisy"], (1 - tau) * noise + tau * actions)
+        assert torch.equal(seen["timestep"], (tau[:, 0, 0] * 1000).long())
+        monkeypatch.setattr(head, "velocity", velocity(-1))
+        wrong = head.loss(
+            vl, mask, state, actions, torch.ones_like(actions), emb, torch.Generator().manual_seed(9)
+        )
+    assert right.item() < 1e-10
+    assert wrong.item() == pytest.approx(4 * (actions - noise).pow(2).mean().item(), rel=1e-5)
+
+
+def test_sampling_integrates_the_velocity_from_noise_to_the_actions(build_tiny, monkeypatch):
+    """With the exact velocity of the straight path to known actions, (a - x) / (1 - t), K Euler steps from
+    t = 0 land on the actions exactly; integrating the wrong way would not."""
+    model = build_tiny()
+    head = model.action_head
+    vl, mask, state, actions, emb = _head_inputs(model)
+
+    def exact(tokens, key_mask, state_features, noisy, timestep, embodiment_id):
+        t = (timestep.float() / 1000)[:, None, None]
+        return (actions - noisy) / (1 - t)
+
+    monkeypatch.setattr(head, "velocity", exact)
+    noise = torch.randn(actions.shape, generator=torch.Generator().manual_seed(4))
+    with torch.no_grad():
+        out = head.sample(vl, mask, state, emb, actions.shape[1], num_steps=4, noise=noise)
+    torch.testing.assert_close(out, actions, atol=1e-5, rtol=0)

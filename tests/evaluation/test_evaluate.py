@@ -28,6 +28,7 @@ SUMMARY_KEYS = {
     "episodes",
     "successes",
     "tasks",
+    "splits",
 }
 
 
@@ -76,7 +77,16 @@ def test_evaluation_writes_one_record_per_seed_and_the_summary(reference: Path) 
     assert summary["run_dir"] == str(reference) and summary["checkpoint_step"] == 2
     assert summary["complete"] is True and summary["episodes"] == 2 and summary["demos"] == "cross"
     task = summary["tasks"][TASK]
-    assert set(task) == {"episodes", "successes", "success_rate", "failures"}
+    assert set(task) == {"split", "episodes", "successes", "success_rate", "failures"}
+    assert task["split"] == "seen"  # generated with --tasks (no split): every task trains and is evaluated
+    assert summary["splits"] == {
+        "seen": {
+            "tasks": [TASK],
+            "episodes": 2,
+            "successes": task["successes"],
+            "success_rate": task["success_rate"],
+        }
+    }
     assert task["episodes"] == 2 and task["success_rate"] == task["successes"] / 2
     assert sum(task["failures"].values()) == 2 - task["successes"]
     settings = json.loads((reference / "eval" / "settings.json").read_text())
@@ -84,6 +94,7 @@ def test_evaluation_writes_one_record_per_seed_and_the_summary(reference: Path) 
     assert settings == {
         "checkpoint_step": 2,
         "demos": "cross",
+        "split": "all",
         "tasks": [TASK],
         "episodes": None,
         "executed_steps": 3,
@@ -231,3 +242,40 @@ def test_env_steps_without_rendering_keep_the_physics() -> None:
             np.testing.assert_array_equal(a["state"], b["state"])
     finally:
         env.close()
+
+
+def test_evaluation_demos_are_the_training_demos_sampled_the_same_way(
+    sta_run: Path, tabletop_bench: Path
+) -> None:
+    """The evaluator prepares a demo with the training loader's sampling (frames equal) and finds the
+    demo features training cached (a cache hit, no new file); ``cross`` demos are the GR1's, ``same`` the
+    Panda's."""
+    import torch
+
+    from framework.config.loader import load_experiment
+    from framework.data.dataset import open_dataset
+    from framework.data_pipeline import build_training_data, make_samples
+    from framework.evaluation.benchmark import load_benchmark
+    from framework.evaluation.demos import DemoSource
+    from framework.inference import BatchedPolicy
+
+    (run,) = load_experiment(sta_run / "config.yaml")
+    data = build_training_data(run.config)
+    cache = Path(run.config.data.demo_cache_dir)
+    policy = BatchedPolicy.from_run(sta_run, demo_cache_dir=cache)
+    requirements = policy.policy.method.data_requirements()
+    samples = make_samples(data, requirements)  # without the method: the samples carry demo frames
+    sample = samples[0]
+    robot_episode = int(sample["episode_index"])
+    _, demo_episode = samples.demo_source(robot_episode)
+    source = DemoSource(requirements, tabletop_bench / "demos_gr1", tabletop_bench, "cross")
+    demo = source.demo(demo_episode)
+    assert torch.equal(demo.frames, sample["demo_frames"])
+    before = sorted(p.name for p in cache.rglob("*.safetensors"))
+    assert before  # training cached this demo's features
+    session = policy.start(sample["instruction"], demo.frames, demo.episode)
+    assert sorted(p.name for p in cache.rglob("*.safetensors")) == before  # found, not encoded again
+    assert session.demo
+    bench = load_benchmark(tabletop_bench)
+    kinds = {demos: open_dataset(bench.demo_root(demos)).info["robot_type"] for demos in ("cross", "same")}
+    assert kinds == {"cross": "gr1", "same": "panda"}
