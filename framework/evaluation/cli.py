@@ -35,8 +35,19 @@ def _cmd_eval(args: argparse.Namespace) -> int:
             for e in exc.errors()
         )
         raise InvalidInputError(f"dcvla eval: {problems}") from exc
-    summary = evaluate(args.run_dir, overrides, progress=not args.no_progress, overwrite=args.overwrite)
-    print_summary(summary, Path(args.run_dir) / "eval")
+    summary = evaluate(
+        args.run_dir,
+        overrides,
+        progress=not args.no_progress,
+        overwrite=args.overwrite,
+        checkpoint=args.checkpoint,
+    )
+    eval_dir = Path(args.run_dir) / "eval"
+    if args.checkpoint is not None:
+        from framework.evaluation.evaluator import CHECKPOINT_EVALS
+
+        eval_dir = Path(args.run_dir) / CHECKPOINT_EVALS / f"step_{args.checkpoint:08d}"
+    print_summary(summary, eval_dir)
     return 0
 
 
@@ -107,6 +118,13 @@ def add_eval_command(sub: Any) -> None:
     )
     p.add_argument("--max-steps", type=int, help="step limit of every episode (default: each task's)")
     p.add_argument("--executed-steps", type=int, help="actions executed per chunk before re-planning (<= H)")
+    p.add_argument(
+        "--checkpoint",
+        type=int,
+        metavar="STEP",
+        help="evaluate this step's checkpoint into RUN_DIR/eval_checkpoints/step_XXXXXXXX (default: the "
+        "latest, into RUN_DIR/eval)",
+    )
     p.add_argument("--overwrite", action="store_true", help="discard an evaluation with other settings")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_eval)

@@ -51,6 +51,7 @@ def evaluate(
     make_env: Callable[..., Any] | None = None,
     on_record: Callable[[dict[str, Any]], None] | None = None,
     policy: BatchedPolicy | None = None,
+    checkpoint: int | None = None,
 ) -> dict[str, Any]:
     """Evaluate the latest checkpoint of ``run_dir`` on the evaluation seeds of its tabletop benchmark.
 
@@ -65,6 +66,9 @@ def evaluate(
         on_record: Called with each record after it is written (e.g. to report progress elsewhere).
         policy: A policy already loaded, with the checkpoint ``meta`` of :meth:`BatchedPolicy.from_run`
             (``step``, ``cameras``, ``state_dim``, ``action_dim``; None: the run's latest checkpoint).
+        checkpoint: Evaluate this step's checkpoint (``checkpoints/step_XXXXXXXX``) into
+            ``RUN_DIR/eval_checkpoints/step_XXXXXXXX`` instead of the latest into ``RUN_DIR/eval`` (learning
+            curves; the tables read ``eval``).
 
     Returns:
         The summary (also ``RUN_DIR/eval/summary.json``).
@@ -97,8 +101,11 @@ def evaluate(
         if data.cache_demo_features
         else None
     )
+    source_path, eval_dir = run_dir, run_dir / rec.EVAL_DIR
+    if checkpoint is not None:
+        source_path, eval_dir = _checkpoint_paths(run_dir, checkpoint)
     if policy is None:
-        policy = BatchedPolicy.from_run(run_dir, _device(cfg.device), seed=cfg.seed, demo_cache_dir=cache)
+        policy = BatchedPolicy.from_run(source_path, _device(cfg.device), seed=cfg.seed, demo_cache_dir=cache)
     meta = policy.meta
     if cfg.executed_steps > policy.action_horizon:
         raise InvalidInputError(
@@ -123,7 +130,6 @@ def evaluate(
         "seed": cfg.seed,
     }
     source = DemoSource(policy.policy.method.data_requirements(), bench.demo_root(demos), bench.root, demos)
-    eval_dir = run_dir / rec.EVAL_DIR
     rec.check_settings(eval_dir, settings, overwrite)
     wanted = {e.key for e in episodes}
     done = [r for r in rec.read_records(eval_dir / rec.EPISODES) if (r["task"], r["seed_index"]) in wanted]
@@ -185,6 +191,28 @@ def evaluate(
             rollouts.control_steps / elapsed,
         )
     return summary
+
+
+CHECKPOINT_EVALS = "eval_checkpoints"  # RUN_DIR/eval_checkpoints/step_XXXXXXXX: evaluations of one checkpoint
+
+
+def _checkpoint_paths(run_dir: Path, step: int) -> tuple[Path, Path]:
+    """``(checkpoint dir, eval dir)`` of checkpoint ``step`` of a run.
+
+    Raises:
+        InvalidInputError: The run has no checkpoint of that step (the message lists those it has).
+    """
+    from framework.checkpoint import checkpoint_dir
+
+    name = f"step_{int(step):08d}"
+    path = checkpoint_dir(run_dir) / name
+    if not path.is_dir():
+        have = sorted(int(p.name[5:]) for p in checkpoint_dir(run_dir).glob("step_*") if p.name[5:].isdigit())
+        raise InvalidInputError(
+            f"--checkpoint {step}: {path} does not exist; the run keeps the checkpoints of steps "
+            f"{', '.join(map(str, have)) or '(none)'} (train.keep_checkpoints keeps more)"
+        )
+    return path, run_dir / CHECKPOINT_EVALS / name
 
 
 def _write_video(
