@@ -87,6 +87,21 @@ def _cmd_analyze_tir(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_analyze_learning(args: argparse.Namespace) -> int:
+    from framework.results.learning_curve import curve_points, format_points, plot_learning_curves
+
+    points = curve_points([Path(p) for p in args.run_dirs])
+    if args.json:
+        print(json.dumps([p.to_json() for p in points], indent=2))
+    else:
+        print(format_points(points))
+    if args.out:
+        plotted = plot_learning_curves(points, Path(args.out))
+        if plotted is not None and not args.json:
+            print(f"plot: {plotted}")
+    return 0
+
+
 def add_table_command(sub: Any) -> None:
     """``dcvla table FILE_OR_RUNS_DIR [--format md|latex|csv] [--out PATH] [--no-plots]``."""
     p = sub.add_parser(
@@ -106,7 +121,7 @@ def add_table_command(sub: Any) -> None:
 
 
 def add_analyze_command(sub: Any) -> None:
-    """``dcvla analyze tir RESULTS.csv --method NAME [--json]``."""
+    """``dcvla analyze tir RESULTS.csv --method NAME [--json]`` and ``dcvla analyze learning RUN_DIR ...``."""
     analyze = sub.add_parser("analyze", help="analyses of results tables").add_subparsers(
         dest="analysis", required=True, metavar="ANALYSIS"
     )
@@ -123,3 +138,11 @@ def add_analyze_command(sub: Any) -> None:
         "--json", action="store_true", help='print {"<method>": {"rho": R, "p": P}, ..., "strongest": ...}'
     )
     p.set_defaults(func=_cmd_analyze_tir)
+    p = analyze.add_parser(
+        "learning",
+        help="success vs training step of runs evaluated at several checkpoints (dcvla eval --checkpoint)",
+    )
+    p.add_argument("run_dirs", nargs="+", metavar="RUN_DIR", help="run directories")
+    p.add_argument("--out", help="write the plot here (PNG): one panel per split, one line per run")
+    p.add_argument("--json", action="store_true", help="print the points as JSON (rates in percent)")
+    p.set_defaults(func=_cmd_analyze_learning)
