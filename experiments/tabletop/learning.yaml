@@ -33,13 +33,13 @@ data:
   num_workers: 1
 
 train:
-  steps: 6000
+  steps: 4500          # 57 min at the 1.32 steps/s measured here (bf16, batch 16, 3 cameras)
   batch_size: 16
   lr: 3.0e-4
   warmup_steps: 200
   mixed_precision: bf16
   log_every: 50
-  checkpoint_every: 1000
+  checkpoint_every: 750  # checkpoints kept for the success-vs-steps curve
   keep_checkpoints: 10
 
 eval:

@@ -112,8 +112,8 @@ def record_experts(
     return entries, episodes
 
 
-class _NoDemo:
-    """The oracle's "method": it reads no demonstration."""
+class NoDemoMethod:
+    """The "method" of a stand-in policy: it reads no demonstration."""
 
     def data_requirements(self) -> DataRequirements:
         """No demo, no extra features."""
@@ -128,7 +128,7 @@ class ExpertOracle(nn.Module):
     """Answers chunk requests with the recorded expert actions of the episode each request belongs to.
 
     Args:
-        episodes: The expert rollouts of the evaluation seeds (:func:`record_expert`).
+        episodes: The expert rollouts of the evaluation seeds (:func:`record_experts`).
         instructions: ``{instruction: task}``.
         normalizer: The normalizer ``BatchedPolicy`` uses (actions are returned normalized with it).
         action_horizon: H, actions per chunk.
@@ -147,7 +147,7 @@ class ExpertOracle(nn.Module):
         self.episodes = list(episodes)
         self.instructions = dict(instructions)
         self.normalizer = normalizer
-        self.method = _NoDemo()
+        self.method = NoDemoMethod()
         self.backbone = SimpleNamespace(
             config=SimpleNamespace(action_horizon=action_horizon, max_action_dim=max_action_dim)
         )

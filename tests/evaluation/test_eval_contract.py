@@ -19,7 +19,7 @@ import yaml
 from torch import nn
 
 from framework.data.normalize import Normalizer
-from framework.method import DataRequirements
+from tests.evaluation.oracle import NoDemoMethod
 
 CAMERAS = ("front", "side", "wrist")
 CODES = {"front": 10.0, "side": 20.0, "wrist": 30.0}  # each camera's constant pixel value
@@ -61,17 +61,12 @@ def recording_env(task: str, cameras: Any, image_size: int, *, log: Path) -> Rec
     return RecordingEnv(cameras, log)
 
 
-class _NoDemo:
-    def data_requirements(self) -> DataRequirements:
-        return DataRequirements()
-
-
 class StubPolicy(nn.Module):
     """Normalized action row = [mean of each view / 100, then noise] (``ACTION_DIM`` values)."""
 
     def __init__(self) -> None:
         super().__init__()
-        self.method = _NoDemo()
+        self.method = NoDemoMethod()
         self.backbone = SimpleNamespace(
             config=SimpleNamespace(action_horizon=HORIZON, max_action_dim=MAX_ACTION_DIM)
         )

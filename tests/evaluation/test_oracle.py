@@ -1,6 +1,8 @@
 """The oracle check of the action path: the scripted expert's actions, served through everything a trained
 policy goes through (normalizer, chunking and executed steps, env worker processes, camera mapping, success
-predicate), succeed exactly where the expert succeeds (:mod:`tests.evaluation.oracle`)."""
+predicate), succeed exactly where the expert succeeds (:mod:`tests.evaluation.oracle`).
+
+``ORACLE_TASKS=press_button,push_block`` restricts the default test to those tasks (debugging)."""
 
 from __future__ import annotations
 
