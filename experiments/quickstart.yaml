@@ -1,16 +1,19 @@
 # The embedded-default quickstart: the whole loop at CPU size. It generates a small tabletop benchmark
 # (real-world split: 4 seen tasks x 3 Panda episodes with paired GR1 humanoid demos, 1 evaluation seed per
-# unseen task, 64x64 images; cached in outputs/datasets/), trains the no-demo backbone, SeeTraceAct and
-# the three baselines for a short real schedule (`small` backbone, random init), evaluates each on the 4
-# unseen tasks conditioned on the GR1 demo of each seed (cross-embodiment), and prints the Table-1-shaped
-# result. Runs already finished are skipped on a rerun.
+# task: a held-out initial state of each seen task and one of each unseen task, 64x64 images; cached in
+# outputs/datasets/), trains the no-demo backbone, SeeTraceAct and the three baselines for a short real
+# schedule (`small` backbone, random init), evaluates each on the 8 seeds conditioned on each seed's GR1 demo
+# (cross-embodiment), and prints the Table-1-shaped result with seen and unseen tasks side by side. Runs
+# already finished are skipped on a rerun.
 #
 #   dcvla run experiments/quickstart.yaml              # ~25 min on a 2-core CPU, generation included
 #   dcvla run experiments/quickstart.yaml --dry-run    # the 5 runs and their commands
 #   dcvla table experiments/quickstart.yaml --format latex
 #
 # At this size the numbers are a smoke test of the pipeline, not a result: 150 steps on 12 episodes
-# cannot solve unseen tasks. Paper scale: table1.yaml, table2_ablations.yaml, table3_all_tasks.yaml.
+# cannot solve unseen tasks, nor its seen ones. Where behaviour cloning does succeed at CPU scale:
+# experiments/tabletop/learning.yaml and docs/learning.md. Paper scale: table1.yaml, table2_ablations.yaml,
+# table3_all_tasks.yaml.
 name: quickstart
 description: 5 methods, small backbone, tabletop real-world split, cross-embodiment demos, CPU-sized
 output_dir: outputs
@@ -60,7 +63,7 @@ table:
   kind: main
   rows: method
   ours: seetraceact
-  title: Quickstart (CPU size), unseen tasks of the real-world split, cross-embodiment demos
+  title: Quickstart (CPU size), real-world split (held-out seeds of the seen tasks, unseen tasks), cross-embodiment demos
   labels:
     no_demo: GR00T N1.5 backbone (no demonstrations)
     vid2robot: Vid2Robot
