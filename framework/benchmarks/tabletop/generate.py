@@ -443,6 +443,18 @@ def run_slots(
 # ----------------------------------------------------------------------------------------- assembly
 
 
+def _all_staged(
+    out: Path, every: Sequence[Slot], results: list[SlotResult]
+) -> Iterator[tuple[SlotResult, dict]]:
+    """The staged slots of ``every`` in order, each result also appended to ``results``."""
+    for slot in every:
+        loaded = load_staged(out, slot)
+        if loaded is None:
+            raise RuntimeError(f"{_staged_path(out, slot)}: missing after generation")
+        results.append(loaded[0])
+        yield loaded
+
+
 def _vector_features(prefix: str, arrays: Mapping[str, np.ndarray]) -> dict[str, dict]:
     out = {}
     for key, value in arrays.items():
@@ -678,17 +690,8 @@ def generate(
     with bar:
         run_slots(config, out, todo, workers, lambda result: bar.update(1))
     elapsed = time.perf_counter() - started
-    results = []
-
-    def staged() -> Iterator[tuple[SlotResult, dict]]:
-        for slot in every:
-            loaded = load_staged(out, slot)
-            if loaded is None:
-                raise RuntimeError(f"{_staged_path(out, slot)}: missing after generation")
-            results.append(loaded[0])
-            yield loaded
-
-    written = assemble(config, out, staged())
+    results: list[SlotResult] = []
+    written = assemble(config, out, _all_staged(out, every, results))
     manifest = {
         "benchmark": "tabletop",
         "generation": config.to_json(),
@@ -762,17 +765,8 @@ def _remake_eval(
     ) as bar:
         run_slots(config, out, todo, workers, lambda result: bar.update(1))
     elapsed = time.perf_counter() - started
-    results = []
-
-    def staged() -> Iterator[tuple[SlotResult, dict]]:
-        for slot in every:
-            loaded = load_staged(out, slot)
-            if loaded is None:
-                raise RuntimeError(f"{_staged_path(out, slot)}: missing after generation")
-            results.append(loaded[0])
-            yield loaded
-
-    written = assemble(config, out, staged())
+    results: list[SlotResult] = []
+    written = assemble(config, out, _all_staged(out, every, results))
     manifest = dict(manifest)
     manifest["episodes"] = {
         **manifest.get("episodes", {}),
