@@ -1,5 +1,6 @@
-"""Diagnostic: which button a trained policy presses on press_button's evaluation seeds (pink = the
-instruction's, blue = the distractor), from the buttons' joint depth at the end of each rollout.
+"""Diagnostic: which button a trained policy presses on press_button's evaluation seeds.
+
+Pink is the instruction's button, blue the distractor; each rollout reports how deep each went.
 
     python scripts/which_button.py RUN_DIR [--episodes N]
 """
@@ -14,6 +15,7 @@ import numpy as np
 
 
 def main() -> None:
+    """Roll the run's latest checkpoint out on the first press_button seeds and print the button depths."""
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("run_dir")
     parser.add_argument("--episodes", type=int, default=6)
@@ -24,10 +26,12 @@ def main() -> None:
 
     (run,) = load_experiment(Path(args.run_dir) / "config.yaml")
     bench = Path(run.config.data.dataset).parent
-    seeds = [s for s in json.loads((bench / "eval" / "seeds.json").read_text())["seeds"] if s["task"] == "press_button"]
+    seeds = json.loads((bench / "eval" / "seeds.json").read_text())["seeds"]
+    seeds = [s for s in seeds if s["task"] == "press_button"]
     runner = PolicyRunner.from_run(Path(args.run_dir))
     cameras = tuple(c.rsplit(".", 1)[-1] for c in runner.batched.meta["cameras"])
-    env = TabletopEnv("press_button", robot="panda", cameras=cameras, image_size=json.loads((bench / "benchmark.json").read_text())["generation"]["image_size"])
+    size = json.loads((bench / "benchmark.json").read_text())["generation"]["image_size"]
+    env = TabletopEnv("press_button", robot="panda", cameras=cameras, image_size=size)
     for entry in seeds[: args.episodes]:
         state = {k: np.asarray(v) for k, v in entry["initial_state"].items()}
         obs, _ = env.reset(seed=entry["seed"], options={"object_state": state})
@@ -40,13 +44,15 @@ def main() -> None:
             for action in chunk[:8]:
                 obs, _, terminated, _, info = env.step(action)
                 for button in deepest:
-                    deepest[button] = min(deepest[button], float(env.scene.sim.data.get_joint_qpos(f"{button}_press")))
+                    depth = float(env.scene.sim.data.get_joint_qpos(f"{button}_press"))
+                    deepest[button] = min(deepest[button], depth)
                 success = bool(info["success"])
                 if terminated:
                     break
             if success:
                 break
-        print(json.dumps({"seed": entry["seed"], "success": success, "deepest_mm": {k: round(1000 * v, 1) for k, v in deepest.items()}}))
+        depths = {k: round(1000 * v, 1) for k, v in deepest.items()}
+        print(json.dumps({"seed": entry["seed"], "success": success, "deepest_mm": depths}))
     env.close()
 
 

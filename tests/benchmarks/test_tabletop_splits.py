@@ -76,7 +76,7 @@ def test_benchmark_info_cli(capsys) -> None:
     assert "precision_sensitive" in capsys.readouterr().out
 
 
-def test_generation_covers_a_split_and_makes_eval_seeds_only_for_unseen_tasks() -> None:
+def test_generation_covers_a_split_with_eval_seeds_for_unseen_and_held_out_seen_tasks() -> None:
     from framework.benchmarks.tabletop.generate import GenerationConfig, slots
     from framework.benchmarks.tabletop.splits import generation_tasks
 
@@ -86,5 +86,8 @@ def test_generation_covers_a_split_and_makes_eval_seeds_only_for_unseen_tasks() 
     assert generation_tasks(None, None) == tuple(TASKS)
     made = slots(GenerationConfig(tasks=tasks, split="real_world", episodes=2, eval_seeds=1))
     assert {s.task for s in made if s.split == "train"} == set(SPLITS["real_world"].seen)
-    assert {s.task for s in made if s.split == "eval"} == set(SPLITS["real_world"].unseen)
-    assert len(made) == 4 * 2 + 4 * 1
+    # every task of the split gets evaluation seeds: the unseen tasks, and held-out seeds of the seen ones
+    assert {s.task for s in made if s.split == "eval"} == set(SPLITS["real_world"].unseen) | set(
+        SPLITS["real_world"].seen
+    )
+    assert len(made) == 4 * 2 + 8 * 1
