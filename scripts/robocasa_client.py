@@ -218,23 +218,36 @@ def check_settings(eval_dir: Path, settings: dict[str, Any], overwrite: bool) ->
 def summarize(
     run_dir: Path, settings: dict[str, Any], records: Sequence[dict[str, Any]], complete: bool
 ) -> dict:
-    """``summary.json`` in ``dcvla eval``'s format (framework/evaluation/records.py)."""
-    tasks = {
-        t: {"episodes": 0, "successes": 0, "success_rate": None, "failures": {}} for t in settings["tasks"]
-    }
+    """``summary.json`` in ``dcvla eval``'s format (framework/evaluation/records.py).
+
+    RoboCasa-DC evaluates its split's unseen tasks, so every task is ``"unseen"`` unless a record says
+    otherwise.
+    """
+
+    def empty() -> dict[str, Any]:
+        return {"split": "unseen", "episodes": 0, "successes": 0, "success_rate": None, "failures": {}}
+
+    tasks = {t: empty() for t in settings["tasks"]}
     for r in records:
-        entry = tasks.setdefault(
-            r["task"], {"episodes": 0, "successes": 0, "success_rate": None, "failures": {}}
-        )
+        entry = tasks.setdefault(r["task"], empty())
+        if r["task"] not in settings["tasks"] and r.get("split") in ("seen", "unseen"):
+            entry["split"] = r["split"]
         entry["episodes"] += 1
         entry["successes"] += int(bool(r["success"]))
         if r["failure"] is not None:
             parts = r["failure"].split(": ", 2)
             kind = ": ".join(parts[:2]) if parts[0] == "error" else r["failure"]
             entry["failures"][kind] = entry["failures"].get(kind, 0) + 1
-    for entry in tasks.values():
+    splits: dict[str, dict[str, Any]] = {}
+    for task, entry in tasks.items():
         if entry["episodes"]:
             entry["success_rate"] = entry["successes"] / entry["episodes"]
+        pooled = splits.setdefault(entry["split"], {"tasks": [], "episodes": 0, "successes": 0})
+        pooled["tasks"].append(task)
+        pooled["episodes"] += entry["episodes"]
+        pooled["successes"] += entry["successes"]
+    for pooled in splits.values():
+        pooled["success_rate"] = pooled["successes"] / pooled["episodes"] if pooled["episodes"] else None
     return {
         "run_dir": str(run_dir),
         "checkpoint_step": settings["checkpoint_step"],
@@ -244,6 +257,7 @@ def summarize(
         "episodes": sum(e["episodes"] for e in tasks.values()),
         "successes": sum(e["successes"] for e in tasks.values()),
         "tasks": tasks,
+        "splits": dict(sorted(splits.items(), key=lambda item: item[0] != "seen")),
     }
 
 
