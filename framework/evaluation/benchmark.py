@@ -71,14 +71,9 @@ class Benchmark:
     @property
     def trained_tasks(self) -> list[str]:
         """Tasks with training episodes: the split's seen tasks among the generated ones, or all of them."""
-        tasks = list(self.generation.get("tasks") or [])
-        split = self.generation.get("split")
-        if split is None:
-            return tasks
-        from framework.benchmarks.tabletop.splits import get_split
+        from framework.benchmarks.tabletop.splits import trained_tasks
 
-        seen = get_split(split).seen
-        return [t for t in tasks if t in seen]
+        return list(trained_tasks(self.generation.get("split"), list(self.generation.get("tasks") or [])))
 
     def split_of(self, task: str) -> str:
         """``"seen"`` for a task the benchmark trains on, else ``"unseen"``."""

@@ -135,12 +135,9 @@ def candidate_seed(config: GenerationConfig, slot: Slot, attempt: int) -> int:
 
 def trained_tasks(config: GenerationConfig) -> tuple[str, ...]:
     """The tasks that get training episodes: the split's seen tasks, or every task without a split."""
-    if config.split is None:
-        return tuple(config.tasks)
-    from framework.benchmarks.tabletop.splits import get_split
+    from framework.benchmarks.tabletop.splits import trained_tasks as split_trained_tasks
 
-    seen = get_split(config.split).seen
-    return tuple(t for t in config.tasks if t in seen)
+    return split_trained_tasks(config.split, config.tasks)
 
 
 def eval_split(config: GenerationConfig, task: str) -> str:

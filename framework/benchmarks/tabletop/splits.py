@@ -85,3 +85,11 @@ def generation_tasks(split: str | None, tasks: list[str] | tuple[str, ...] | Non
         chosen = get_split(split)
         return tuple(t for t in TASKS if t in chosen.seen or t in chosen.unseen)
     return tuple(TASKS)
+
+
+def trained_tasks(split: str | None, tasks: list[str] | tuple[str, ...]) -> tuple[str, ...]:
+    """The tasks among ``tasks`` a generation trains on: the split's seen ones, or all without a split."""
+    if split is None:
+        return tuple(tasks)
+    seen = get_split(split).seen
+    return tuple(t for t in tasks if t in seen)
