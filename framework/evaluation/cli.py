@@ -42,12 +42,9 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         overwrite=args.overwrite,
         checkpoint=args.checkpoint,
     )
-    eval_dir = Path(args.run_dir) / "eval"
-    if args.checkpoint is not None:
-        from framework.evaluation.evaluator import CHECKPOINT_EVALS
+    from framework.evaluation.records import eval_dir_of
 
-        eval_dir = Path(args.run_dir) / CHECKPOINT_EVALS / f"step_{args.checkpoint:08d}"
-    print_summary(summary, eval_dir)
+    print_summary(summary, eval_dir_of(Path(args.run_dir), args.checkpoint))
     return 0
 
 

@@ -101,9 +101,8 @@ def evaluate(
         if data.cache_demo_features
         else None
     )
-    source_path, eval_dir = run_dir, run_dir / rec.EVAL_DIR
-    if checkpoint is not None:
-        source_path, eval_dir = _checkpoint_paths(run_dir, checkpoint)
+    source_path = run_dir if checkpoint is None else _checkpoint_path(run_dir, checkpoint)
+    eval_dir = rec.eval_dir_of(run_dir, checkpoint)
     if policy is None:
         policy = BatchedPolicy.from_run(source_path, _device(cfg.device), seed=cfg.seed, demo_cache_dir=cache)
     meta = policy.meta
@@ -193,11 +192,8 @@ def evaluate(
     return summary
 
 
-CHECKPOINT_EVALS = "eval_checkpoints"  # RUN_DIR/eval_checkpoints/step_XXXXXXXX: evaluations of one checkpoint
-
-
-def _checkpoint_paths(run_dir: Path, step: int) -> tuple[Path, Path]:
-    """``(checkpoint dir, eval dir)`` of checkpoint ``step`` of a run.
+def _checkpoint_path(run_dir: Path, step: int) -> Path:
+    """The directory of checkpoint ``step`` of a run.
 
     Raises:
         InvalidInputError: The run has no checkpoint of that step (the message lists those it has).
@@ -212,7 +208,7 @@ def _checkpoint_paths(run_dir: Path, step: int) -> tuple[Path, Path]:
             f"--checkpoint {step}: {path} does not exist; the run keeps the checkpoints of steps "
             f"{', '.join(map(str, have)) or '(none)'} (train.keep_checkpoints keeps more)"
         )
-    return path, run_dir / CHECKPOINT_EVALS / name
+    return path
 
 
 def _write_video(

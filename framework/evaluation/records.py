@@ -29,11 +29,19 @@ from framework.errors import InvalidInputError
 log = logging.getLogger(__name__)
 
 EVAL_DIR = "eval"
+CHECKPOINT_EVALS = "eval_checkpoints"  # RUN_DIR/eval_checkpoints/step_XXXXXXXX: evaluations of one checkpoint
 EPISODES = "episodes.jsonl"
 SETTINGS = "settings.json"
 SUMMARY = "summary.json"
 VIDEOS = "videos"
 RECORD_KEYS = ("task", "seed", "seed_index", "demos", "success", "steps", "wall_s", "failure")
+
+
+def eval_dir_of(run_dir: Path, checkpoint: int | None = None) -> Path:
+    """Where an evaluation of ``run_dir`` lives: ``eval/`` (latest checkpoint) or its checkpoint's folder."""
+    if checkpoint is None:
+        return Path(run_dir) / EVAL_DIR
+    return Path(run_dir) / CHECKPOINT_EVALS / f"step_{int(checkpoint):08d}"
 
 
 def read_records(path: Path) -> list[dict[str, Any]]:

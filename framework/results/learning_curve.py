@@ -15,10 +15,9 @@ from pathlib import Path
 from typing import Any
 
 from framework.errors import InvalidInputError
+from framework.evaluation.records import CHECKPOINT_EVALS
 from framework.results.stats import wilson_interval
 from framework.results.summary import EvalSummary, load_eval_summary
-
-CHECKPOINT_EVALS = "eval_checkpoints"  # framework.evaluation.evaluator.CHECKPOINT_EVALS (kept import-free)
 
 
 @dataclass(frozen=True)
