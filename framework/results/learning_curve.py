@@ -17,7 +17,7 @@ from typing import Any
 from framework.errors import InvalidInputError
 from framework.evaluation.records import CHECKPOINT_EVALS
 from framework.results.stats import wilson_interval
-from framework.results.summary import EvalSummary, load_eval_summary
+from framework.results.summary import EvalSummary, load_eval_summary, load_summary_file
 
 
 @dataclass(frozen=True)
@@ -69,7 +69,7 @@ def run_summaries(run_dir: Path) -> list[EvalSummary]:
     for folder in sorted((run_dir / CHECKPOINT_EVALS).glob("step_*")):
         path = folder / "summary.json"
         if path.is_file():
-            found.append(_load(path))
+            found.append(load_summary_file(path))
     latest = load_eval_summary(run_dir)
     if latest is not None:
         found.append(latest)
@@ -89,18 +89,6 @@ def run_summaries(run_dir: Path) -> list[EvalSummary]:
     return [by_step[step] for step in sorted(by_step)]
 
 
-def _load(path: Path) -> EvalSummary:
-    import json
-
-    from framework.results.summary import parse_eval_summary
-
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, json.JSONDecodeError) as exc:
-        raise InvalidInputError(f"{path}: unreadable ({exc})") from None
-    return parse_eval_summary(data, path)
-
-
 def curve_points(run_dirs: Sequence[Path]) -> list[CurvePoint]:
     """The points of every run: per checkpoint, per split (pooled) and per task."""
     points = []
@@ -109,22 +97,16 @@ def curve_points(run_dirs: Sequence[Path]) -> list[CurvePoint]:
         for summary in run_summaries(Path(run_dir)):
             step = int(summary.checkpoint_step)  # type: ignore[arg-type]
             for split in summary.splits:
-                counts = {t: c for t, c in summary.tasks.items() if c.split == split}
+                pooled = summary.split_counts(split)
+                assert pooled is not None  # summary.splits lists only the splits its tasks have
                 points.append(
-                    CurvePoint(
-                        name,
-                        step,
-                        split,
-                        None,
-                        sum(c.successes for c in counts.values()),
-                        sum(c.episodes for c in counts.values()),
-                        summary.complete,
-                    )
+                    CurvePoint(name, step, split, None, pooled.successes, pooled.episodes, summary.complete)
                 )
-                for task, c in counts.items():
-                    points.append(
-                        CurvePoint(name, step, split, task, c.successes, c.episodes, summary.complete)
-                    )
+                for task, c in summary.tasks.items():
+                    if c.split == split:
+                        points.append(
+                            CurvePoint(name, step, split, task, c.successes, c.episodes, summary.complete)
+                        )
     return points
 
 

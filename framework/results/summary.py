@@ -41,6 +41,13 @@ class EvalSummary:
     demos: str | None = None  # the conditioning demos of the evaluation ("cross" | "same"; None: unknown)
     settings: dict[str, Any] = field(default_factory=dict)  # the evaluation's settings.json (may be empty)
 
+    def split_counts(self, split: str) -> TaskCounts | None:
+        """Episodes and successes pooled over the tasks of ``split`` (None: no task of that split)."""
+        counts = [c for c in self.tasks.values() if c.split == split]
+        if not counts:
+            return None
+        return TaskCounts(sum(c.episodes for c in counts), sum(c.successes for c in counts), split)
+
     @property
     def splits(self) -> tuple[str, ...]:
         """The splits of the evaluated tasks, seen first."""
@@ -129,8 +136,15 @@ def load_eval_summary(run_dir: str | Path) -> EvalSummary | None:
         InvalidInputError: The file cannot be read, is not JSON, or does not validate.
     """
     path = Path(run_dir) / SUMMARY_FILE
-    if not path.is_file():
-        return None
+    return load_summary_file(path) if path.is_file() else None
+
+
+def load_summary_file(path: Path) -> EvalSummary:
+    """A ``summary.json`` file (``eval/`` or a checkpoint's evaluation folder), validated.
+
+    Raises:
+        InvalidInputError: The file cannot be read, is not JSON, or does not validate.
+    """
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError) as exc:

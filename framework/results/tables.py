@@ -155,11 +155,11 @@ def pool_runs(runs: Sequence[RunResult], task: str | None = None, split: str | N
             total += Pool(missing=(run.name,))
             continue
         if split is not None and task is None:
-            counts = [c for c in summary.tasks.values() if c.split == split]
-            if not counts:
+            pooled = summary.split_counts(split)
+            if pooled is None:
                 total += Pool(missing=(f"{run.name} ({split} tasks)",))
                 continue
-            successes, episodes = sum(c.successes for c in counts), sum(c.episodes for c in counts)
+            successes, episodes = pooled.successes, pooled.episodes
         elif task is None:
             successes, episodes = summary.successes, summary.episodes
         elif task in summary.tasks:
