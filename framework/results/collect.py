@@ -121,10 +121,10 @@ def _from_runs_dir(root: Path) -> ResultSet:
         raise InvalidInputError(
             f"{root}: no run directories found (folders holding {' and '.join(RUN_FILES)})"
         )
-    table = load_experiment(run_dirs[0] / "config.yaml")[0].config.table
+    configs = [load_experiment(run_dir / "config.yaml")[0].config for run_dir in run_dirs]
     runs = []
-    for run_dir in run_dirs:
+    for run_dir, config in zip(run_dirs, configs, strict=True):
         name = _run_name(run_dir)
-        demos = load_experiment(run_dir / "config.yaml")[0].config.eval.demos
-        runs.append(RunResult(name, labels_of(name), run_dir, load_eval_summary(run_dir), demos))
+        runs.append(RunResult(name, labels_of(name), run_dir, load_eval_summary(run_dir), config.eval.demos))
+    table = configs[0].table
     return ResultSet(source=str(root), runs=tuple(runs), table=table, root=root, grid_order=False)
