@@ -144,3 +144,73 @@ def fake_env(
 ) -> FakeEnv:
     """``make_env`` building a :class:`FakeEnv` (``hang_on``: the first step of that seed never returns)."""
     return FakeEnv(cameras, image_size, die_on, hang_on)
+
+
+def write_seed_benchmark(
+    root: Path, seeds: list[dict[str, Any]], image_size: int, cameras: Any, evaluation: dict[str, Any]
+) -> Path:
+    """``root`` as a benchmark of evaluation seeds only, and a ``no_demo`` run directory that evaluates it.
+
+    Args:
+        root: Where ``benchmark.json`` and ``eval/seeds.json`` go (no datasets: the stand-in policies of the
+            tests read no demo).
+        seeds: ``{"task", "seed", "initial_state"}`` per seed, task by task; instruction, demo camera, index
+            and the seen split are filled in (every task counts as trained on: ``split`` null).
+        image_size: The benchmark's image size.
+        cameras: Env camera names of the run, in its order.
+        evaluation: The run's ``eval:`` block.
+
+    Returns:
+        The run directory (``root/../run``).
+    """
+    import json
+
+    from framework.benchmarks.tabletop.tasks import TASKS
+
+    entries, counts = [], {}
+    for seed in seeds:
+        index = counts[seed["task"]] = counts.get(seed["task"], -1) + 1
+        spec = TASKS[seed["task"]]
+        entries.append(
+            {
+                "split": "seen",
+                "instruction": spec.instruction,
+                "index": index,
+                "demo_camera": spec.demo_camera,
+                "demos": {"gr1": index, "panda": index},
+                **seed,
+            }
+        )
+    generation = {"tasks": list(counts), "split": None, "image_size": image_size, "fps": 20}
+    (root / "eval").mkdir(parents=True)
+    (root / "benchmark.json").write_text(json.dumps({"benchmark": "tabletop", "generation": generation}))
+    (root / "eval" / "seeds.json").write_text(json.dumps({"benchmark": "tabletop", "seeds": entries}))
+    run = root.parent / "run"
+    run.mkdir()
+    config = {
+        "name": "stand_in",
+        "output_dir": str(root.parent),
+        "backbone": {"type": "gr00t_n15", "size": "tiny"},
+        "method": {"type": "no_demo"},
+        "data": {"dataset": str(root / "robot"), "cameras": [f"observation.images.{c}" for c in cameras]},
+        "eval": {"device": "cpu", **evaluation},
+    }
+    (run / "config.yaml").write_text(yaml.safe_dump(config))
+    return run
+
+
+def stand_in_policy(
+    policy: Any, normalizer: Any, cameras: Any, state_dim: int, action_dim: int, seed: int = 0
+) -> Any:
+    """A :class:`~framework.inference.BatchedPolicy` around a stand-in ``policy`` module, with the
+    checkpoint ``meta`` that :func:`framework.evaluation.evaluate` reads."""
+    from framework.inference import BatchedPolicy
+
+    batched = BatchedPolicy(policy, normalizer, "observation.state", "action", embodiment_id=0, seed=seed)
+    batched.meta = {
+        "step": 0,
+        "cameras": [f"observation.images.{c}" for c in cameras],
+        "state_dim": state_dim,
+        "action_dim": action_dim,
+    }
+    return batched

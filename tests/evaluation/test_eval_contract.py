@@ -15,10 +15,10 @@ from typing import Any
 import numpy as np
 import pytest
 import torch
-import yaml
 from torch import nn
 
 from framework.data.normalize import Normalizer
+from tests.evaluation.helpers import stand_in_policy, write_seed_benchmark
 from tests.evaluation.oracle import NoDemoMethod
 
 CAMERAS = ("front", "side", "wrist")
@@ -77,60 +77,13 @@ class StubPolicy(nn.Module):
         return torch.cat([rows, noise[:, :, : ACTION_DIM - rows.shape[-1]]], dim=-1)
 
 
-def _benchmark(root: Path, seeds: list[int], workers: int, cameras: tuple[str, ...]) -> Path:
-    seeds_json = [
-        {
-            "task": "press_button",
-            "split": "seen",
-            "instruction": "Press the pink button",
-            "index": i,
-            "seed": s,
-            "demo_camera": "front",
-            "demos": {"gr1": i, "panda": i},
-            "initial_state": {},
-        }
-        for i, s in enumerate(seeds)
-    ]
-    (root / "eval").mkdir(parents=True)
-    generation = {"tasks": ["press_button"], "split": None, "image_size": SIZE, "fps": 20}
-    (root / "benchmark.json").write_text(json.dumps({"benchmark": "tabletop", "generation": generation}))
-    (root / "eval" / "seeds.json").write_text(json.dumps({"seeds": seeds_json}))
-    run = root.parent / "run"
-    run.mkdir()
-    config = {
-        "name": "contract",
-        "output_dir": str(root.parent),
-        "backbone": {"type": "gr00t_n15", "size": "tiny"},
-        "method": {"type": "no_demo"},
-        "data": {"dataset": str(root / "robot"), "cameras": [f"observation.images.{c}" for c in cameras]},
-        "eval": {
-            "executed_steps": EXECUTED,
-            "max_steps": MAX_STEPS,
-            "workers": workers,
-            "device": "cpu",
-            "seed": 3,
-        },
-    }
-    (run / "config.yaml").write_text(yaml.safe_dump(config))
-    return run
-
-
 def _policy(cameras: tuple[str, ...]):
-    from framework.inference import BatchedPolicy
-
     stats = {
         "observation.state": {"min": [0.0] * 9, "max": [100.0] * 9},
         "action": {"min": [-ACTION_SCALE] * ACTION_DIM, "max": [ACTION_SCALE] * ACTION_DIM},
     }
     normalizer = Normalizer(stats, {"observation.state": "min_max", "action": "min_max"})
-    policy = BatchedPolicy(StubPolicy(), normalizer, "observation.state", "action", embodiment_id=0, seed=99)
-    policy.meta = {
-        "step": 0,
-        "cameras": [f"observation.images.{c}" for c in cameras],
-        "state_dim": 9,
-        "action_dim": ACTION_DIM,
-    }
-    return policy
+    return stand_in_policy(StubPolicy(), normalizer, cameras, 9, ACTION_DIM, seed=99)
 
 
 def expected_actions(seed: int, cameras: tuple[str, ...]) -> np.ndarray:
@@ -157,7 +110,9 @@ def test_executed_actions_are_the_policy_output_for_this_episode_chunk_and_camer
     from framework.evaluation import evaluate
 
     seeds = [5, 17, 23]
-    run = _benchmark(tmp_path / "bench", seeds, workers, cameras)
+    evaluation = {"executed_steps": EXECUTED, "max_steps": MAX_STEPS, "workers": workers, "seed": 3}
+    entries = [{"task": "press_button", "seed": s, "initial_state": {}} for s in seeds]
+    run = write_seed_benchmark(tmp_path / "bench", entries, SIZE, cameras, evaluation)
     log = tmp_path / "actions.jsonl"
     summary = evaluate(
         run, progress=False, make_env=functools.partial(recording_env, log=log), policy=_policy(cameras)

@@ -11,9 +11,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
 
-from framework.data.normalize import Normalizer
+from tests.evaluation.helpers import stand_in_policy, write_seed_benchmark
 from tests.evaluation.oracle import ExpertOracle, expert_normalizer, record_experts, round_trip
 
 CAMERAS = ("front", "side", "wrist")
@@ -21,12 +20,10 @@ IMAGE_SIZE = 32
 EXECUTED = 8
 
 
-def oracle_benchmark(
-    root: Path, tasks: dict[str, list[int]]
-) -> tuple[Path, list, dict[str, str], Normalizer]:
-    """``root`` as a benchmark of evaluation seeds only (``benchmark.json``, ``eval/seeds.json``), a run
-    directory evaluating it, the expert rollouts of every seed and the normalizer of their data."""
+def run_oracle(tmp_path: Path, tasks: dict[str, list[int]]) -> tuple[dict, list, ExpertOracle]:
+    """Record the experts of ``tasks``' seeds, then evaluate the oracle on those seeds (2 env workers)."""
     from framework.benchmarks.tabletop.tasks import TASKS
+    from framework.evaluation import evaluate
 
     raw = [
         e for task, task_seeds in tasks.items() for e in record_experts(task, task_seeds, (), IMAGE_SIZE)[1]
@@ -36,50 +33,12 @@ def oracle_benchmark(
     for task, task_seeds in tasks.items():
         entries, recorded = record_experts(task, task_seeds, CAMERAS, IMAGE_SIZE, round_trip(normalizer))
         episodes += recorded
-        for index, entry in enumerate(entries):
-            seeds.append(
-                {
-                    "task": task,
-                    "split": "seen",
-                    "instruction": TASKS[task].instruction,
-                    "index": index,
-                    "demo_camera": TASKS[task].demo_camera,
-                    "demos": {"gr1": index, "panda": index},
-                    **entry,
-                }
-            )
-    generation = {"tasks": list(tasks), "split": None, "image_size": IMAGE_SIZE, "fps": 20}
-    (root / "eval").mkdir(parents=True)
-    (root / "benchmark.json").write_text(json.dumps({"benchmark": "tabletop", "generation": generation}))
-    (root / "eval" / "seeds.json").write_text(json.dumps({"benchmark": "tabletop", "seeds": seeds}))
-    run = root.parent / "run"
-    run.mkdir()
-    config = {
-        "name": "oracle",
-        "output_dir": str(root.parent),
-        "backbone": {"type": "gr00t_n15", "size": "tiny"},
-        "method": {"type": "no_demo"},
-        "data": {"dataset": str(root / "robot"), "cameras": [f"observation.images.{c}" for c in CAMERAS]},
-        "eval": {"executed_steps": EXECUTED, "workers": 2, "device": "cpu"},
-    }
-    (run / "config.yaml").write_text(yaml.safe_dump(config))
-    return run, episodes, {TASKS[t].instruction: t for t in tasks}, normalizer
-
-
-def run_oracle(tmp_path: Path, tasks: dict[str, list[int]]) -> tuple[dict, list, ExpertOracle]:
-    from framework.evaluation import evaluate
-    from framework.inference import BatchedPolicy
-
-    run, episodes, instructions, normalizer = oracle_benchmark(tmp_path / "bench", tasks)
-    oracle = ExpertOracle(episodes, instructions, normalizer)
-    policy = BatchedPolicy(oracle, normalizer, "observation.state", "action", embodiment_id=0)
-    policy.meta = {
-        "step": 0,
-        "cameras": [f"observation.images.{c}" for c in CAMERAS],
-        "state_dim": int(episodes[0].states.shape[1]),
-        "action_dim": int(episodes[0].actions.shape[1]),
-        "dataset": str(tmp_path / "bench" / "robot"),
-    }
+        seeds += [{"task": task, **entry} for entry in entries]
+    evaluation = {"executed_steps": EXECUTED, "workers": 2}
+    run = write_seed_benchmark(tmp_path / "bench", seeds, IMAGE_SIZE, CAMERAS, evaluation)
+    oracle = ExpertOracle(episodes, {TASKS[t].instruction: t for t in tasks}, normalizer)
+    states, actions = episodes[0].states.shape[1], episodes[0].actions.shape[1]
+    policy = stand_in_policy(oracle, normalizer, CAMERAS, int(states), int(actions))
     summary = evaluate(run, progress=False, policy=policy)
     return summary, episodes, oracle
 
