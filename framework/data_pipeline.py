@@ -50,6 +50,7 @@ def _generate_tabletop(config: ExperimentConfig) -> None:
         image_size=spec.image_size,
         seed=spec.seed,
         vcodec=spec.vcodec,
+        privileged_state=spec.privileged_state,
     )
     log.info("generating the tabletop benchmark (%s) in %s", spec.split or "all tasks", root.parent)
     generate(generation, root.parent, workers=spec.workers)

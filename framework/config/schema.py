@@ -58,6 +58,9 @@ class TabletopDataConfig(StrictModel):
     workers: int = Field(1, ge=1)  # parallel generation processes (rendering dominates; 2 give ~1.5x)
     vcodec: Literal["libsvtav1", "h264"] = "libsvtav1"  # video codec of the datasets
     demos: Literal["cross", "same"] = "cross"  # training demos: the GR1's (cross) or the Panda's own (same)
+    # debugging switch: the state also holds every object's position and joint positions (in training and
+    # at evaluation), to tell a vision failure from a control failure (docs/learning.md)
+    privileged_state: bool = False
 
     def default_root(self, output_dir: str) -> str:
         """Where these settings generate the benchmark unless ``data.dataset`` says otherwise.
@@ -72,6 +75,8 @@ class TabletopDataConfig(StrictModel):
             parts.append(f"seed{self.seed}")
         if self.vcodec != "libsvtav1":
             parts.append(self.vcodec)
+        if self.privileged_state:
+            parts.append("privileged")
         if self.tasks:
             parts.append(hashlib.sha1(",".join(self.tasks).encode()).hexdigest()[:8])
         return f"{output_dir}/datasets/tabletop_{'_'.join(parts)}"

@@ -96,6 +96,8 @@ class Benchmark:
                 parts.append(f"--{key.replace('_', '-')} {g[key]}")
         if g.get("vcodec", "libsvtav1") != "libsvtav1":
             parts.append(f"--vcodec {g['vcodec']}")
+        if g.get("privileged_state"):
+            parts.append("--privileged-state")
         parts.append(f"--out {self.root}")
         return " ".join(parts)
 

@@ -9,6 +9,7 @@ task, ``eval.seed``), so the records do not depend on the number of workers or o
 
 from __future__ import annotations
 
+import functools
 import logging
 import time
 from collections.abc import Callable
@@ -19,6 +20,7 @@ from framework.config.schema import EvalConfig
 from framework.errors import InvalidInputError
 from framework.evaluation import records as rec
 from framework.evaluation.benchmark import check_image_size, env_cameras, load_benchmark, select_episodes
+from framework.evaluation.workers import make_tabletop_env
 
 if TYPE_CHECKING:
     from framework.evaluation.demos import DemoSource
@@ -134,6 +136,8 @@ def evaluate(
     done = [r for r in rec.read_records(eval_dir / rec.EPISODES) if (r["task"], r["seed_index"]) in wanted]
     finished = {(r["task"], r["seed_index"]) for r in done}
     todo = [e for e in episodes if e.key not in finished]
+    if make_env is None and bench.generation.get("privileged_state"):
+        make_env = functools.partial(make_tabletop_env, privileged_state=True)
     rollouts = Rollouts(
         policy,
         source,

@@ -41,11 +41,19 @@ class WorkerDied(RuntimeError):
     """An environment worker process ended without replying."""
 
 
-def make_tabletop_env(task: str, cameras: Sequence[str], image_size: int) -> Any:
-    """The default environment: a Panda :class:`~framework.benchmarks.tabletop.env.TabletopEnv`."""
+def make_tabletop_env(
+    task: str, cameras: Sequence[str], image_size: int, privileged_state: bool = False
+) -> Any:
+    """The default environment: a Panda :class:`~framework.benchmarks.tabletop.env.TabletopEnv`.
+
+    ``privileged_state``: the benchmark was generated with object state in the robot state (a debugging
+    switch, ``generation.privileged_state`` of its manifest), so the policy expects it.
+    """
     from framework.benchmarks.tabletop.env import TabletopEnv
 
-    return TabletopEnv(task, robot="panda", cameras=tuple(cameras), image_size=image_size)
+    return TabletopEnv(
+        task, robot="panda", cameras=tuple(cameras), image_size=image_size, privileged_state=privileged_state
+    )
 
 
 def describe_error(exc: BaseException) -> str:

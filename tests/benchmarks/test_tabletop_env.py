@@ -167,3 +167,29 @@ def test_visual_randomization_changes_pixels_not_physics():
     assert all(np.array_equal(sa[k], sb[k]) for k in sa)
     plain.close()
     varied.close()
+
+
+def test_privileged_state_appends_every_objects_position_and_joints():
+    """The debugging switch: state = the robot state, then per object (name order) its position and its
+    articulated joints, read here from object_state() (qpos / fixture body pose), not object_vector()."""
+    plain = TabletopEnv("press_button", cameras=())
+    privileged = TabletopEnv("press_button", cameras=(), privileged_state=True)
+    check_env(privileged, skip_render_check=True)
+    robot, _ = plain.reset(seed=5)
+    obs, _ = privileged.reset(seed=5)
+    objects = privileged.object_state()
+    expected = []
+    for name in ("blue_button", "green_block", "orange_cup", "pink_button"):  # sorted by hand
+        expected += list(objects[name][:3])
+        expected += [float(objects[f"{name}_press"][0])] if name.endswith("_button") else []
+    np.testing.assert_array_equal(obs["state"][:9], robot["state"])
+    np.testing.assert_allclose(obs["state"][9:], expected, atol=1e-6)
+    assert privileged.observation_space["state"].shape == (9 + len(expected),)
+    assert len(privileged.object_vector_names()) == len(expected)
+    assert privileged.object_vector_names()[-1] == "pink_button.pink_button_press"
+    for _ in range(3):  # the physics is unchanged: both envs move alike
+        robot, *_ = plain.step(np.full(7, 0.5, np.float32))
+        obs, *_ = privileged.step(np.full(7, 0.5, np.float32))
+    np.testing.assert_array_equal(obs["state"][:9], robot["state"])
+    plain.close()
+    privileged.close()

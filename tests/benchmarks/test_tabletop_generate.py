@@ -239,3 +239,17 @@ def test_split_generation_writes_seen_seeds_and_completes_an_old_benchmark(tmp_p
     assert after == before  # training sets untouched
     assert json.loads((out / gen.MANIFEST).read_text())["eval_remade"]["slots_made"] == 2
     assert not (out / gen.STAGING).exists() and not (out / ".eval_previous").exists()
+
+
+def test_a_benchmark_generated_before_a_setting_existed_still_resumes(tmp_path: Path) -> None:
+    """A manifest without privileged_state (written before the switch existed) had the default (False)."""
+    config = _config()
+    old = {k: v for k, v in config.to_json().items() if k != "privileged_state"}
+    (tmp_path / gen.MANIFEST).write_text(json.dumps({"generation": old}))
+    assert gen._check_manifest(config, tmp_path) == {"generation": old}
+    with pytest.raises(InvalidInputError, match=r"privileged_state differ: privileged_state=False"):
+        gen._check_manifest(_config(privileged_state=True), tmp_path)
+    from framework.evaluation.benchmark import Benchmark
+
+    command = Benchmark(tmp_path, 64, 20, [], {**old, "privileged_state": True}).generate_command()
+    assert command.endswith(f"--privileged-state --out {tmp_path}")

@@ -22,6 +22,7 @@ def _cmd_generate(args: argparse.Namespace) -> int:
         seed=args.seed,
         max_attempts=args.max_attempts,
         vcodec=args.vcodec,
+        privileged_state=args.privileged_state,
     )
     manifest = generate(config, args.out, workers=args.workers, progress=not args.no_progress)
     print_manifest(manifest, args.out)
@@ -99,6 +100,11 @@ def add_generate_command(data: Any) -> None:
     p.add_argument("--seed", type=int, default=0, help="generation seed (same seed, same datasets)")
     p.add_argument("--max-attempts", type=int, default=8, help="candidate seeds per episode before giving up")
     p.add_argument("--vcodec", choices=["libsvtav1", "h264"], default="libsvtav1", help="video codec")
+    p.add_argument(
+        "--privileged-state",
+        action="store_true",
+        help="debugging switch: the robot state also holds every object's position and joint positions",
+    )
     p.add_argument("--out", required=True, help="output directory (a killed run resumes here)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_generate)

@@ -55,6 +55,9 @@ class TabletopEnv(gym.Env):
         segmentation: Also return per-camera geom-id segmentations under ``obs["segmentation"]``.
         visual_randomization: Re-colour table, floor, walls and lights from the reset seed (same physics).
         render_mode: None or "rgb_array" (the first camera, or "front" when there are none).
+        privileged_state: A debugging switch: append every object's position and articulated joint
+            positions (:meth:`object_vector`) to ``state``, so that a policy need not see the scene to know
+            where things are (tells a vision failure from a control failure).
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": CONTROL_FREQ}
@@ -68,6 +71,7 @@ class TabletopEnv(gym.Env):
         segmentation: bool = False,
         visual_randomization: bool = False,
         render_mode: str | None = None,
+        privileged_state: bool = False,
     ) -> None:
         if robot not in ROBOTS:
             raise ValueError(f"unknown robot {robot!r}; known: {sorted(ROBOTS)}")
@@ -86,6 +90,7 @@ class TabletopEnv(gym.Env):
         self.segmentation_obs = segmentation
         self.visual_randomization = visual_randomization
         self.render_mode = render_mode
+        self.privileged_state = privileged_state
         self.sim_cameras = {
             "front": "front",
             "side": "side",
@@ -203,7 +208,34 @@ class TabletopEnv(gym.Env):
     def _state(self, raw: dict[str, np.ndarray]) -> np.ndarray:
         p = self._prefix
         parts = [raw[f"{p}eef_pos"], raw[f"{p}eef_quat"], raw[f"{p}gripper_qpos"]]
+        if self.privileged_state:
+            parts.append(self.object_vector())
         return np.concatenate(parts).astype(np.float32)
+
+    def object_vector(self) -> np.ndarray:
+        """Privileged object state (D,), object by object in name order.
+
+        Each object's world position (3), then the positions of its articulated joints (a button's press
+        depth, a laptop's hinge angle). Names and order: :meth:`object_vector_names`.
+        """
+        sim, parts = self.scene.sim, []
+        for name in sorted(self.scene.objects):
+            obj = self.scene.objects[name]
+            if SPECS[name].fixture:
+                parts.append(sim.data.xpos[self.scene.body_ids[name]])
+                parts.extend(np.atleast_1d(sim.data.get_joint_qpos(joint)) for joint in obj.joints)
+            else:
+                parts.append(np.asarray(sim.data.get_joint_qpos(obj.joints[0]))[:3])
+        return np.concatenate(parts).astype(np.float64)
+
+    def object_vector_names(self) -> list[str]:
+        """The names of :meth:`object_vector`'s entries, e.g. ``pink_button.x``, ``laptop.<joint>``."""
+        names: list[str] = []
+        for name in sorted(self.scene.objects):
+            names += [f"{name}.{axis}" for axis in "xyz"]
+            if SPECS[name].fixture:
+                names += [f"{name}.{joint}" for joint in self.scene.objects[name].joints]
+        return names
 
     def _obs(self) -> dict[str, Any]:
         obs: dict[str, Any] = {"state": self._state(self._raw)}

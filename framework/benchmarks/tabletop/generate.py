@@ -82,6 +82,9 @@ class GenerationConfig:
     seed: int = 0  # generation seed: same seed and settings, same datasets
     max_attempts: int = 8  # candidate seeds tried per slot before the slot is given up
     vcodec: str = "libsvtav1"  # video codec of the datasets ("libsvtav1" or "h264")
+    # debugging switch: the robot's state also holds every object's position and joint positions
+    # (TabletopEnv privileged_state), in the datasets and at evaluation
+    privileged_state: bool = False
 
     def __post_init__(self) -> None:
         from framework.benchmarks.tabletop.tasks import TASKS
@@ -222,8 +225,9 @@ class EnvPool:
     hundred MB, and slots come task by task, so switching tasks closes the previous task's envs.
     """
 
-    def __init__(self, image_size: int) -> None:
+    def __init__(self, image_size: int, privileged_state: bool = False) -> None:
         self.image_size = image_size
+        self.privileged_state = privileged_state
         self._envs: dict[tuple, Any] = {}
 
     def get(self, task: str, robot: str, cameras: Sequence[str], randomize: bool = False) -> Any:
@@ -240,6 +244,7 @@ class EnvPool:
                 cameras=tuple(cameras),
                 image_size=self.image_size,
                 visual_randomization=randomize,
+                privileged_state=self.privileged_state,
             )
         return self._envs[key]
 
@@ -399,9 +404,9 @@ def load_staged(out: Path, slot: Slot) -> tuple[SlotResult, dict[str, np.ndarray
 _WORKER_ENVS: EnvPool | None = None
 
 
-def _worker_init(image_size: int) -> None:
+def _worker_init(image_size: int, privileged_state: bool) -> None:
     global _WORKER_ENVS
-    _WORKER_ENVS = EnvPool(image_size)
+    _WORKER_ENVS = EnvPool(image_size, privileged_state)
 
 
 def _worker_run(job: tuple[GenerationConfig, Slot, str]) -> SlotResult:
@@ -421,7 +426,7 @@ def run_slots(
 ) -> None:
     """Make and stage ``todo`` with ``workers`` processes (1: in this process)."""
     if workers <= 1 or len(todo) <= 1:
-        envs = EnvPool(config.image_size)
+        envs = EnvPool(config.image_size, config.privileged_state)
         try:
             for slot in todo:
                 result, arrays = make_slot(config, slot, envs)
@@ -431,7 +436,9 @@ def run_slots(
             envs.close()
         return
     context = multiprocessing.get_context("spawn")  # MuJoCo's GL contexts do not survive a fork
-    with context.Pool(workers, initializer=_worker_init, initargs=(config.image_size,)) as pool:
+    with context.Pool(
+        workers, initializer=_worker_init, initargs=(config.image_size, config.privileged_state)
+    ) as pool:
         jobs = [(config, slot, str(out)) for slot in todo]
         for result in pool.imap_unordered(_worker_run, jobs):
             on_done(result)
@@ -617,6 +624,11 @@ def _write_json(path: Path, data: Any) -> None:
 # --------------------------------------------------------------------------------------------- entry
 
 
+_DEFAULT_SETTINGS = {
+    f.name: f.default for f in dataclasses.fields(GenerationConfig) if f.default is not dataclasses.MISSING
+}
+
+
 def _check_manifest(config: GenerationConfig, out: Path) -> dict | None:
     """The existing manifest (a finished generation) or None; an error if ``out`` holds another one."""
     for path in (out / MANIFEST, out / STAGING / MANIFEST):
@@ -626,7 +638,8 @@ def _check_manifest(config: GenerationConfig, out: Path) -> dict | None:
             existing = json.loads(path.read_text())
         except json.JSONDecodeError as exc:
             raise InvalidInputError(f"{path}: not valid JSON ({exc}); delete {out} to start over") from exc
-        previous = existing.get("generation", {})
+        # a setting added after a benchmark was generated is absent from its manifest: it had the default
+        previous = {**_DEFAULT_SETTINGS, **existing.get("generation", {})}
         changed = sorted(k for k, v in config.to_json().items() if previous.get(k) != v)
         if changed:
             raise InvalidInputError(
