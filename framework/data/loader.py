@@ -8,6 +8,7 @@ traceback text.
 
 from __future__ import annotations
 
+import os
 import signal
 from collections.abc import Iterator, Sequence
 from typing import Any
@@ -96,8 +97,13 @@ class _RaisingLoader(DataLoader):
 
 def _worker_init(_: int) -> None:
     torch.set_num_threads(1)  # workers decode and index; one thread each avoids oversubscribing the cores
-    # Ctrl-C reaches the whole process group: the main process turns it into a checkpoint-and-exit, so the
-    # workers must keep serving batches until they are shut down rather than die mid-batch.
+    # Ctrl-C and `kill -- -PGID` signal the whole process group: the main process turns SIGINT/SIGTERM into
+    # a checkpoint-and-exit, so the workers must keep serving batches until the main process shuts them
+    # down rather than die mid-batch (a worker killed by the group's SIGTERM made the main process fail
+    # before its checkpoint). Their own process group keeps those signals away; the main process still
+    # stops them (and torch's watchdog ends them if it dies). SIGINT is also ignored for signals sent
+    # otherwise. SIGTERM is not: the main process's shutdown sends it to workers that do not stop.
+    os.setpgrp()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 import torch
+import yaml
 from safetensors.torch import load_file
 
 from framework.checkpoint import latest_checkpoint
@@ -141,3 +142,29 @@ def test_non_finite_loss_stops_and_keeps_last_checkpoint(tmp_path, tiny_datasets
     assert ckpt.name == "step_00000003"
     weights = load_file(str(ckpt / "model.safetensors"))
     assert all(torch.isfinite(v).all() for v in weights.values())
+
+
+def test_sigterm_to_the_process_group_with_loader_workers_still_checkpoints(tmp_path, tiny_datasets) -> None:
+    """`kill -- -PGID` (or a scheduler) signals the DataLoader workers as well as the main process."""
+    exp = write_experiment(tmp_path / "exp.yaml", tiny_datasets, steps=400, checkpoint_every=1000)
+    raw = yaml.safe_load(exp.read_text())
+    raw["data"]["num_workers"] = 1
+    exp.write_text(yaml.safe_dump(raw))
+    out = tmp_path / "run"
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    command = [sys.executable, "-m", "framework.cli", "train", str(exp), "--out", str(out), "--no-progress"]
+    proc = subprocess.Popen(
+        command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=tmp_path,
+        start_new_session=True,
+    )  # fmt: skip
+    try:
+        _wait_for_step(out / "metrics.jsonl", 3, proc)
+        os.killpg(proc.pid, signal.SIGTERM)
+        _, stderr = proc.communicate(timeout=120)
+    finally:
+        proc.kill()
+    assert proc.returncode == 128 + signal.SIGTERM, stderr
+    assert "Traceback" not in stderr
+    status = read_status(out)
+    assert status["state"] == "interrupted"
+    assert latest_checkpoint(out).name == f"step_{status['step']:08d}"
