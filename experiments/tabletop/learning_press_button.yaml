@@ -37,5 +37,5 @@ grid:
 table:
   kind: main
   rows: privileged
-  labels: {"False": robot state, "True": robot + object state}
+  labels: {"false": robot state, "true": robot + object state}
   title: press_button alone, held-out seeds, with and without privileged object state
