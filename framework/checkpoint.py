@@ -27,8 +27,8 @@ import numpy as np
 import torch
 from safetensors.torch import load_file, save_file
 
-from framework.atomic import atomic_write_text
-from framework.errors import InvalidInputError
+from framework.core.atomic import atomic_write_text
+from framework.core.errors import InvalidInputError
 
 MODEL_FILE = "model.safetensors"
 STATE_FILE = "training_state.pt"

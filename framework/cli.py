@@ -15,13 +15,13 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from framework.errors import DcvlaError, InvalidInputError, TrainingInterrupted
+from framework.core.errors import DcvlaError, InvalidInputError, TrainingInterrupted
 
 log = logging.getLogger("dcvla")
 
 
 def _cmd_methods(args: argparse.Namespace) -> int:
-    from framework.registry import METHODS
+    from framework.core.registry import METHODS
 
     names = METHODS.names(args.pattern)
     if args.json:
@@ -73,7 +73,7 @@ def _select_runs(runs: list, wanted: str | None, source: str) -> list:
         return runs
     chosen = [r for r in runs if r.name == wanted]
     if not chosen:
-        from framework.errors import did_you_mean
+        from framework.core.errors import did_you_mean
 
         raise InvalidInputError(
             f"{source}: no run named {wanted!r}{did_you_mean(wanted, [r.name for r in runs])}"
@@ -133,8 +133,8 @@ def _cmd_data_merge(args: argparse.Namespace) -> int:
 
 def _cmd_data_synth(args: argparse.Namespace) -> int:
     from framework.config.loader import apply_overrides
-    from framework.config.schema import SyntheticDataConfig
     from framework.data.synthetic import write_synthetic_dataset
+    from framework.data.synthetic_config import SyntheticDataConfig
 
     raw = apply_overrides({}, args.set, source="--set")
     try:
@@ -166,7 +166,7 @@ def _check_pretrain_args(args: argparse.Namespace, spacing: str) -> None:
 
 def _pick_camera(dataset: Any, root: str, camera: str | None, spacing: int, flag: str) -> str:
     """The camera to read from ``dataset`` (checked), with at least one episode longer than ``spacing``."""
-    from framework.errors import did_you_mean
+    from framework.core.errors import did_you_mean
 
     cameras = dataset.camera_keys
     if not cameras:

@@ -14,17 +14,17 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
+from framework.core.errors import InvalidInputError
 from framework.data.meta import camera_image_size
-from framework.errors import InvalidInputError
 
 if TYPE_CHECKING:
     from torch.utils.data import DataLoader, Sampler
 
     from framework.config.schema import ExperimentConfig
+    from framework.core.method import DataRequirements, FramePairLabels, Method
     from framework.data.dataset import Dataset
     from framework.data.normalize import Normalizer
     from framework.data.samples import TrainingSamples
-    from framework.method import DataRequirements, FramePairLabels, Method
 
 log = logging.getLogger(__name__)
 
@@ -110,7 +110,7 @@ class TrainingData:
         """Build the samples with the method's extra features and demo video (or cached demo features).
 
         Args:
-            method: The run's method (its :meth:`~framework.method.Method.data_requirements`).
+            method: The run's method (its :meth:`~framework.core.method.Method.data_requirements`).
             device: Where a cacheable demo encoder runs while demos are encoded once.
         """
         self.samples = make_samples(self, method.data_requirements(), method, device)
@@ -156,7 +156,7 @@ class TrainingData:
 def _vector_dim(dataset: Dataset, key: str, field_name: str) -> int:
     feature = dataset.features.get(key)
     if feature is None:
-        from framework.errors import did_you_mean
+        from framework.core.errors import did_you_mean
 
         raise InvalidInputError(
             f"{dataset.root / 'meta' / 'info.json'}: no feature {key!r} (set by {field_name})"
@@ -231,7 +231,7 @@ class MethodSamples(Dataset):
             carries ``robot_features`` ``(N, C)`` float32 (None: no cached robot-video features).
         frame_labels: ``{name: (offset, {robot episode: label table file or (T, ...) tensor})}``; each
             sample then carries row ``t`` of its episode's table as ``name`` and ``name + "_is_pad"``
-            (``t + offset >= T``) (see :class:`framework.method.FramePairLabels`).
+            (``t + offset >= T``) (see :class:`framework.core.method.FramePairLabels`).
     """
 
     def __init__(
@@ -434,7 +434,7 @@ def _precompute_frame_labels(
     Args:
         samples: The training samples (their dataset, episodes and cameras).
         request: What to label.
-        labeller: The method's frozen labeller (:meth:`~framework.method.Method.frame_labeller`).
+        labeller: The method's frozen labeller (:meth:`~framework.core.method.Method.frame_labeller`).
         cache_dir: The feature cache root; tables are read from and written to it (atomically, float32).
             None: computed for this run and kept in memory.
         device: Where the labeller runs.
@@ -449,7 +449,7 @@ def _precompute_frame_labels(
     dataset = samples.dataset
     camera = request.camera if request.camera is not None else samples.cameras[0]
     if camera not in dataset.camera_keys:
-        from framework.errors import did_you_mean
+        from framework.core.errors import did_you_mean
 
         raise InvalidInputError(
             f"{dataset.root}: no camera {camera!r} for the frame labels {request.name!r}"
@@ -500,7 +500,7 @@ def make_samples(
     demo is encoded once before training, its features are cached on disk and the samples carry
     ``demo_features`` instead of ``demo_frames``; a requested robot video likewise becomes
     ``robot_features`` instead of ``robot_frames``. Requested frame labels
-    (:class:`~framework.method.FramePairLabels`) are computed once per robot episode before training
+    (:class:`~framework.core.method.FramePairLabels`) are computed once per robot episode before training
     (cached on disk with ``data.cache_demo_features``, else in memory) and looked up per sample.
     """
     from framework.data.normalize import Normalizer

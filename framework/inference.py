@@ -27,7 +27,7 @@ class EpisodeSession:
     Attributes:
         instruction: The language instruction.
         demo: Batch entries derived once from the demonstration, each with a leading batch dim of 1
-            (:meth:`framework.method.Method.prepare_demo`; empty for methods that use no demo).
+            (:meth:`framework.core.method.Method.prepare_demo`; empty for methods that use no demo).
         step: Episode step ``t`` of the next observation (advanced by every prediction).
         episode_length: Expected robot episode length in steps (None: unknown).
         generator: This episode's source of the action expert's initial noise (CPU), so that its actions
@@ -205,8 +205,8 @@ class BatchedPolicy:
             executed: Per session, the actions of this chunk the caller will execute before its next call
                 (None: all H); its step advances by it.
             return_traces: Also return each session's predicted 2-D traces
-                (:meth:`framework.method.Method.predict_traces`, opt-in visualization; the actions are the
-                same either way).
+                (:meth:`~framework.core.method.Method.predict_traces`, opt-in visualization; the actions are
+                the same either way).
 
         Returns:
             ``(B, H, A)`` float32 actions in the dataset's units; with ``return_traces`` the pair
@@ -276,7 +276,7 @@ class PolicyRunner:
     """Drives a trained policy through one episode at a time (a :class:`BatchedPolicy` with one session).
 
     ``reset`` takes the instruction and the demonstration and derives the demo's batch entries once
-    (:meth:`framework.method.Method.prepare_demo`: e.g. frozen-encoder features); each
+    (:meth:`framework.core.method.Method.prepare_demo`: e.g. frozen-encoder features); each
     ``predict_chunk`` then normalizes the state, runs one VLM pass and ``K`` action-expert steps, and
     returns an unnormalized action chunk. Batches carry ``frame_index`` and ``episode_length`` as described
     in :class:`BatchedPolicy`.

@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Any
 import torch
 from torch import nn
 
-from framework.method import Method
+from framework.core.method import Method
 
 if TYPE_CHECKING:
     from backbones.gr00t_n15.model import Gr00tN15
@@ -94,7 +94,7 @@ class Policy(nn.Module):
             num_steps: Euler steps K.
             generator: Source of the initial noise.
             noise: ``(B, H, max_action_dim)`` initial noise overriding ``generator``.
-            return_traces: Also return :meth:`framework.method.Method.predict_traces` of this VLM pass.
+            return_traces: Also return :meth:`framework.core.method.Method.predict_traces` of this VLM pass.
 
         Returns:
             ``(B, H, action_dim)`` normalized actions; with ``return_traces`` the pair ``(actions,

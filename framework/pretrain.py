@@ -22,7 +22,6 @@ import numpy as np
 import torch
 from torch import nn
 
-from framework.atomic import atomic_write_file
 from framework.checkpoint import (
     latest_checkpoint,
     load_checkpoint,
@@ -30,7 +29,8 @@ from framework.checkpoint import (
     save_checkpoint,
     set_rng_state,
 )
-from framework.errors import InvalidInputError, TrainingInterrupted
+from framework.core.atomic import atomic_write_file
+from framework.core.errors import InvalidInputError, TrainingInterrupted
 from framework.train import METRICS_FILE, _signals_to_flag, _trim_metrics
 
 OPTIONS_FILE = "pretrain.json"

@@ -27,7 +27,6 @@ import numpy as np
 import torch
 import yaml
 
-from framework.atomic import atomic_write_text
 from framework.checkpoint import (
     latest_checkpoint,
     load_checkpoint,
@@ -36,8 +35,9 @@ from framework.checkpoint import (
     set_rng_state,
 )
 from framework.config.loader import Run, dump_config, write_run_files
+from framework.core.atomic import atomic_write_text
+from framework.core.errors import InvalidInputError, NonFiniteLossError, TrainingInterrupted
 from framework.data_pipeline import TrainingData, build_training_data
-from framework.errors import InvalidInputError, NonFiniteLossError, TrainingInterrupted
 from framework.plots import plot_metrics
 from framework.policy import Policy, build_policy
 from framework.sampler import ResumableSampler

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from framework.config.schema import SyntheticDataConfig
 from framework.data.synthetic import write_synthetic_dataset
+from framework.data.synthetic_config import SyntheticDataConfig
 
 
 @pytest.fixture(scope="session")

@@ -11,8 +11,8 @@ from typing import TYPE_CHECKING, Literal
 
 from pydantic import Field
 
-from framework.config.base import RegisteredConfig
-from framework.registry import BACKBONES
+from framework.core.config import RegisteredConfig
+from framework.core.registry import BACKBONES
 
 if TYPE_CHECKING:
     from backbones.gr00t_n15.model import Gr00tN15

@@ -2,7 +2,7 @@
 
 The VLM runs once per action chunk (:meth:`Gr00tN15.encode`); the action expert then either computes the
 training loss (:meth:`Gr00tN15.action_loss`) or integrates ``K`` Euler steps
-(:meth:`Gr00tN15.sample_actions`) on that one :class:`~framework.hooks.BackboneOutput`.
+(:meth:`Gr00tN15.sample_actions`) on that one :class:`~framework.core.hooks.BackboneOutput`.
 """
 
 from __future__ import annotations
@@ -17,8 +17,8 @@ from backbones.gr00t_n15.dims import Gr00tN15Dims, resolve_dims
 from backbones.gr00t_n15.prompt import PromptBuilder
 from backbones.gr00t_n15.tokenizer import load_tokenizer
 from backbones.gr00t_n15.vlm import EagleBackbone, preprocess_images
-from framework.errors import InvalidInputError
-from framework.hooks import BackboneOutput, HookInputs
+from framework.core.errors import InvalidInputError
+from framework.core.hooks import BackboneOutput, HookInputs
 
 
 class Gr00tN15(nn.Module):

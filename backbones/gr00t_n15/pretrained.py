@@ -21,7 +21,7 @@ from safetensors import safe_open
 from safetensors.torch import save_file
 
 from backbones.weights import LoadReport
-from framework.errors import DatasetError, InvalidInputError
+from framework.core.errors import DatasetError, InvalidInputError
 
 if TYPE_CHECKING:
     from backbones.gr00t_n15.model import Gr00tN15

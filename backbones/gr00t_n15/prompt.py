@@ -18,7 +18,7 @@ import torch
 from transformers import PreTrainedTokenizerBase
 
 from backbones.gr00t_n15.tokenizer import IM_END, IM_START, IMAGE_CONTEXT, IMAGE_END, IMAGE_START
-from framework.errors import InvalidInputError
+from framework.core.errors import InvalidInputError
 
 
 @dataclass

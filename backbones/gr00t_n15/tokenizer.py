@@ -12,7 +12,7 @@ import functools
 from tokenizers import Tokenizer, decoders, models, pre_tokenizers
 from transformers import AutoTokenizer, PreTrainedTokenizerBase, PreTrainedTokenizerFast
 
-from framework.errors import InvalidInputError
+from framework.core.errors import InvalidInputError
 
 PAD_TOKEN = "<|endoftext|>"  # Qwen's pad token
 IM_START = "<|im_start|>"

@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING, Literal
 
 from pydantic import Field, model_validator
 
-from framework.config.base import StrictModel
+from framework.core.config import StrictModel
 
 if TYPE_CHECKING:
     from backbones.lapa.laq import LatentActionQuantizer

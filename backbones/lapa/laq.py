@@ -28,7 +28,7 @@ from torch import nn
 from backbones.attention import scaled_dot_product_attention
 from backbones.lapa.config import LAQConfig, LAQDims
 from backbones.weights import LoadReport
-from framework.errors import InvalidInputError
+from framework.core.errors import InvalidInputError
 
 FORMAT = "dcvla-laq-v1"  # safetensors metadata "format" of files written by LatentActionQuantizer.save
 NSVQ_EPS = 1e-12  # added to the noise scale (as NSVQ does) and inside the perplexity log

@@ -22,7 +22,7 @@ import torch
 
 from backbones.lapa.config import LAQDims
 from backbones.weights import LoadReport
-from framework.errors import InvalidInputError
+from framework.core.errors import InvalidInputError
 
 if TYPE_CHECKING:
     from backbones.lapa.laq import LatentActionQuantizer

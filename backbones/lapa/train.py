@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import torch
 
 from backbones.lapa.laq import LatentActionQuantizer
-from framework.errors import InvalidInputError
+from framework.core.errors import InvalidInputError
 
 OPTIM_BETAS = (0.9, 0.99)  # the official LAQ trainer's Adam betas
 

@@ -20,7 +20,7 @@ from typing import Any
 import torch
 from torch import nn
 
-from framework.errors import InvalidInputError
+from framework.core.errors import InvalidInputError
 
 INIT_SEED = 0  # random-init weights are drawn from this seed: same config -> same weights
 TINY_SIGLIP_TEXT: dict[str, Any] = dict(  # SiglipTextConfig fields of the random-init tower

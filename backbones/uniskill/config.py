@@ -10,7 +10,7 @@ from typing import Any, Literal
 
 from pydantic import Field
 
-from framework.config.base import StrictModel
+from framework.core.config import StrictModel
 
 # Dimension presets. "full" is the official build (``train_uniskill.py``: num_layers=8, num_heads=4,
 # hidden_dim=256, skill_dim=64, out_dim=768, idm_resolution=224) with a ResNet-18 RGB trunk and the

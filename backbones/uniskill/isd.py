@@ -22,7 +22,7 @@ from torch import nn
 
 from backbones.uniskill.config import ISDConfig
 from backbones.weights import LoadReport
-from framework.errors import InvalidInputError
+from framework.core.errors import InvalidInputError
 
 log = logging.getLogger(__name__)
 

@@ -10,7 +10,7 @@ from typing import Literal
 
 from pydantic import Field
 
-from framework.config.base import StrictModel
+from framework.core.config import StrictModel
 
 
 class VideoEncoderConfig(StrictModel):

@@ -23,7 +23,7 @@ from torch import nn
 
 from backbones.video.config import VideoEncoderConfig
 from backbones.video.preprocess import FRAME_SAMPLING, VJEPA2_PREPROCESSING, preprocess_vjepa2
-from framework.errors import InvalidInputError
+from framework.core.errors import InvalidInputError
 
 if TYPE_CHECKING:
     from transformers import VJEPA2Config

@@ -90,7 +90,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 
 def _at_least(args: argparse.Namespace, **lows: int) -> None:
     """Raise InvalidInputError for a given option below its lowest value (``--iters 0``)."""
-    from framework.errors import InvalidInputError
+    from framework.core.errors import InvalidInputError
 
     for flag, low in lows.items():
         value = getattr(args, flag)

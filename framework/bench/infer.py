@@ -3,7 +3,7 @@
 One chunk is what a rollout asks for at each replanning step:
 :meth:`framework.inference.BatchedPolicy.predict` for one session (the VLM once, then K action-expert
 passes). "cached" prepares the demo once through :meth:`~framework.inference.BatchedPolicy.start` (as
-rollouts do); "recomputed" calls ``start`` (so :meth:`~framework.method.Method.prepare_demo`, e.g. the
+rollouts do); "recomputed" calls ``start`` (so :meth:`~framework.core.method.Method.prepare_demo`, e.g. the
 frozen video encoder) before every chunk. The two are timed interleaved, with ``no_demo``'s cached chunk
 in the same rounds; the headline ratio is SeeTraceAct's cached chunk over that paired ``no_demo`` chunk.
 """

@@ -17,7 +17,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from framework.errors import InvalidInputError
+from framework.core.errors import InvalidInputError
 from framework.serving.openpi_env import OPENPI_CLIENT, VENV, NoNetworkError, openpi_client_python
 
 CLIENT_SCRIPT = Path(__file__).with_name("openpi_client_loop.py")

@@ -10,7 +10,7 @@ from typing import Any
 
 import torch
 
-from framework.atomic import atomic_write_text
+from framework.core.atomic import atomic_write_text
 
 
 def machine() -> dict[str, Any]:

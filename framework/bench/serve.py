@@ -178,9 +178,9 @@ def save_run(subject: Subject, run_dir: Path) -> Path:
     ``config.yaml`` is the resolved config and the checkpoint (step 0) carries the metadata that training
     writes (``framework.train``: run name, normalizer, dataset facts).
     """
-    from framework.atomic import atomic_write_text
     from framework.checkpoint import save_checkpoint
     from framework.config.loader import dump_config
+    from framework.core.atomic import atomic_write_text
 
     atomic_write_text(run_dir / "config.yaml", dump_config(subject.config))
     meta = {"run": subject.config.name, "normalizer": subject.data.normalizer.to_dict()}

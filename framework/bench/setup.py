@@ -15,7 +15,7 @@ from typing import Any, ClassVar, TypeVar
 import numpy as np
 import torch
 
-from framework.registry import METHODS
+from framework.core.registry import METHODS
 
 # Method fields at the `small` backbone size: the CPU-size settings of experiments/quickstart.yaml.
 SMALL_METHODS: dict[str, dict[str, Any]] = {

@@ -28,8 +28,9 @@ import re
 from dataclasses import dataclass
 from typing import Any
 
-from framework.config.overrides import describe, split_key
-from framework.errors import ConfigError
+from framework.config.overrides import split_key
+from framework.core.errors import ConfigError
+from framework.core.validation import describe
 
 _AXIS_NAME = re.compile(r"^[A-Za-z0-9_.\-]+$")
 _LABEL_INVALID = re.compile(r"[^A-Za-z0-9_.\-]")

@@ -22,7 +22,8 @@ from typing import Any
 import yaml
 from yaml.constructor import ConstructorError
 
-from framework.errors import ConfigError
+from framework.core.errors import ConfigError
+from framework.core.validation import describe
 
 _BOOL_TAG = "tag:yaml.org,2002:bool"
 _FLOAT_TAG = "tag:yaml.org,2002:float"
@@ -108,17 +109,6 @@ def yaml_load(text: str, source: str) -> Any:
 def yaml_dump(data: Any) -> str:
     """Dump ``data`` with :class:`ExperimentDumper`, keeping the key order of the dicts."""
     return yaml.dump(data, Dumper=ExperimentDumper, sort_keys=False, allow_unicode=True, width=110)
-
-
-def describe(value: Any) -> str:
-    """Short ``"<yaml type> <value>"`` description of a value for error messages, e.g. ``"str 'ten'"``."""
-    if value is None:
-        return "null"
-    kind = {dict: "mapping", list: "list", str: "str", bool: "bool", int: "int", float: "float"}.get(
-        type(value), type(value).__name__
-    )
-    text = repr(value)
-    return f"{kind} {text if len(text) <= 60 else text[:57] + '...'}"
 
 
 def deep_merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:

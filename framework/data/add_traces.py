@@ -26,6 +26,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from framework.core.errors import DatasetError, did_you_mean
 from framework.data.lerobot_v3 import LeRobotV3Dataset
 from framework.data.meta import EPISODES_GLOB, INFO_PATH, STATS_PATH, column_to_numpy, read_json
 from framework.data.stats import Stats, aggregate_stats, feature_stats, stats_to_json
@@ -38,7 +39,6 @@ from framework.data.traces import (
     static_cameras,
     trace_features,
 )
-from framework.errors import DatasetError, did_you_mean
 
 CAMERAS_PATH = "meta/cameras.json"  # calibration (framework extension of the format)
 _FIRST_DEFAULT = "timestamp"  # new features go before the writer's default columns

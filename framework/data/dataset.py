@@ -5,10 +5,10 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TypeAlias
 
+from framework.core.errors import DatasetError
 from framework.data.gr00t_v2 import V2_VERSIONS, Gr00tV2Dataset
 from framework.data.lerobot_v3 import LeRobotV3Dataset
 from framework.data.meta import CODEBASE_VERSION, INFO_PATH, read_json
-from framework.errors import DatasetError
 
 Dataset: TypeAlias = LeRobotV3Dataset | Gr00tV2Dataset  # every reader presents the same interface
 

@@ -17,8 +17,8 @@ preprocessing and weights. Anything else that selects the features (the demo cam
 key with :func:`feature_key`.
 
 The same files also hold per-frame label tables of robot episodes (``(T, ...)`` float32, written with
-``half=False``; :class:`framework.method.FramePairLabels`), under a key that folds the labeller's key with
-the camera, the frame offset and the resize (:func:`frame_label_key`).
+``half=False``; :class:`~framework.core.method.FramePairLabels`), under a key that folds the labeller's key
+with the camera, the frame offset and the resize (:func:`frame_label_key`).
 """
 
 from __future__ import annotations
@@ -34,8 +34,8 @@ import torch
 from safetensors import safe_open
 from safetensors.torch import save_file
 
-from framework.atomic import replace_into
-from framework.errors import DatasetError
+from framework.core.atomic import replace_into
+from framework.core.errors import DatasetError
 
 log = logging.getLogger(__name__)
 
@@ -76,7 +76,7 @@ def demo_feature_key(encoder_key: str, camera: str, image_size: int | None) -> s
 
 
 def frame_label_key(labeller_key: str, camera: str, offset: int, image_size: int | None) -> str:
-    """The cache key of a robot episode's per-frame label table (:class:`framework.method.FramePairLabels`).
+    """The cache key of a robot episode's per-frame label table (``FramePairLabels``).
 
     A ``table="frame_pair"`` marker keeps it apart from the demo and robot-video features of the same
     dataset and episode.

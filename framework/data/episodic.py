@@ -14,8 +14,8 @@ from typing import Any
 
 import pyarrow.parquet as pq
 
+from framework.core.errors import DatasetError
 from framework.data.meta import CAMERA_DTYPES, EpisodeInfo, checked_values, read_json, read_parquet
-from framework.errors import DatasetError
 
 
 class EpisodicDataset:

@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 
+from framework.core.errors import DatasetError, did_you_mean
 from framework.data.episodic import EpisodicDataset
 from framework.data.images import decode_image
 from framework.data.meta import (
@@ -48,7 +49,6 @@ from framework.data.meta import (
 from framework.data.modality import Modality, load_modality
 from framework.data.stats import Stats, aggregate_stats, feature_stats, stats_from_json
 from framework.data.video import VideoDecoder
-from framework.errors import DatasetError, did_you_mean
 
 V2_VERSIONS = ("v2.0", "v2.1")  # codebase_version values this reader accepts
 EPISODES_PATH = "meta/episodes.jsonl"  # episode list

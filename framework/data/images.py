@@ -12,7 +12,7 @@ import io
 import av
 import numpy as np
 
-from framework.errors import DatasetError
+from framework.core.errors import DatasetError
 
 _PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 

@@ -66,7 +66,7 @@ def collection_summary(path: str | Path) -> dict[str, Any]:
     Raises:
         DatasetError: ``path`` is neither a dataset nor a directory holding one.
     """
-    from framework.errors import DatasetError
+    from framework.core.errors import DatasetError
 
     root = Path(path)
     if (root / "meta" / "info.json").is_file() or not root.is_dir():

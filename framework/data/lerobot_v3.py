@@ -10,7 +10,7 @@ Layout (see ``framework/data/README.md``)::
     data/chunk-*/file-*.parquet         one row per frame (several episodes per file)
     videos/<key>/chunk-*/file-*.mp4     one stream per camera, episodes back to back
 
-Problems with the files raise :class:`~framework.errors.DatasetError` naming the file and, where it
+Problems with the files raise :class:`~framework.core.errors.DatasetError` naming the file and, where it
 applies, the episode and key.
 """
 
@@ -24,6 +24,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from framework.core.errors import DatasetError, did_you_mean
 from framework.data.episodic import EpisodicDataset
 from framework.data.images import decode_image
 from framework.data.meta import (
@@ -42,7 +43,6 @@ from framework.data.meta import (
 )
 from framework.data.stats import Stats
 from framework.data.video import VideoDecoder
-from framework.errors import DatasetError, did_you_mean
 
 __all__ = ["EpisodeInfo", "LeRobotV3Dataset", "VideoSegment"]
 

@@ -1,6 +1,6 @@
 """Batching of training samples: ``collate`` and ``make_dataloader``.
 
-With worker processes, a :class:`~framework.errors.DcvlaError` raised while loading a sample (e.g. a
+With worker processes, a :class:`~framework.core.errors.DcvlaError` raised while loading a sample (e.g. a
 ``DatasetError`` naming a truncated video and its episode) is carried to the main process as a value
 and raised there as itself: torch would otherwise turn it into a ``RuntimeError`` holding the worker's
 traceback text.
@@ -17,7 +17,7 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset, Sampler
 
-from framework.errors import DcvlaError
+from framework.core.errors import DcvlaError
 
 
 def collate(samples: Sequence[dict[str, Any]]) -> dict[str, Any]:

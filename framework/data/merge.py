@@ -32,11 +32,11 @@ from typing import Any
 
 import numpy as np
 
+from framework.core.errors import DatasetError, InvalidInputError
 from framework.data.dataset import Dataset, open_dataset
 from framework.data.meta import CAMERA_DTYPES, read_json
 from framework.data.samples import PAIRING_FILE
 from framework.data.writer import DEFAULT_FEATURES, LeRobotV3Writer
-from framework.errors import DatasetError, InvalidInputError
 
 MERGE_FILE = "merge.json"  # meta/ file of a merged dataset: where each episode came from
 VCODECS = ("libsvtav1", "h264")  # --vcodec choices

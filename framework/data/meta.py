@@ -1,6 +1,6 @@
 """LeRobotDataset v3.0 metadata: constants, episode records and the parsers of ``meta/``.
 
-Every parser validates what it reads and raises :class:`~framework.errors.DatasetError` naming the file
+Every parser validates what it reads and raises :class:`~framework.core.errors.DatasetError` naming the file
 (and the key or episode) on malformed input.
 """
 
@@ -15,8 +15,8 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from framework.core.errors import DatasetError
 from framework.data.stats import Stats, stats_from_json
-from framework.errors import DatasetError
 
 CODEBASE_VERSION = "v3.0"  # the only version this reader accepts
 INFO_PATH = "meta/info.json"  # dataset description

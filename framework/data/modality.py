@@ -17,8 +17,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from framework.core.errors import DatasetError
 from framework.data.meta import read_json
-from framework.errors import DatasetError
 
 MODALITY_PATH = "meta/modality.json"  # GR00T's modality description
 _DEFAULT_ORIGINAL = {"state": "observation.state", "action": "action"}  # vector each group slices

@@ -33,9 +33,9 @@ import torch
 import torch.nn.functional as F
 from torch.utils.data import Dataset
 
+from framework.core.errors import DatasetError, did_you_mean
 from framework.data.lerobot_v3 import LeRobotV3Dataset
 from framework.data.normalize import Normalizer
-from framework.errors import DatasetError, did_you_mean
 
 SAMPLE_KEYS = (  # the keys of every sample, besides extras
     "images",

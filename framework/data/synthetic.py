@@ -1,6 +1,6 @@
 """The procedural synthetic dataset: a real LeRobot v3.0 dataset of a scripted tabletop, with paired demos.
 
-:func:`write_synthetic_dataset` writes, from :class:`~framework.config.schema.SyntheticDataConfig`:
+:func:`write_synthetic_dataset` writes, from :class:`~framework.data.synthetic_config.SyntheticDataConfig`:
 
 - at ``root``: ``num_tasks * episodes_per_task`` episodes of a Panda-like gripper (robot_type ``"panda"``),
   episode ``e`` doing task ``e // episodes_per_task``; lengths drawn in ``[min_length, max_length]``;
@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from framework.config.schema import SyntheticDataConfig
+from framework.data.synthetic_config import SyntheticDataConfig
 from framework.data.tabletop import COLORS, Camera, Embodiment, Renderer, SceneObject, make_cameras
 from framework.data.traces import compute_traces, parse_calibration, static_cameras, trace_features
 from framework.data.video import SVTAV1_MIN_WIDTH

@@ -51,7 +51,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from framework.errors import DatasetError, InvalidInputError
+from framework.core.errors import DatasetError, InvalidInputError
 
 EEF_POS_KEY = "observation.eef_pos"  # float32[3], world frame, metres
 TRACE_PREFIX = "observation.trace."  # + camera short name: float32[2] (u, v)

@@ -21,7 +21,7 @@ import av
 import av.error
 import numpy as np
 
-from framework.errors import DatasetError
+from framework.core.errors import DatasetError
 
 # Encoder names accepted by :class:`VideoEncoder`, mapped to the FFmpeg encoder and its options.
 _CODECS: dict[str, tuple[str, dict[str, str]]] = {

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from framework.errors import InvalidInputError, did_you_mean
+from framework.core.errors import InvalidInputError, did_you_mean
 
 log = logging.getLogger(__name__)
 

@@ -12,7 +12,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     from pydantic import ValidationError
 
     from framework.config.schema import EvalConfig
-    from framework.errors import InvalidInputError
+    from framework.core.errors import InvalidInputError
     from framework.evaluation.evaluator import evaluate
 
     flags = {

@@ -1,10 +1,10 @@
 """The demonstration of each evaluation episode, sampled and resized exactly as training sampled it.
 
-What a method reads comes from its :class:`~framework.method.DataRequirements`:
+What a method reads comes from its :class:`~framework.core.method.DataRequirements`:
 
-* ``demo`` (:class:`~framework.method.DemoVideo`): ``num_frames`` frames uniformly over the demo episode,
+* ``demo`` (:class:`~framework.core.method.DemoVideo`): ``num_frames`` frames uniformly over the demo episode,
   resized to ``image_size`` (the training loader's :func:`framework.data.samples._uniform_frames`);
-* ``demo_pair`` only (:class:`~framework.method.DemoFramePair`, e.g. UniSkill): the whole demo at its native
+* ``demo_pair`` only (:class:`~framework.core.method.DemoFramePair`: UniSkill): the whole demo at its native
   rate, resized like the training pairs, plus the expected robot episode length its progress mapping needs:
   ``L_demo`` times the median robot / demo length ratio of the training pairs of the same demo kind;
 * neither: no demo (``no_demo``).
@@ -24,10 +24,10 @@ from typing import Any
 import numpy as np
 import torch
 
+from framework.core.errors import InvalidInputError, did_you_mean
+from framework.core.method import DataRequirements
 from framework.data.dataset import open_dataset
 from framework.data.samples import _resize, _uniform_frames
-from framework.errors import InvalidInputError, did_you_mean
-from framework.method import DataRequirements
 
 log = logging.getLogger(__name__)
 

@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from framework.config.schema import EvalConfig
-from framework.errors import InvalidInputError
+from framework.core.errors import InvalidInputError
 from framework.evaluation import records as rec
 from framework.evaluation.benchmark import check_image_size, env_cameras, load_benchmark, select_episodes
 from framework.evaluation.workers import make_tabletop_env

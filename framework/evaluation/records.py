@@ -23,8 +23,8 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from framework.atomic import atomic_write_text
-from framework.errors import InvalidInputError
+from framework.core.atomic import atomic_write_text
+from framework.core.errors import InvalidInputError
 
 log = logging.getLogger(__name__)
 

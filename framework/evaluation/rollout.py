@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from framework.errors import DcvlaError, InvalidInputError
+from framework.core.errors import DcvlaError, InvalidInputError
 from framework.evaluation.benchmark import EvalEpisode
 from framework.evaluation.demos import DemoSource
 from framework.evaluation.workers import InlineWorker, ProcessWorker, Worker, WorkerDied, wait_ready

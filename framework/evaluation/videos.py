@@ -96,7 +96,7 @@ def compose_frames(
 
 def write_video(path: Path, frames: np.ndarray, fps: int) -> Path:
     """Encode ``frames`` ``(T, H, W, 3)`` to an h264 mp4 at ``path``, atomically."""
-    from framework.atomic import atomic_write_file
+    from framework.core.atomic import atomic_write_file
     from framework.data.video import encode_video
 
     atomic_write_file(path, lambda tmp: encode_video(tmp, frames, fps, codec="h264"))

@@ -36,7 +36,7 @@ def write_table(
     Returns:
         The table text, and the messages (notes, files written).
     """
-    from framework.atomic import atomic_write_text
+    from framework.core.atomic import atomic_write_text
     from framework.results.collect import collect_results
     from framework.results.plots import write_plots
     from framework.results.render import render_table, table_notes

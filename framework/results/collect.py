@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from framework.config.schema import TableConfig
-from framework.errors import InvalidInputError
+from framework.core.errors import InvalidInputError
 from framework.results.summary import EvalSummary, load_eval_summary
 
 RUN_FILES = ("config.yaml", "run.json")  # the files that make a folder a run directory

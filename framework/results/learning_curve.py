@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from framework.errors import InvalidInputError
+from framework.core.errors import InvalidInputError
 from framework.evaluation.records import CHECKPOINT_EVALS
 from framework.results.stats import wilson_interval
 from framework.results.summary import EvalSummary, load_eval_summary, load_summary_file
@@ -127,7 +127,7 @@ def plot_learning_curves(points: Sequence[CurvePoint], path: Path) -> Path | Non
     """Success vs step, one panel per split (PNG, atomic); None when there is nothing to plot."""
     from matplotlib.figure import Figure
 
-    from framework.atomic import atomic_write_file
+    from framework.core.atomic import atomic_write_file
 
     splits = [s for s in ("seen", "unseen") if any(p.split == s for p in points)]
     if not splits:

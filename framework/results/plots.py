@@ -14,7 +14,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from pathlib import Path
 
-from framework.atomic import atomic_write_file
+from framework.core.atomic import atomic_write_file
 from framework.results.tables import Panel, Pool, Table
 from framework.results.tir_analysis import GAIN_DECIMALS, MIN_TASKS, spearman_negative
 

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from framework.errors import InvalidInputError
+from framework.core.errors import InvalidInputError
 
 SUMMARY_FILE = Path("eval") / "summary.json"  # where a run directory keeps its evaluation summary
 

@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 from fractions import Fraction
 
 from framework.config.schema import TableConfig
-from framework.errors import InvalidInputError, did_you_mean
+from framework.core.errors import InvalidInputError, did_you_mean
 from framework.results.collect import ResultSet, RunResult
 from framework.results.stats import wilson_interval
 

@@ -20,7 +20,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from framework.errors import InvalidInputError, did_you_mean
+from framework.core.errors import InvalidInputError, did_you_mean
 
 COLUMNS = ("task", "method", "success_rate", "tir")  # the CSV's required columns
 STRONGEST = "strongest"  # key of the comparison with the per-task strongest other method

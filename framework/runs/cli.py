@@ -7,7 +7,7 @@ import sys
 import time
 from pathlib import Path
 
-from framework.errors import InvalidInputError
+from framework.core.errors import InvalidInputError
 
 
 def add_run_command(sub: argparse._SubParsersAction) -> None:

@@ -10,7 +10,7 @@ import signal
 from pathlib import Path
 from typing import Any
 
-from framework.errors import InvalidInputError
+from framework.core.errors import InvalidInputError
 
 
 def _cmd_serve(args: argparse.Namespace) -> int:

@@ -22,7 +22,7 @@ def resolve_device(name: str | torch.device | None) -> torch.device:
     Raises:
         InvalidInputError: Not a device name, or a CUDA device that is not there.
     """
-    from framework.errors import InvalidInputError
+    from framework.core.errors import InvalidInputError
 
     if name is None:
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
@@ -101,7 +101,7 @@ def load_policy(
         InvalidInputError: No checkpoint or no run config there; an unavailable device.
     """
     if weights_dtype not in WEIGHT_DTYPES:
-        from framework.errors import InvalidInputError
+        from framework.core.errors import InvalidInputError
 
         choices = sorted(WEIGHT_DTYPES)
         raise InvalidInputError(f"--weights-dtype must be one of {choices}, got {weights_dtype!r}")

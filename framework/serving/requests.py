@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from framework.errors import did_you_mean
+from framework.core.errors import did_you_mean
 from framework.serving.frames import fit_image
 from framework.serving.spec import ProtocolError, ServingSpec
 

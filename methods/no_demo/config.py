@@ -4,8 +4,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Literal
 
-from framework.method import MethodConfig
-from framework.registry import METHODS
+from framework.core import METHODS, MethodConfig
 
 if TYPE_CHECKING:
     from backbones.gr00t_n15.model import Gr00tN15

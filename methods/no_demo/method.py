@@ -4,8 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from framework.hooks import HookInputs
-from framework.method import Method
+from framework.core import HookInputs, Method
 from methods.no_demo.config import NoDemoConfig
 
 

@@ -7,9 +7,16 @@ from typing import Any
 import torch
 from torch import nn
 
+from framework.core import (
+    DEMO_VIDEO_TOKENS,
+    BackboneOutput,
+    DataRequirements,
+    DemoVideo,
+    ExtraFeature,
+    HookInputs,
+    Method,
+)
 from framework.data.traces import EEF_POS_KEY, trace_key, trace_valid_key
-from framework.hooks import BackboneOutput, HookInputs
-from framework.method import DEMO_VIDEO_TOKENS, DataRequirements, DemoVideo, ExtraFeature, Method
 from methods.seetraceact.config import SeeTraceActConfig
 from methods.seetraceact.decoder import TraceDecoder
 from methods.seetraceact.losses import masked_l1_loss, trace_losses_2d

@@ -7,9 +7,8 @@ from typing import Any
 import torch
 from torch import nn
 
+from framework.core import DataRequirements, DemoFramePair, ExtraFeature, HookInputs, Method
 from framework.data.samples import demo_pair_indices
-from framework.hooks import HookInputs
-from framework.method import DataRequirements, DemoFramePair, ExtraFeature, Method
 from methods.uniskill.config import UniSkillConfig
 
 ROBOT_PAIR = "skill_robot_pair"  # batch key of the robot's own (o_t, o_{t+k}) (hindsight, training only)

@@ -7,8 +7,7 @@ from typing import Any
 import torch
 from torch import nn
 
-from framework.hooks import BackboneOutput, HookInputs
-from framework.method import DataRequirements, DemoVideo, Method
+from framework.core import BackboneOutput, DataRequirements, DemoVideo, HookInputs, Method
 from methods.vid2robot.config import Vid2RobotConfig
 from methods.vid2robot.heads import Vid2RobotContrastive
 from methods.vid2robot.losses import same_value_positives

@@ -6,8 +6,7 @@ from typing import TYPE_CHECKING, Any, ClassVar, Literal
 
 from pydantic import Field, model_validator
 
-from framework.method import MethodConfig
-from framework.registry import METHODS
+from framework.core import METHODS, MethodConfig
 
 if TYPE_CHECKING:
     from backbones.gr00t_n15.model import Gr00tN15

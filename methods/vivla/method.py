@@ -10,8 +10,15 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from framework.hooks import BackboneOutput, HookInputs
-from framework.method import DEMO_VIDEO_TOKENS, DataRequirements, DemoVideo, FramePairLabels, Method
+from framework.core import (
+    DEMO_VIDEO_TOKENS,
+    BackboneOutput,
+    DataRequirements,
+    DemoVideo,
+    FramePairLabels,
+    HookInputs,
+    Method,
+)
 from methods.vivla.config import ViVLAConfig
 
 # batch key of the robot token's precomputed label row (B, L, 1 [+ Q]) (training only): LACTRobotLabeller
@@ -193,7 +200,7 @@ class LACTRobotLabeller(nn.Module):
     """The frozen labeller of the robot LACT token: ``LAQ(o_t, o_{t+H})`` of a batch of frame pairs.
 
     The data pipeline runs it once per dataset over every frame of every robot episode
-    (:class:`framework.method.FramePairLabels`) and caches the per-frame tables, so training only looks
+    (:class:`framework.core.method.FramePairLabels`) and caches the per-frame tables, so training only looks
     rows up. Output ``(B, L, 1)``: the ``L`` codes as floats (exact in the float32 table); with
     ``latents``, ``(B, L, 1 + Q)``: the code, then the continuous latent ``latent_delta`` of each position.
     :meth:`ViVLAMethod.lact_labels` undoes the layout. The LAQ runs in float32 (autocast off).

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from framework.hooks import HookInputs
+from framework.core.hooks import HookInputs
 
 D = 64  # tiny VLM width
 

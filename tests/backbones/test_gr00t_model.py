@@ -20,8 +20,8 @@ from backbones.gr00t_n15.dit import timestep_embedding
 from backbones.gr00t_n15.prompt import PromptBuilder
 from backbones.gr00t_n15.tokenizer import IMAGE_CONTEXT, build_offline_tokenizer
 from backbones.gr00t_n15.vlm import pixel_shuffle
-from framework.hooks import HookInputs
-from framework.registry import BACKBONES
+from framework.core.hooks import HookInputs
+from framework.core.registry import BACKBONES
 
 # --------------------------------------------------------------------------------------------------------
 # Config and presets

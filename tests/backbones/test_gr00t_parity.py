@@ -31,7 +31,7 @@ from backbones.gr00t_n15.dims import PRESETS, Gr00tN15Dims
 from backbones.gr00t_n15.model import Gr00tN15
 from backbones.gr00t_n15.pretrained import load_official_weights
 from backbones.gr00t_n15.vlm import preprocess_images
-from framework.hooks import BackboneOutput
+from framework.core.hooks import BackboneOutput
 
 pytestmark = pytest.mark.parity
 

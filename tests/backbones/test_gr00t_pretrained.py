@@ -16,7 +16,7 @@ from backbones.gr00t_n15.pretrained import (
     load_official_weights,
     save_official_checkpoint,
 )
-from framework.errors import DatasetError, InvalidInputError
+from framework.core.errors import DatasetError, InvalidInputError
 
 
 def _equal_states(a, b) -> bool:

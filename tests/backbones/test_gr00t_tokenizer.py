@@ -6,7 +6,7 @@ import pytest
 
 from backbones.gr00t_n15.dims import OFFLINE_VOCAB_SIZE, PRESETS
 from backbones.gr00t_n15.tokenizer import SPECIAL_TOKENS, build_offline_tokenizer, load_tokenizer
-from framework.errors import InvalidInputError
+from framework.core.errors import InvalidInputError
 
 
 def test_offline_tokenizer_is_byte_level_with_special_tokens():

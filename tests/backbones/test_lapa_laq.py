@@ -9,7 +9,7 @@ from pydantic import ValidationError
 from backbones.lapa import LAQ_PRESETS, LAQConfig, LAQDims
 from backbones.lapa.laq import NSVQ, LatentActionQuantizer
 from backbones.lapa.train import replace_codes_now, train_laq
-from framework.errors import InvalidInputError
+from framework.core.errors import InvalidInputError
 
 MOVES = torch.tensor([[0, 4], [4, 0], [0, -4], [-4, 0]])
 

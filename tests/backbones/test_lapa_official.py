@@ -20,7 +20,7 @@ from backbones.lapa.official import (
     official_key_map,
     to_official_state_dict,
 )
-from framework.errors import InvalidInputError
+from framework.core.errors import InvalidInputError
 
 # official tensors per preset: (mapped, ignored); the official LatentActionQuantization of `full` has 493
 COVERAGE = {"tiny": (78, 9), "full": (421, 72)}

@@ -9,7 +9,7 @@ from safetensors.torch import save_file
 
 from backbones.uniskill.config import ISD_PRESETS, ISDConfig
 from backbones.uniskill.isd import InverseSkillDynamics, build_isd, load_isd_weights
-from framework.errors import InvalidInputError
+from framework.core.errors import InvalidInputError
 
 TINY = ISDConfig(size="tiny")
 

@@ -10,7 +10,7 @@ import pytest
 
 from framework.bench import gpu_check
 from framework.cli import main
-from framework.registry import METHODS
+from framework.core.registry import METHODS
 from framework.serving.openpi_env import OPENPI_CLIENT, VENV, NoNetworkError, openpi_client_python
 
 PAIR = ["no_demo", "seetraceact"]  # the ratios the targets are about; every method runs in the slow test

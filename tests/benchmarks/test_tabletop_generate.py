@@ -11,7 +11,7 @@ import pytest
 
 from framework.benchmarks.tabletop import generate as gen
 from framework.benchmarks.tabletop.generate import GenerationConfig, Slot, candidate_seed, slots
-from framework.errors import InvalidInputError
+from framework.core.errors import InvalidInputError
 
 TASK = "press_button"
 

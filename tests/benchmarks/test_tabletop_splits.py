@@ -9,7 +9,7 @@ import pytest
 from framework.benchmarks.tabletop.splits import SPLITS, get_split
 from framework.benchmarks.tabletop.tasks import TASKS
 from framework.benchmarks.tabletop.tir import TIR_SEEDS, load_tir, measure_tir
-from framework.errors import InvalidInputError
+from framework.core.errors import InvalidInputError
 
 
 def test_the_paper_real_world_split() -> None:

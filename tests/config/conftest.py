@@ -10,8 +10,8 @@ from typing import Literal
 import pytest
 from pydantic import Field
 
-from framework.config.base import RegisteredConfig
-from framework.registry import Registry
+from framework.core.config import RegisteredConfig
+from framework.core.registry import Registry
 
 
 class _TestMethodConfig(RegisteredConfig):

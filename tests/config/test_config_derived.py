@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from framework.config.loader import load_experiment
-from framework.errors import ConfigError
+from framework.core.errors import ConfigError
 
 BASE = """\
 name: t

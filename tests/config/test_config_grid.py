@@ -6,7 +6,7 @@ import pytest
 
 from framework.config.grid import axis_labels, expand_grid
 from framework.config.loader import load_experiment
-from framework.errors import ConfigError
+from framework.core.errors import ConfigError
 
 GRID = """\
 grid:

@@ -10,13 +10,13 @@ from pathlib import Path
 import pytest
 
 from framework.config.loader import (
-    ConfigValidationError,
     dump_config,
     load_experiment,
     load_raw,
     resolve,
 )
-from framework.errors import ConfigError, InvalidInputError
+from framework.core.errors import ConfigError, InvalidInputError
+from framework.core.validation import ConfigValidationError
 
 
 def _error(path: Path, registries, overrides=()) -> ConfigError:

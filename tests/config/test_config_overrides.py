@@ -6,7 +6,7 @@ import pytest
 
 from framework.config.loader import apply_overrides, load_experiment
 from framework.config.overrides import deep_merge, yaml_load
-from framework.errors import ConfigError
+from framework.core.errors import ConfigError
 
 RAW = {"train": {"steps": 10, "lr": 0.1}, "data": {"dataset": "d"}}
 

@@ -17,7 +17,7 @@ from framework.config.loader import (
     validate_paths,
     write_run_files,
 )
-from framework.errors import ConfigError
+from framework.core.errors import ConfigError
 
 
 @pytest.fixture(autouse=True)

@@ -6,8 +6,8 @@ from pathlib import Path
 import pytest
 from data_helpers import SMALL, fixture_root
 
-from framework.config.schema import SyntheticDataConfig
 from framework.data.synthetic import write_synthetic_dataset
+from framework.data.synthetic_config import SyntheticDataConfig
 
 
 @pytest.fixture(params=["video", "image"])

@@ -9,8 +9,8 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
+from framework.core.errors import DatasetError, InvalidInputError
 from framework.data.lerobot_v3 import LeRobotV3Dataset
-from framework.errors import DatasetError, InvalidInputError
 
 DATA = "data/chunk-000/file-000.parquet"
 EPISODES = "meta/episodes/chunk-000/file-000.parquet"

@@ -11,8 +11,8 @@ import pytest
 import torch
 
 import framework.data.demo_cache as demo_cache
+from framework.core.errors import DatasetError
 from framework.data.demo_cache import DemoFeatureCache, default_cache_dir, feature_key
-from framework.errors import DatasetError
 
 KEY_A = "a1" * 32
 KEY_B = "b2" * 32

@@ -7,8 +7,8 @@ import json
 import pytest
 from data_helpers import LENGTHS, TASKS
 
+from framework.core.errors import DatasetError
 from framework.data.info import dataset_summary
-from framework.errors import DatasetError
 
 
 def test_summary_of_fixture(fixture_path, fixture_kind):

@@ -9,11 +9,11 @@ import pytest
 import torch
 from data_helpers import LENGTHS, TASKS, expected_action, expected_state, fixture_root
 
+from framework.core.errors import DatasetError
 from framework.data.lerobot_v3 import LeRobotV3Dataset
 from framework.data.loader import collate, make_dataloader
 from framework.data.normalize import Normalizer
 from framework.data.samples import DemoRequest, ExtraKey, TrainingSamples
-from framework.errors import DatasetError
 
 CAMERAS = ["observation.images.agentview", "observation.images.wrist"]
 H = 16

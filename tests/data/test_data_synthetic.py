@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 from data_helpers import SMALL
 
-from framework.config.schema import SyntheticDataConfig
 from framework.data.lerobot_v3 import LeRobotV3Dataset
 from framework.data.synthetic import GR1, PANDA, plan_episodes, write_synthetic_dataset
+from framework.data.synthetic_config import SyntheticDataConfig
 from framework.data.tabletop import make_cameras
 
 CAMERAS = ["observation.images.front", "observation.images.side", "observation.images.wrist"]

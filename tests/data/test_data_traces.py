@@ -14,6 +14,7 @@ import pytest
 import yaml
 
 import framework.data.add_traces as add_traces_module
+from framework.core.errors import DatasetError
 from framework.data.add_traces import add_traces
 from framework.data.lerobot_v3 import LeRobotV3Dataset
 from framework.data.normalize import Normalizer
@@ -30,7 +31,6 @@ from framework.data.traces import (
     trace_valid_key,
 )
 from framework.data.writer import LeRobotV3Writer
-from framework.errors import DatasetError
 
 STATIC = ["observation.images.front", "observation.images.side"]
 TRACE_KEYS = [k for cam in STATIC for k in (trace_key(cam), trace_valid_key(cam))]

@@ -7,9 +7,9 @@ import pickle
 import numpy as np
 import pytest
 
+from framework.core.errors import DatasetError
 from framework.data.images import decode_image, encode_png
 from framework.data.video import VideoDecoder, encode_video, probe_video
-from framework.errors import DatasetError
 
 
 def _frames(n: int, size: int = 32) -> np.ndarray:

@@ -11,11 +11,11 @@ import pyarrow.parquet as pq
 import pytest
 import yaml
 
+from framework.core.errors import DatasetError
 from framework.data.dataset import open_dataset
 from framework.data.gr00t_v2 import Gr00tV2Dataset
 from framework.data.lerobot_v3 import LeRobotV3Dataset
 from framework.data.video import encode_video
-from framework.errors import DatasetError
 
 FPS = 20
 LENGTHS = (10, 12)

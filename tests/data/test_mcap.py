@@ -21,10 +21,10 @@ from mcap_helpers import (
     write_ros2_mcap,
 )
 
+from framework.core.errors import ConfigError, DatasetError
 from framework.data.lerobot_v3 import LeRobotV3Dataset
 from framework.data.mcap_io.importer import import_mcap
 from framework.data.traces import project_points
-from framework.errors import ConfigError, DatasetError
 
 FPS = 10
 K = [[32.0, 0.0, 15.5], [0.0, 32.0, 15.5], [0.0, 0.0, 1.0]]

@@ -11,13 +11,13 @@ import pytest
 import yaml
 
 from framework.cli import main
-from framework.config.schema import SyntheticDataConfig
+from framework.core.errors import DatasetError, InvalidInputError
 from framework.data.dataset import open_dataset
 from framework.data.lerobot_v3 import LeRobotV3Dataset
 from framework.data.merge import merge_datasets
 from framework.data.samples import load_pairing
 from framework.data.synthetic import write_synthetic_dataset
-from framework.errors import DatasetError, InvalidInputError
+from framework.data.synthetic_config import SyntheticDataConfig
 from tests.data.test_gr00t_v2 import CAMERAS, LENGTHS, MODALITY, _state, write_gr00t_dataset
 from tests.helpers import write_experiment
 

@@ -29,8 +29,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from framework.core.method import DataRequirements
 from framework.data.normalize import Normalizer
-from framework.method import DataRequirements
 
 # recorded vs received state. The recorded rollout executes the normalizer's float32 round trip of each
 # action (round_trip) as the evaluated one does, so the replay is exact; without it a ~1e-7 change of an

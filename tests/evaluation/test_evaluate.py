@@ -14,7 +14,7 @@ import pytest
 
 from framework.cli import main
 from framework.config.schema import EvalConfig
-from framework.errors import InvalidInputError
+from framework.core.errors import InvalidInputError
 from framework.evaluation import evaluate
 from tests.evaluation.conftest import copy_run
 from tests.evaluation.helpers import TASK, faulty_env
@@ -187,9 +187,9 @@ def test_rollout_video_shows_demo_views_and_traces(sta_run: Path, tmp_path: Path
 
 
 def test_demo_pairs_get_the_whole_demo_and_a_scaled_episode_length(tabletop_bench: Path) -> None:
+    from framework.core.method import DataRequirements, DemoFramePair, DemoVideo
     from framework.data.lerobot_v3 import LeRobotV3Dataset
     from framework.evaluation.demos import DemoSource
-    from framework.method import DataRequirements, DemoFramePair, DemoVideo
 
     root = tabletop_bench / "eval" / "demos_gr1"
     pair = DemoSource(

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from framework.errors import InvalidInputError
+from framework.core.errors import InvalidInputError
 from framework.evaluation import records as rec
 from framework.evaluation.benchmark import env_cameras, noise_seed
 

@@ -10,7 +10,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from framework.errors import DcvlaError
+from framework.core.errors import DcvlaError
 from framework.evaluation.benchmark import EvalEpisode
 from framework.evaluation.demos import Demo
 from framework.evaluation.rollout import Rollouts

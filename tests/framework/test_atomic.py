@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from framework.atomic import atomic_write_file, atomic_write_text
+from framework.core.atomic import atomic_write_file, atomic_write_text
 
 
 def _mode(path: Path) -> int:

@@ -2,7 +2,7 @@ import pytest
 import torch
 
 from framework.checkpoint import latest_checkpoint, load_checkpoint, save_checkpoint
-from framework.errors import InvalidInputError
+from framework.core.errors import InvalidInputError
 
 
 def _save(run_dir, step, keep=2):

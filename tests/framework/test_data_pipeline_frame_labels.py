@@ -8,10 +8,10 @@ import pytest
 import torch
 from torch import nn
 
+from framework.core.errors import InvalidInputError
+from framework.core.method import DataRequirements, FramePairLabels
 from framework.data.demo_cache import read_feature_file
 from framework.data_pipeline import make_samples
-from framework.errors import InvalidInputError
-from framework.method import DataRequirements, FramePairLabels
 from tests.helpers import build_tiny_policy
 
 CAMERA = "observation.images.front"

@@ -10,7 +10,7 @@ import torch
 from torch import nn
 
 from framework.checkpoint import latest_checkpoint
-from framework.errors import InvalidInputError, TrainingInterrupted
+from framework.core.errors import InvalidInputError, TrainingInterrupted
 from framework.pretrain import PretrainRun
 
 

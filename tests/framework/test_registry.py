@@ -2,8 +2,8 @@ from typing import Literal
 
 import pytest
 
-from framework.config.base import RegisteredConfig
-from framework.registry import METHODS, Registry, RegistryError
+from framework.core.config import RegisteredConfig
+from framework.core.registry import METHODS, Registry, RegistryError
 
 
 def _config(name: str) -> type[RegisteredConfig]:

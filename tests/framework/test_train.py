@@ -17,7 +17,7 @@ from safetensors.torch import load_file
 
 from framework.checkpoint import latest_checkpoint
 from framework.config.loader import load_experiment
-from framework.errors import InvalidInputError, NonFiniteLossError
+from framework.core.errors import InvalidInputError, NonFiniteLossError
 from framework.policy import Policy
 from framework.train import read_status, train
 from tests.helpers import REPO, write_experiment

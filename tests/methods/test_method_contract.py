@@ -8,10 +8,10 @@ import pytest
 import torch
 from safetensors.torch import load, save
 
-from framework.method import DEMO_VIDEO_TOKENS, Method, MethodConfig
+from framework.core.method import DEMO_VIDEO_TOKENS, Method, MethodConfig
+from framework.core.registry import METHODS
 from framework.policy import ACTION_LOSS
 from framework.precision import to_inference_dtype
-from framework.registry import METHODS
 from tests.helpers import build_tiny_policy
 
 

@@ -9,7 +9,7 @@ import pytest
 from results_helpers import write_summary
 
 from framework.cli import main
-from framework.errors import InvalidInputError
+from framework.core.errors import InvalidInputError
 from framework.results.learning_curve import curve_points
 
 

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 from results_helpers import write_summary
 
-from framework.errors import InvalidInputError
+from framework.core.errors import InvalidInputError
 from framework.results.summary import load_eval_summary
 
 

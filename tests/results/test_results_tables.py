@@ -10,7 +10,7 @@ import pytest
 from results_helpers import LABELS, MISSING, PARTIAL, main_experiment, run_dir, write_grid, write_summary
 
 from framework.config.loader import load_experiment, write_run_files
-from framework.errors import InvalidInputError
+from framework.core.errors import InvalidInputError
 from framework.results.collect import collect_results
 from framework.results.render import render_table
 from framework.results.stats import wilson_interval

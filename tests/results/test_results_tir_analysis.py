@@ -11,7 +11,7 @@ import pytest
 from scipy import stats
 
 from framework.cli import main
-from framework.errors import InvalidInputError
+from framework.core.errors import InvalidInputError
 from framework.results.tir_analysis import read_results_csv, tir_correlations
 
 # A hand-made table with ties in TIR (t2, t3) and in the gains over "b" (t1, t4: +10; t2, t5: 0).

@@ -88,7 +88,7 @@ def test_job_state_follows_status_and_summary(tmp_path) -> None:
 
 
 def test_unknown_only_and_bad_jobs_are_refused(capsys) -> None:
-    from framework.errors import InvalidInputError
+    from framework.core.errors import InvalidInputError
 
     with pytest.raises(InvalidInputError, match="--only"):
         from framework.runs.cli import _cmd_run

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import torch
 
-from framework.errors import InvalidInputError
+from framework.core.errors import InvalidInputError
 from framework.inference import BatchedPolicy
 from framework.serving.client import PolicyClient, ServerError
 from framework.serving.codec import packb
@@ -162,7 +162,7 @@ def test_concurrent_clients_are_batched_without_changing_actions(demo_run: Path,
 
 def test_a_checkpoint_directory_serves_that_checkpoint(demo_run: Path) -> None:
     from framework.checkpoint import locate_run_checkpoint
-    from framework.errors import InvalidInputError
+    from framework.core.errors import InvalidInputError
 
     _, spec = load_policy(demo_run / "checkpoints" / "step_00000001", "cpu")
     assert spec.step == 1 and spec.checkpoint.endswith("step_00000001")

@@ -12,7 +12,7 @@ from backbones.gr00t_n15.vlm import preprocess_images
 from backbones.video.config import VideoEncoderConfig
 from backbones.video.encoders import VJEPA2_PRESETS, build_demo_encoder
 from backbones.video.preprocess import preprocess_vjepa2
-from framework.errors import InvalidInputError
+from framework.core.errors import InvalidInputError
 
 TINY = VideoEncoderConfig(size="tiny", num_frames=8)
 

@@ -49,8 +49,8 @@ from typing import Any
 
 import numpy as np
 
-from framework.atomic import atomic_write_file, atomic_write_text
-from framework.errors import InvalidInputError
+from framework.core.atomic import atomic_write_file, atomic_write_text
+from framework.core.errors import InvalidInputError
 
 log = logging.getLogger(__name__)
 

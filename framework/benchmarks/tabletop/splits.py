@@ -18,7 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from framework.benchmarks.tabletop.tasks import TASKS
-from framework.errors import InvalidInputError
+from framework.core.errors import InvalidInputError
 
 
 @dataclass(frozen=True)

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from framework.atomic import atomic_write_text
+from framework.core.atomic import atomic_write_text
 
 TIR_FILE = Path(__file__).with_name("tir.json")  # the measured TIR of every task (committed metadata)
 TIR_CAMERA = "front"  # the static view TIR is measured in

@@ -28,7 +28,8 @@ from typing import Any
 
 import numpy as np
 
-from framework.atomic import atomic_write_file
+from framework.core.atomic import atomic_write_file
+from framework.core.errors import DatasetError, InvalidInputError
 from framework.data.mcap_io.schemas import (
     COMPRESSED_IMAGE,
     IMAGE_ANNOTATIONS,
@@ -40,7 +41,6 @@ from framework.data.mcap_io.schemas import (
     stamp,
 )
 from framework.data.traces import EEF_POS_KEY, camera_short_name, future_indices, trace_key, trace_valid_key
-from framework.errors import DatasetError, InvalidInputError
 
 log = logging.getLogger(__name__)
 

@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from framework.core.errors import DatasetError, InvalidInputError
 from framework.data.mcap_io.mapping import McapMap, SignalMap, load_map
 from framework.data.mcap_io.messages import describe_topics, iter_messages, list_topics
 from framework.data.mcap_io.resample import episode_ticks, hold_indices
@@ -49,7 +50,6 @@ from framework.data.traces import (
     static_cameras,
     trace_features,
 )
-from framework.errors import DatasetError, InvalidInputError
 
 CAMERA_PREFIX = "observation.images."  # + camera name
 

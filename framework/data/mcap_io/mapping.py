@@ -27,8 +27,8 @@ from typing import Any, Literal
 import yaml
 from pydantic import Field, ValidationError, model_validator
 
-from framework.config.base import StrictModel
-from framework.errors import DatasetError
+from framework.core.config import StrictModel
+from framework.core.errors import DatasetError
 
 
 class SignalMap(StrictModel):
@@ -163,7 +163,7 @@ def load_map(path: str | Path) -> McapMap:
         ConfigValidationError: Every problem of the file, each as ``file: key.path: message``.
         DatasetError: The file is missing or not YAML.
     """
-    from framework.config.loader import ConfigValidationError, translate_validation_error
+    from framework.core.validation import ConfigValidationError, translate_validation_error
 
     path = Path(path)
     try:

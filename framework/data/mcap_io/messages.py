@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from framework.errors import DatasetError, InvalidInputError
+from framework.core.errors import DatasetError, InvalidInputError
 
 
 def _require_mcap() -> None:

@@ -9,8 +9,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from dcvla_goal_image.config import GoalImageConfig
-from framework.hooks import BackboneOutput, HookInputs
-from framework.method import DataRequirements, DemoVideo, Method
+from framework.core import BackboneOutput, DataRequirements, DemoVideo, HookInputs, Method
 
 
 class GoalImageMethod(Method):

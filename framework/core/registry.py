@@ -16,7 +16,7 @@ import logging
 from collections.abc import Callable, Iterator
 from typing import Generic, TypeVar
 
-from framework.errors import DcvlaError, InvalidInputError, did_you_mean
+from framework.core.errors import DcvlaError, InvalidInputError, did_you_mean
 
 T = TypeVar("T", bound=type)
 

@@ -21,7 +21,7 @@ class StrictModel(BaseModel):
 class RegisteredConfig(StrictModel):
     """Base of configs selected by ``type:`` from a registry (methods, backbones).
 
-    ``registry_name`` is set by :meth:`framework.registry.Registry.add`; ``type`` must equal it.
+    ``registry_name`` is set by :meth:`framework.core.registry.Registry.add`; ``type`` must equal it.
     """
 
     registry_name: ClassVar[str] = ""

@@ -6,7 +6,7 @@ A method is two classes in its own folder (``methods/<name>/``, or a third-party
   its fields are the method's hyperparameters *and* its ablation switches. ``build(backbone)`` creates
   the method (import heavy modules inside ``build`` so that validating experiment files stays fast).
 * ``<Name>Method(Method)``: an ``nn.Module`` that contributes to the shared backbone through the three
-  hooks of :mod:`framework.hooks` and never subclasses or edits the backbone.
+  hooks of :mod:`framework.core.hooks` and never subclasses or edits the backbone.
 
 The policy (:class:`framework.policy.Policy`) calls, per training step::
 
@@ -26,8 +26,8 @@ from typing import TYPE_CHECKING, Any, ClassVar, Literal
 import torch
 from torch import nn
 
-from framework.config.base import RegisteredConfig
-from framework.hooks import BackboneOutput, HookInputs
+from framework.core.config import RegisteredConfig
+from framework.core.hooks import BackboneOutput, HookInputs
 
 if TYPE_CHECKING:
     from backbones.gr00t_n15.model import Gr00tN15

@@ -1,0 +1,113 @@
+"""The floor of dcvla: what every other package may import, and the one import surface of plugin authors.
+
+``framework.core`` imports nothing else of dcvla (the import contract in ``pyproject.toml``, checked by
+``lint-imports`` in CI, keeps it so). It holds
+
+* the errors (:mod:`framework.core.errors`),
+* the registries of methods and backbones (:mod:`framework.core.registry`),
+* the strict config base classes (:mod:`framework.core.config`),
+* the backbone hooks (:mod:`framework.core.hooks`),
+* the method plugin API and its data requests (:mod:`framework.core.method`).
+
+A method plugin needs only this package (and ``backbones`` for the backbone it builds on)::
+
+    from framework.core import METHODS, Method, MethodConfig, HookInputs, DataRequirements, DemoVideo
+
+Names are resolved on first use (PEP 562), so that ``import framework.core`` stays light: validating an
+experiment file imports no torch.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+_EXPORTS = {
+    "errors": (
+        "DcvlaError",
+        "InvalidInputError",
+        "ConfigError",
+        "DatasetError",
+        "NonFiniteLossError",
+        "TrainingInterrupted",
+        "did_you_mean",
+    ),
+    "registry": ("Registry", "RegistryError", "PluginLoadError", "METHODS", "BACKBONES"),
+    "config": ("StrictModel", "RegisteredConfig"),
+    "hooks": ("HookInputs", "BackboneOutput"),
+    "method": (
+        "Method",
+        "MethodConfig",
+        "DataRequirements",
+        "DemoVideo",
+        "DemoFramePair",
+        "ExtraFeature",
+        "FramePairLabels",
+        "DEMO_VIDEO_TOKENS",
+    ),
+}
+_MODULE_OF = {name: module for module, names in _EXPORTS.items() for name in names}
+__all__ = [  # = the names of _EXPORTS (tests/framework/test_core.py checks)
+    "BACKBONES",
+    "DEMO_VIDEO_TOKENS",
+    "METHODS",
+    "BackboneOutput",
+    "ConfigError",
+    "DataRequirements",
+    "DatasetError",
+    "DcvlaError",
+    "DemoFramePair",
+    "DemoVideo",
+    "ExtraFeature",
+    "FramePairLabels",
+    "HookInputs",
+    "InvalidInputError",
+    "Method",
+    "MethodConfig",
+    "NonFiniteLossError",
+    "PluginLoadError",
+    "RegisteredConfig",
+    "Registry",
+    "RegistryError",
+    "StrictModel",
+    "TrainingInterrupted",
+    "did_you_mean",
+]
+
+if TYPE_CHECKING:
+    from framework.core.config import RegisteredConfig, StrictModel
+    from framework.core.errors import (
+        ConfigError,
+        DatasetError,
+        DcvlaError,
+        InvalidInputError,
+        NonFiniteLossError,
+        TrainingInterrupted,
+        did_you_mean,
+    )
+    from framework.core.hooks import BackboneOutput, HookInputs
+    from framework.core.method import (
+        DEMO_VIDEO_TOKENS,
+        DataRequirements,
+        DemoFramePair,
+        DemoVideo,
+        ExtraFeature,
+        FramePairLabels,
+        Method,
+        MethodConfig,
+    )
+    from framework.core.registry import BACKBONES, METHODS, PluginLoadError, Registry, RegistryError
+
+
+def __getattr__(name: str) -> Any:
+    module = _MODULE_OF.get(name)
+    if module is None:
+        exports = ", ".join(__all__)
+        raise AttributeError(f"module 'framework.core' has no attribute {name!r}; it exports {exports}")
+    value = getattr(importlib.import_module(f"framework.core.{module}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return __all__

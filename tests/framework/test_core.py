@@ -1,0 +1,35 @@
+"""framework.core: the plugin author's import surface resolves every name it lists, and stays light."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import framework.core as core
+from tests.helpers import REPO
+
+
+def test_every_exported_name_resolves_to_its_module() -> None:
+    assert sorted(core.__all__) == sorted(name for names in core._EXPORTS.values() for name in names)
+    for module, names in core._EXPORTS.items():
+        for name in names:
+            value = getattr(core, name)
+            assert getattr(__import__(f"framework.core.{module}", fromlist=[name]), name) is value
+    assert core.Method.__module__ == "framework.core.method" and core.METHODS.kind == "method"
+
+
+def test_an_unknown_name_lists_the_exports() -> None:
+    try:
+        core.Methd  # noqa: B018
+    except AttributeError as exc:
+        assert "'Methd'" in str(exc) and "Method" in str(exc)
+    else:
+        raise AssertionError("framework.core.Methd resolved")
+
+
+def test_importing_the_core_loads_no_torch() -> None:
+    code = "import sys; from framework.core import METHODS, StrictModel; print('torch' in sys.modules)"
+    result = subprocess.run(
+        [sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, check=True
+    )
+    assert result.stdout.strip() == "False"

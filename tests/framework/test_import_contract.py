@@ -1,0 +1,80 @@
+"""The import contract of pyproject.toml ([tool.importlinter]) holds, covers every module, and can fail."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+import pytest
+
+from tests.helpers import REPO
+
+LINT_IMPORTS = Path(sys.executable).with_name("lint-imports")
+_CONFIG = tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["importlinter"]
+CONTRACTS = {contract["id"]: contract for contract in _CONFIG["contracts"]}
+PACKAGES = ("framework", "backbones", "methods")
+
+
+def _framework_modules() -> set[str]:
+    """Every top-level module and package of framework/, read from the file tree."""
+    names = {p.stem for p in (REPO / "framework").glob("*.py") if p.stem != "__init__"}
+    names |= {p.name for p in (REPO / "framework").iterdir() if (p / "__init__.py").is_file()}
+    return {f"framework.{n}" for n in names}
+
+
+def _lint(root: Path, *contracts: str) -> subprocess.CompletedProcess[str]:
+    only = [arg for contract in contracts for arg in ("--contract", contract)]
+    return subprocess.run(
+        [str(LINT_IMPORTS), "--config", str(root / "pyproject.toml"), "--no-cache", *only],
+        cwd=root,
+        env={"PYTHONPATH": str(root), "PATH": str(LINT_IMPORTS.parent)},
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+
+
+def test_the_contract_holds_on_the_repository() -> None:
+    result = _lint(REPO)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert "0 broken" in result.stdout
+
+
+def test_the_forbidden_lists_name_every_other_framework_module() -> None:
+    """A new top-level module of framework/ must be placed in the contract, not slip past it."""
+    others = _framework_modules() - {"framework.core"}
+    assert set(CONTRACTS["core-floor"]["forbidden_modules"]) == others | {"backbones", "methods"}
+    assert set(CONTRACTS["backbones"]["forbidden_modules"]) == others
+    assert set(CONTRACTS["methods"]["forbidden_modules"]) == others - {"framework.data"}
+    assert set(CONTRACTS["data"]["forbidden_modules"]) == others - {"framework.data"} | {
+        "backbones",
+        "methods",
+    }
+
+
+@pytest.mark.parametrize(
+    ("module", "upward", "contract"),
+    [
+        ("backbones/gr00t_n15/dims.py", "framework.train", "backbones"),
+        ("framework/core/errors.py", "framework.config.schema", "core-floor"),
+        ("framework/data/stats.py", "framework.evaluation.records", "data"),
+        ("methods/no_demo/method.py", "framework.policy", "methods"),
+        ("backbones/video/config.py", "methods.seetraceact", "plugin-layers"),
+    ],
+)
+def test_a_deliberate_upward_import_breaks_the_contract(
+    tmp_path: Path, module: str, upward: str, contract: str
+) -> None:
+    for package in PACKAGES:
+        shutil.copytree(
+            REPO / package, tmp_path / package, ignore=shutil.ignore_patterns("__pycache__", "*.md")
+        )
+    shutil.copy(REPO / "pyproject.toml", tmp_path / "pyproject.toml")
+    target = tmp_path / module
+    target.write_text(target.read_text() + f"\n\ndef _late() -> None:\n    import {upward}  # noqa\n")
+    result = _lint(tmp_path, contract)
+    assert result.returncode != 0, result.stdout
+    assert "1 broken" in result.stdout and upward in result.stdout
