@@ -67,7 +67,7 @@ class Policy(nn.Module):
         terms = {ACTION_LOSS: action_loss}
         total = action_loss
         weights = self.method.loss_weights()
-        for name, value in self.method.auxiliary_losses(batch, vl).items():
+        for name, value in self.method.auxiliary_losses(batch, vl, hooks).items():
             if name == ACTION_LOSS:
                 raise ValueError(f"auxiliary loss name {ACTION_LOSS!r} is reserved for the action loss")
             terms[name] = value

@@ -14,7 +14,8 @@ The action expert cross-attends to the whole VLM output ``[phi, psi, z]`` with i
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Any
 
 import torch
 
@@ -28,12 +29,17 @@ class HookInputs:
         video_mask: ``(B, Nv)`` bool, True for real tokens; None means all real.
         query_tokens: ``(B, Nq, D)`` embeddings appended after the video tokens, or None.
         query_mask: ``(B, Nq)`` bool, True for real tokens; None means all real.
+        context: Values the method computed here and needs again in its
+            :meth:`~framework.core.method.Method.auxiliary_losses` of the same step (e.g. the resampled demo
+            tokens before the VLM), which receives these hook inputs. The backbone never reads it; a method
+            keeps no state between its hooks.
     """
 
     video_tokens: torch.Tensor | None = None
     video_mask: torch.Tensor | None = None
     query_tokens: torch.Tensor | None = None
     query_mask: torch.Tensor | None = None
+    context: dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass

@@ -12,7 +12,7 @@ The policy (:class:`framework.policy.Policy`) calls, per training step::
 
     hooks = method.hook_inputs(batch)                 # video / query tokens
     vl = backbone.encode(images, instructions, hooks) # one VLM pass
-    loss = L_act(vl) + sum(w * l for l in method.auxiliary_losses(batch, vl))
+    loss = L_act(vl) + sum(w * l for l in method.auxiliary_losses(batch, vl, hooks))
 
 and at inference only ``hook_inputs`` (with ``training=False``) before sampling actions.
 """
@@ -240,8 +240,17 @@ class Method(nn.Module, ABC):
         """
         return {"demo_features": features}
 
-    def auxiliary_losses(self, batch: dict[str, Any], vl: BackboneOutput) -> dict[str, torch.Tensor]:
-        """Named scalar auxiliary losses (unweighted) computed from the VLM pass (default: none)."""
+    def auxiliary_losses(
+        self, batch: dict[str, Any], vl: BackboneOutput, hooks: HookInputs
+    ) -> dict[str, torch.Tensor]:
+        """Named scalar auxiliary losses (unweighted) computed from the VLM pass (default: none).
+
+        Args:
+            batch: The training batch.
+            vl: Its backbone output.
+            hooks: What :meth:`hook_inputs` returned for this batch (its ``context`` carries values
+                computed there, so that nothing is stored on the module between the two calls).
+        """
         return {}
 
     def loss_weights(self) -> dict[str, float]:

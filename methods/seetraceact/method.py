@@ -149,7 +149,9 @@ class SeeTraceActMethod(Method):
             points = points.masked_fill((valid < 0.5).unsqueeze(-1), float("nan"))
         return {cam: points[:, :, i] for i, cam in enumerate(self.config.trace_cameras)}
 
-    def auxiliary_losses(self, batch: dict[str, Any], vl: BackboneOutput) -> dict[str, torch.Tensor]:
+    def auxiliary_losses(
+        self, batch: dict[str, Any], vl: BackboneOutput, hooks: HookInputs
+    ) -> dict[str, torch.Tensor]:
         """``trace_reg`` and ``trace_valid`` (2-D), or ``trace_3d``; none for ``trace: none``."""
         if self.trace_decoder is None:
             return {}

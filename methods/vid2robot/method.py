@@ -63,8 +63,6 @@ class Vid2RobotMethod(Method):
             init_logit_scale=config.init_logit_scale,
             init_bias=config.init_bias,
         )
-        # the prompt tokens of the last training hook_inputs, keyed by the (held) input tensor itself
-        self._prompt: tuple[torch.Tensor, torch.Tensor] | None = None
 
     # ----------------------------------------------------------------------------------------------------
     # data
@@ -107,20 +105,19 @@ class Vid2RobotMethod(Method):
 
     def hook_inputs(self, batch: dict[str, Any], training: bool) -> HookInputs:
         """Video tokens ``(B, 32, D)`` from the demo; no query tokens."""
-        source, video = self.encode_video(batch, "demo_features", "demo_frames")
-        self._prompt = (source, video) if training else None
-        return HookInputs(video_tokens=video)
+        _, video = self.encode_video(batch, "demo_features", "demo_frames")
+        # the contrastive losses read the resampled tokens before the VLM: carried to auxiliary_losses
+        return HookInputs(video_tokens=video, context={"prompt": video} if training else {})
 
     # ----------------------------------------------------------------------------------------------------
     # contrastive losses (training only)
     # ----------------------------------------------------------------------------------------------------
-    def auxiliary_losses(self, batch: dict[str, Any], vl: BackboneOutput) -> dict[str, torch.Tensor]:
+    def auxiliary_losses(
+        self, batch: dict[str, Any], vl: BackboneOutput, hooks: HookInputs
+    ) -> dict[str, torch.Tensor]:
         """``vvcl`` (with VVCL on) and ``vtcl``, from the resampled tokens (before the VLM)."""
-        stash, self._prompt = self._prompt, None
-        current = batch.get("demo_features", batch.get("demo_frames"))
-        if stash is not None and stash[0] is current:
-            prompt = stash[1]
-        else:  # called without this batch's training hook_inputs: resample again
+        prompt = hooks.context.get("prompt")
+        if prompt is None:  # hook inputs made without training=True: resample
             prompt = self.encode_video(batch, "demo_features", "demo_frames")[1]
         text = self.text_encoder(list(batch["instruction"]))
         text_positives = same_value_positives(list(batch["instruction"])).to(prompt.device)

@@ -393,7 +393,9 @@ class ViVLAMethod(Method):
         robot = rows[..., 1:].float() if regression else rows[..., 0].round().long()
         return demo, robot
 
-    def auxiliary_losses(self, batch: dict[str, Any], vl: BackboneOutput) -> dict[str, torch.Tensor]:
+    def auxiliary_losses(
+        self, batch: dict[str, Any], vl: BackboneOutput, hooks: HookInputs
+    ) -> dict[str, torch.Tensor]:
         """``lact_demo`` (mean over the S demo tokens) and ``lact_robot`` (the robot token): CE or MSE."""
         out = self.lact_logits(vl)
         demo, robot = self.lact_labels(batch)

@@ -85,3 +85,16 @@ def test_plugin_trains_through_the_cli(plugin_site: Path, tmp_path: Path, tiny_d
     records = [json.loads(x) for x in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
     assert len(records) == 3 and all("loss/chunk_mean" in r for r in records)
     assert (tmp_path / "run" / "checkpoints" / "step_00000003" / "model.safetensors").is_file()
+
+
+def test_plugin_config_errors_are_reported_by_validate(
+    plugin_site: Path, tmp_path: Path, tiny_datasets
+) -> None:
+    """A cross-field rule of a plugin's config is a validator: `dcvla validate` names the key path."""
+    exp = write_experiment(tmp_path / "exp.yaml", tiny_datasets)
+    raw = exp.read_text().replace("type: no_demo", "type: goal_image\n  image_size: 30\n  patch_size: 8")
+    exp.write_text(raw)
+    result = _dcvla(["validate", str(exp)], plugin_site, tmp_path)
+    assert result.returncode != 0
+    assert "method" in result.stdout + result.stderr
+    assert "image_size (30) must be a multiple of patch_size (8)" in result.stdout + result.stderr

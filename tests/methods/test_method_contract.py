@@ -15,6 +15,11 @@ from framework.precision import to_inference_dtype
 from tests.helpers import build_tiny_policy
 
 
+def _attributes(method: Method) -> dict[str, int]:
+    """The identity of every entry of the module's ``__dict__`` (plain attributes and torch's registries)."""
+    return {key: id(value) for key, value in vars(method).items()}
+
+
 def _batch(method_name: str, datasets, tmp_path) -> tuple:
     method = {"type": method_name, **METHODS.get(method_name).tiny_overrides}
     return build_tiny_policy(datasets, tmp_path, method, picks=(0, 1.0))
@@ -31,6 +36,11 @@ def test_method_contract(name: str, tiny_datasets, tmp_path) -> None:
 
     # Training: finite loss with the action term, gradients reach every trainable method parameter.
     policy.train()
+    # No state kept on the module between its hooks: what auxiliary_losses needs from hook_inputs travels
+    # in the HookInputs context, so hook_inputs sets no attribute.
+    attributes = _attributes(method)
+    method.hook_inputs(batch, training=True)
+    assert _attributes(method) == attributes, f"{name}: hook_inputs stored state on the module"
     out = policy(batch, generator=torch.Generator().manual_seed(0))
     assert ACTION_LOSS in out.terms and torch.isfinite(out.total)
     assert all(torch.isfinite(v) and v.ndim == 0 for v in out.terms.values())

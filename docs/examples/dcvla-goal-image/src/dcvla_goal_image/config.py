@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Literal
 
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from framework.core import METHODS, MethodConfig
 
@@ -23,12 +23,17 @@ class GoalImageConfig(MethodConfig):
     num_query_tokens: int = Field(2, ge=0)  # learnable query tokens (hook 2)
     chunk_mean_weight: float = Field(0.1, ge=0)  # weight of the auxiliary `chunk_mean` loss (0: off)
 
-    def build(self, backbone: Gr00tN15) -> GoalImageMethod:
-        """Create the method (the heavy import stays here)."""
-        from dcvla_goal_image.method import GoalImageMethod
-
+    @model_validator(mode="after")
+    def _whole_patches(self) -> GoalImageConfig:
+        # a validator, not a check in build(): `dcvla validate` reports it before anything is built
         if self.image_size % self.patch_size:
             raise ValueError(
                 f"image_size ({self.image_size}) must be a multiple of patch_size ({self.patch_size})"
             )
+        return self
+
+    def build(self, backbone: Gr00tN15) -> GoalImageMethod:
+        """Create the method (the heavy import stays here)."""
+        from dcvla_goal_image.method import GoalImageMethod
+
         return GoalImageMethod(self, backbone)

@@ -41,7 +41,9 @@ class GoalImageMethod(Method):
         queries = self.queries.unsqueeze(0).expand(goal.shape[0], -1, -1)
         return HookInputs(video_tokens=video, query_tokens=queries if queries.shape[1] else None)
 
-    def auxiliary_losses(self, batch: dict[str, Any], vl: BackboneOutput) -> dict[str, torch.Tensor]:
+    def auxiliary_losses(
+        self, batch: dict[str, Any], vl: BackboneOutput, hooks: HookInputs
+    ) -> dict[str, torch.Tensor]:
         """``chunk_mean``: MSE between the head's output on mean(z) and the mean of the real action rows."""
         if self.config.chunk_mean_weight == 0 or vl.z.shape[1] == 0:
             return {}
