@@ -357,8 +357,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--pair-with", help="merged robot dataset the demo sources pair with (meta/pairing.json)")
     p.set_defaults(func=_cmd_data_merge)
     from framework.data.mcap_io.cli import add_mcap_commands
+    from framework.results.run_mcap import add_export_command
 
     add_mcap_commands(data)
+    add_export_command(data)
     p = data.add_parser("synth", help="write the procedural synthetic tabletop dataset (and paired demos)")
     p.add_argument("out", help="new dataset directory")
     p.add_argument("--demo-out", help="also write a paired cross-embodiment demo dataset here")

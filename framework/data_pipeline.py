@@ -397,7 +397,7 @@ def _label_table(
     progress: Any,
 ) -> torch.Tensor:
     """``(T, ...)`` float32: ``labeller(o_t, o_{min(t + offset, T - 1)})`` for every frame ``t``."""
-    from framework.data.samples import _resize
+    from framework.data.samples import resize_frames
 
     length = dataset.episode(episode).length
     rows = []
@@ -405,7 +405,7 @@ def _label_table(
         first = np.arange(start, min(start + request.batch_size, length))
         last = np.minimum(first + request.offset, length - 1)  # the past-the-end clamp of the data layer
         needed = np.unique(np.concatenate([first, last]))
-        frames = _resize(dataset.read_frames(camera, episode, needed), request.image_size)
+        frames = resize_frames(dataset.read_frames(camera, episode, needed), request.image_size)
         pick = (
             torch.from_numpy(np.searchsorted(needed, first)),
             torch.from_numpy(np.searchsorted(needed, last)),

@@ -31,7 +31,7 @@ from framework.checkpoint import (
 )
 from framework.core.atomic import atomic_write_file
 from framework.core.errors import InvalidInputError, TrainingInterrupted
-from framework.train import METRICS_FILE, _signals_to_flag, _trim_metrics
+from framework.train import METRICS_FILE, signals_to_flag, trim_metrics
 
 OPTIONS_FILE = "pretrain.json"
 WEIGHTS_FILE = "model.safetensors"
@@ -161,7 +161,7 @@ class PretrainRun:
         for sampler, state in zip(self.samplers, ckpt.training_state["samplers"], strict=True):
             sampler.load_state_dict(state)
         set_rng_state(ckpt.training_state["rng"])
-        _trim_metrics(out, ckpt.step)
+        trim_metrics(out, ckpt.step)
         return ckpt.step
 
     def checkpoint(self, step: int) -> Path:
@@ -192,7 +192,7 @@ class PretrainRun:
         Raises:
             TrainingInterrupted: SIGTERM/SIGINT arrived; a checkpoint of the last completed step was written.
         """
-        with (self.out / METRICS_FILE).open("a") as metrics, _signals_to_flag() as stop:
+        with (self.out / METRICS_FILE).open("a") as metrics, signals_to_flag() as stop:
 
             def on_step(step: int, losses: dict[str, float]) -> None:
                 metrics.write(json.dumps({"step": step, **losses}) + "\n")

@@ -77,13 +77,14 @@ def read_status(run_dir: Path) -> dict[str, Any] | None:
     return json.loads(path.read_text()) if path.is_file() else None
 
 
-class _StopFlag:
+class StopFlag:
     """Turns SIGTERM/SIGINT into a flag checked between optimizer steps."""
 
     def __init__(self) -> None:
         self.signum: int | None = None
 
     def __call__(self, signum: int, frame: object) -> None:
+        """The signal handler: remember the first signal; a second Ctrl-C aborts at once."""
         if self.signum is not None and signum == signal.SIGINT:
             raise KeyboardInterrupt  # a second Ctrl-C aborts without waiting for the step to end
         self.signum = signum
@@ -93,8 +94,12 @@ class _StopFlag:
 
 
 @contextmanager
-def _signals_to_flag() -> Iterator[_StopFlag]:
-    flag = _StopFlag()
+def signals_to_flag() -> Iterator[StopFlag]:
+    """Within the block, SIGTERM/SIGINT set the yielded flag (``flag.signum``) rather than stop the process.
+
+    The training loops (:func:`train`, :mod:`framework.pretrain`) check it between steps and checkpoint.
+    """
+    flag = StopFlag()
     previous = {sig: signal.signal(sig, flag) for sig in (signal.SIGTERM, signal.SIGINT)}
     try:
         yield flag
@@ -110,7 +115,7 @@ def seed_everything(seed: int) -> None:
     torch.manual_seed(seed)
 
 
-def _trim_metrics(run_dir: Path, last_step: int) -> None:
+def trim_metrics(run_dir: Path, last_step: int) -> None:
     """Drop metrics lines logged after ``last_step`` (the steps a resumed run will redo)."""
     path = run_dir / METRICS_FILE
     if not path.is_file():
@@ -262,7 +267,7 @@ def train(
         set_rng_state(ckpt.training_state["rng"])
         noise.set_state(ckpt.training_state["noise_rng"])
         step = ckpt.step
-        _trim_metrics(run_dir, step)
+        trim_metrics(run_dir, step)
         log.info("resuming %s from step %d (%s)", run.name, step, ckpt.path)
     elif accelerator.is_main_process:
         atomic_write_text(run_dir / NORMALIZER_FILE, json.dumps(data.normalizer.to_dict(), indent=2))
@@ -313,7 +318,7 @@ def train(
     window_sums: dict[str, torch.Tensor] = {}  # loss terms summed on the device over the logging window
     ckpt_path = latest_checkpoint(run_dir)
     try:
-        with _signals_to_flag() as stop:
+        with signals_to_flag() as stop:
             batches = iter(loader)
             while step < tcfg.steps:
                 batch = _to_device(next(batches), accelerator.device)

@@ -200,7 +200,7 @@ def demo_input(subject: Subject, episode: int = 0) -> tuple[torch.Tensor | None,
         ``(frames (T, 3, h, w) uint8 or None, expected episode length or None)``.
     """
     from framework.data.dataset import open_dataset
-    from framework.data.samples import _resize, _uniform_frames
+    from framework.data.samples import read_uniform_frames, resize_frames
 
     requirements = subject.policy.method.data_requirements()
     request = requirements.demo or requirements.demo_pair
@@ -210,8 +210,8 @@ def demo_input(subject: Subject, episode: int = 0) -> tuple[torch.Tensor | None,
     dataset = open_dataset(Path(cfg.demo_dataset or cfg.dataset))
     camera = request.camera if request.camera is not None else next(iter(dataset.camera_keys))
     if requirements.demo is not None:
-        frames = _uniform_frames(dataset, camera, episode, request.num_frames, request.image_size)
+        frames = read_uniform_frames(dataset, camera, episode, request.num_frames, request.image_size)
         return torch.as_tensor(frames), None
     length = dataset.episode(episode).length
-    frames = _resize(dataset.read_frames(camera, episode, np.arange(length)), request.image_size)
+    frames = resize_frames(dataset.read_frames(camera, episode, np.arange(length)), request.image_size)
     return torch.as_tensor(frames), length

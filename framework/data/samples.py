@@ -122,13 +122,13 @@ class RobotVideoRequest:
     image_size: int | None = None  # resize frames to (image_size, image_size) (None: native size)
 
 
-def _uniform_frames(
+def read_uniform_frames(
     source: LeRobotV3Dataset, camera: str, episode: int, num_frames: int, image_size: int | None
 ) -> torch.Tensor:
     """uint8 ``(num_frames, 3, h, w)``: frames of ``episode`` at uniform steps, first and last included."""
     idx = uniform_frame_indices(source.episode(episode).length, num_frames)
     unique, inverse = np.unique(idx, return_inverse=True)
-    return _resize(source.read_frames(camera, episode, unique)[inverse], image_size)
+    return resize_frames(source.read_frames(camera, episode, unique)[inverse], image_size)
 
 
 def uniform_frame_indices(length: int, num_frames: int) -> np.ndarray:
@@ -139,7 +139,7 @@ def uniform_frame_indices(length: int, num_frames: int) -> np.ndarray:
     return np.round(np.linspace(0, length - 1, num_frames)).astype(np.int64)
 
 
-def _resize(frames: np.ndarray, size: int | tuple[int, int] | None) -> torch.Tensor:
+def resize_frames(frames: np.ndarray, size: int | tuple[int, int] | None) -> torch.Tensor:
     """uint8 (T, H, W, 3) -> uint8 (T, 3, h, w) (bilinear with antialiasing; None keeps H, W).
 
     ``size`` is ``h = w`` or ``(h, w)``.
@@ -383,7 +383,7 @@ class TrainingSamples(Dataset):
         cached = self._demo_cache.get(episode)
         if cached is None:
             source, demo_ep = self._demo_of[episode]
-            cached = _uniform_frames(
+            cached = read_uniform_frames(
                 source, self._demo_camera, demo_ep, self.demo.num_frames, self.demo.image_size
             )
             self._demo_cache[episode] = cached
@@ -405,7 +405,7 @@ class TrainingSamples(Dataset):
         cached = self._robot_cache.get(episode)
         if cached is None:
             request = self.robot_video
-            cached = _uniform_frames(
+            cached = read_uniform_frames(
                 self.dataset, self._robot_camera, episode, request.num_frames, request.image_size
             )
             self._robot_cache[episode] = cached
@@ -427,7 +427,9 @@ class TrainingSamples(Dataset):
             request.mapping,
         )
         unique, inverse = np.unique(np.asarray(idx, dtype=np.int64), return_inverse=True)
-        return _resize(source.read_frames(self._pair_camera, demo_ep, unique)[inverse], request.image_size)
+        return resize_frames(
+            source.read_frames(self._pair_camera, demo_ep, unique)[inverse], request.image_size
+        )
 
     @staticmethod
     def _window(t: int, offsets: np.ndarray, length: int) -> tuple[np.ndarray, np.ndarray]:

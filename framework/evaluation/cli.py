@@ -55,7 +55,7 @@ def print_summary(summary: dict[str, Any], eval_dir: Path) -> None:
 
     console = Console(width=None if sys.stdout.isatty() else 160)
     title = f"{summary['run_dir']} (step {summary['checkpoint_step']}, {summary['demos']} demos)"
-    from framework.results.stats import wilson_interval
+    from framework.evaluation.stats import wilson_interval
 
     def rate(k: int, n: int) -> str:
         if not n:

@@ -3,7 +3,7 @@
 What a method reads comes from its :class:`~framework.core.method.DataRequirements`:
 
 * ``demo`` (:class:`~framework.core.method.DemoVideo`): ``num_frames`` frames uniformly over the demo episode,
-  resized to ``image_size`` (the training loader's :func:`framework.data.samples._uniform_frames`);
+  resized to ``image_size`` (the training loader's :func:`framework.data.samples.read_uniform_frames`);
 * ``demo_pair`` only (:class:`~framework.core.method.DemoFramePair`: UniSkill): the whole demo at its native
   rate, resized like the training pairs, plus the expected robot episode length its progress mapping needs:
   ``L_demo`` times the median robot / demo length ratio of the training pairs of the same demo kind;
@@ -27,7 +27,7 @@ import torch
 from framework.core.errors import InvalidInputError, did_you_mean
 from framework.core.method import DataRequirements
 from framework.data.dataset import open_dataset
-from framework.data.samples import _resize, _uniform_frames
+from framework.data.samples import read_uniform_frames, resize_frames
 
 log = logging.getLogger(__name__)
 
@@ -75,13 +75,13 @@ class DemoSource:
     def demo(self, episode: int) -> Demo:
         """The demo of evaluation-demo ``episode`` as the method consumes it."""
         if self.video is not None:
-            frames = _uniform_frames(
+            frames = read_uniform_frames(
                 self.dataset, self.camera, episode, self.video.num_frames, self.video.image_size
             )
             return Demo(frames, (self.root, episode, self.camera), None)
         if self.pair is not None:
             length = self.dataset.episode(episode).length
-            frames = _resize(
+            frames = resize_frames(
                 self.dataset.read_frames(self.camera, episode, np.arange(length)), self.pair.image_size
             )
             return Demo(frames, None, max(1, round(length * self.length_ratio)))

@@ -16,7 +16,7 @@ from typing import Any
 
 from framework.core.errors import InvalidInputError
 from framework.evaluation.records import CHECKPOINT_EVALS
-from framework.results.stats import wilson_interval
+from framework.evaluation.stats import wilson_interval
 from framework.results.summary import EvalSummary, load_eval_summary, load_summary_file
 
 

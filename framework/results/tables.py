@@ -1,9 +1,9 @@
 """The cells of a results table: success counts pooled over runs and tasks, best entries, notes.
 
 A cell's success rate is the pooled ``successes / episodes`` of its runs over their evaluated tasks, with a
-95% Wilson interval (:func:`framework.results.stats.wilson_interval`). Table 1 (kind ``main``) averages over
-the split's unseen tasks: with the same number of episodes per task, as the benchmark evaluates, the pooled
-rate equals the mean of the per-task rates.
+95% Wilson interval (:func:`~framework.evaluation.stats.wilson_interval`). Table 1 (kind ``main``) averages
+over the split's unseen tasks: with the same number of episodes per task, as the benchmark evaluates, the
+pooled rate equals the mean of the per-task rates.
 
 Shapes (``table.kind``; see :class:`framework.config.schema.TableConfig`):
 
@@ -30,8 +30,8 @@ from fractions import Fraction
 
 from framework.config.schema import TableConfig
 from framework.core.errors import InvalidInputError, did_you_mean
+from framework.evaluation.stats import wilson_interval
 from framework.results.collect import ResultSet, RunResult
-from framework.results.stats import wilson_interval
 
 AVERAGE = "(average)"  # row key of the per_task table's Average row
 ROW_FLAG = "‡"  # marks the note of a row whose runs were evaluated differently

@@ -2,7 +2,7 @@
 
 Camera images must be ``(H, W, 3)`` uint8. An image of the training size is used as sent; one of another
 size but the same aspect ratio (within 1 %) is resized to the training size with the training resize
-(bilinear, antialiased: :func:`framework.data.samples._resize`); any other shape is rejected, since
+(bilinear, antialiased: :func:`framework.data.samples.resize_frames`); any other shape is rejected, since
 squashing it would show the policy a distorted scene (crop or pad it on the client, e.g. with
 ``openpi_client.image_tools.resize_with_pad``). Demo videos are sampled as training samples them:
 ``num_frames`` uniform steps (:func:`framework.data.samples.uniform_frame_indices`), resized to the
@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from framework.data.samples import _resize, uniform_frame_indices
+from framework.data.samples import resize_frames, uniform_frame_indices
 from framework.serving.spec import ProtocolError, ServingSpec
 
 ASPECT_TOLERANCE = 0.01  # relative aspect-ratio difference still resized rather than rejected
@@ -53,7 +53,7 @@ def fit_image(image: Any, size: tuple[int, int], field: str) -> np.ndarray:
             f"expected {expected} (or any size of the same aspect ratio, resized), got {h}x{w}; "
             "crop or pad it to that aspect ratio on the client",
         )
-    return _resize(image[None], size)[0].numpy()
+    return resize_frames(image[None], size)[0].numpy()
 
 
 def sample_demo(video: np.ndarray, spec: ServingSpec) -> torch.Tensor:
@@ -70,4 +70,4 @@ def sample_demo(video: np.ndarray, spec: ServingSpec) -> torch.Tensor:
     if spec.demo_mode == "uniform":
         assert spec.demo_num_frames is not None
         video = video[uniform_frame_indices(len(video), spec.demo_num_frames)]
-    return _resize(video, spec.demo_image_size)
+    return resize_frames(video, spec.demo_image_size)

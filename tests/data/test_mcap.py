@@ -203,11 +203,11 @@ def test_demo_only_import_pairs_with_a_robot_dataset(tmp_path: Path, recordings:
 def test_export_dataset_reads_back(tmp_path: Path, recordings: Path) -> None:
     from mcap.reader import make_reader
 
-    from framework.data.mcap_io.exporter import export_mcap
+    from framework.data.mcap_io.exporter import EpisodeSource, export_mcap
     from framework.data.mcap_io.signals import decode_image
 
     import_mcap(recordings, json_map(tmp_path), tmp_path / "ds")
-    result = export_mcap(tmp_path / "ds", tmp_path / "out.mcap", episode=1)
+    result = export_mcap(EpisodeSource(tmp_path / "ds", 1), tmp_path / "out.mcap")
     assert not result["predicted_traces"]
     with open(tmp_path / "out.mcap", "rb") as handle:
         reader = make_reader(handle)
@@ -274,7 +274,7 @@ def test_export_run_draws_predicted_traces(tmp_path: Path, recordings: Path) -> 
     from mcap.reader import make_reader
 
     from framework.config.loader import load_experiment
-    from framework.data.mcap_io.exporter import export_mcap
+    from framework.results.run_mcap import export_episode
     from framework.train import train
     from tests.helpers import write_experiment
 
@@ -287,7 +287,7 @@ def test_export_run_draws_predicted_traces(tmp_path: Path, recordings: Path) -> 
     exp.write_text(yaml.safe_dump(config))
     (run,) = load_experiment(exp)
     train(run, tmp_path / "run", progress=False)
-    result = export_mcap(tmp_path / "run", tmp_path / "run.mcap", trace_every=4)
+    result = export_episode(tmp_path / "run", tmp_path / "run.mcap", trace_every=4)
     assert result["predicted_traces"]
     with open(tmp_path / "run.mcap", "rb") as handle:
         notes = [

@@ -78,3 +78,30 @@ def test_a_deliberate_upward_import_breaks_the_contract(
     result = _lint(tmp_path, contract)
     assert result.returncode != 0, result.stdout
     assert "1 broken" in result.stdout and upward in result.stdout
+
+
+def test_no_import_cycle_between_packages() -> None:
+    """Top-level packages of dcvla (framework.<x>, backbones, methods) import each other without a cycle,
+    imports inside functions included (only `if TYPE_CHECKING:` imports are left out)."""
+    import graphlib
+
+    import grimp
+
+    graph = grimp.build_graph(*PACKAGES, exclude_type_checking_imports=True)
+
+    def package(module: str) -> str:
+        parts = module.split(".")
+        return ".".join(parts[:2]) if parts[0] == "framework" and len(parts) > 1 else parts[0]
+
+    edges: dict[str, set[str]] = {}
+    for module in graph.modules:
+        for imported in graph.find_modules_directly_imported_by(module):
+            if package(module) != package(imported):
+                edges.setdefault(package(module), set()).add(package(imported))
+    try:
+        order = list(graphlib.TopologicalSorter(edges).static_order())
+    except graphlib.CycleError as exc:
+        raise AssertionError(f"import cycle between packages: {' -> '.join(exc.args[1])}") from None
+    rank = {name: i for i, name in enumerate(order)}  # a package comes after every package it imports
+    assert rank["framework.core"] < rank["framework.data"] < rank["methods"]
+    assert rank["framework.core"] < rank["backbones"] < rank["methods"] < rank["framework.cli"]

@@ -11,9 +11,9 @@ from results_helpers import LABELS, MISSING, PARTIAL, main_experiment, run_dir, 
 
 from framework.config.loader import load_experiment, write_run_files
 from framework.core.errors import InvalidInputError
+from framework.evaluation.stats import wilson_interval
 from framework.results.collect import collect_results
 from framework.results.render import render_table
-from framework.results.stats import wilson_interval
 from framework.results.tables import AVERAGE, SUCCESS, build_table
 
 

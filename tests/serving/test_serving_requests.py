@@ -113,11 +113,11 @@ def test_malformed_requests_name_the_field(message: object, field: str, expected
 
 
 def test_same_aspect_images_are_resized_like_training() -> None:
-    from framework.data.samples import _resize
+    from framework.data.samples import resize_frames
 
     image = np.random.default_rng(0).integers(0, 255, (64, 96, 3), dtype=np.uint8)
     fitted = fit_image(image, (32, 48), "images['front']")
-    np.testing.assert_array_equal(fitted, _resize(image[None], (32, 48))[0].numpy())
+    np.testing.assert_array_equal(fitted, resize_frames(image[None], (32, 48))[0].numpy())
 
 
 def test_demo_sampled_like_training() -> None:

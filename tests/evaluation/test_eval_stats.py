@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from framework.results.stats import Z95, wilson_interval
+from framework.evaluation.stats import Z95, wilson_interval
 
 
 @pytest.mark.parametrize(
