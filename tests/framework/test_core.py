@@ -33,3 +33,19 @@ def test_importing_the_core_loads_no_torch() -> None:
         [sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, check=True
     )
     assert result.stdout.strip() == "False"
+
+
+def test_the_plugin_guide_imports_only_the_public_surface() -> None:
+    """docs/plugins.md's code imports framework names from framework.core only, and each one exists there."""
+    import re
+
+    text = (REPO / "docs" / "plugins.md").read_text()
+    code = "\n".join(re.findall(r"```python\n(.*?)```", text, flags=re.S))
+    imports = re.findall(r"^\s*from (framework[.\w]*) import (.+)$", code, flags=re.M)
+    assert imports, "the guide shows no framework import"
+    for module, names in imports:
+        assert module == "framework.core", f"docs/plugins.md imports from {module}"
+        for name in (n.strip() for n in names.split(",")):
+            assert name in core.__all__, (
+                f"docs/plugins.md imports {name}, which framework.core does not export"
+            )
