@@ -85,17 +85,15 @@ class Benchmark:
         parts = ["dcvla data generate tabletop"]
         if g.get("split") is not None:
             parts.append(f"--split {g['split']}")
+        from framework.benchmarks.tabletop.generate import DEFAULT_SETTINGS
         from framework.benchmarks.tabletop.splits import generation_tasks
 
         tasks = list(g.get("tasks") or [])
         if tasks and tasks != list(generation_tasks(g.get("split"), None)):
             parts.append("--tasks " + " ".join(tasks))
-        flags = {"episodes": 10, "eval_seeds": 5, "image_size": 128, "seed": 0, "max_attempts": 8}
-        for key, default in flags.items():
-            if g.get(key, default) != default:
+        for key in ("episodes", "eval_seeds", "image_size", "seed", "max_attempts", "vcodec"):
+            if g.get(key, DEFAULT_SETTINGS[key]) != DEFAULT_SETTINGS[key]:
                 parts.append(f"--{key.replace('_', '-')} {g[key]}")
-        if g.get("vcodec", "libsvtav1") != "libsvtav1":
-            parts.append(f"--vcodec {g['vcodec']}")
         if g.get("privileged_state"):
             parts.append("--privileged-state")
         parts.append(f"--out {self.root}")

@@ -5,6 +5,8 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import pytest
+
 import framework.core as core
 from tests.helpers import REPO
 
@@ -19,12 +21,8 @@ def test_every_exported_name_resolves_to_its_module() -> None:
 
 
 def test_an_unknown_name_lists_the_exports() -> None:
-    try:
+    with pytest.raises(AttributeError, match=r"no attribute 'Methd'; it exports .*\bMethod\b"):
         core.Methd  # noqa: B018
-    except AttributeError as exc:
-        assert "'Methd'" in str(exc) and "Method" in str(exc)
-    else:
-        raise AssertionError("framework.core.Methd resolved")
 
 
 def test_importing_the_core_loads_no_torch() -> None:

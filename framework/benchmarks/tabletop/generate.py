@@ -624,7 +624,8 @@ def _write_json(path: Path, data: Any) -> None:
 # --------------------------------------------------------------------------------------------- entry
 
 
-_DEFAULT_SETTINGS = {
+# every setting's default: what an older manifest without the setting had, and what the CLI flags default to
+DEFAULT_SETTINGS = {
     f.name: f.default for f in dataclasses.fields(GenerationConfig) if f.default is not dataclasses.MISSING
 }
 
@@ -639,7 +640,7 @@ def _check_manifest(config: GenerationConfig, out: Path) -> dict | None:
         except json.JSONDecodeError as exc:
             raise InvalidInputError(f"{path}: not valid JSON ({exc}); delete {out} to start over") from exc
         # a setting added after a benchmark was generated is absent from its manifest: it had the default
-        previous = {**_DEFAULT_SETTINGS, **existing.get("generation", {})}
+        previous = {**DEFAULT_SETTINGS, **existing.get("generation", {})}
         changed = sorted(k for k, v in config.to_json().items() if previous.get(k) != v)
         if changed:
             raise InvalidInputError(
