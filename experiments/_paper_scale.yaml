@@ -21,7 +21,8 @@ backbone:
   tune_diffusion_model: true
 
 data:
-  tabletop:
+  benchmark:
+    type: tabletop          # the registered benchmark (dcvla benchmark info tabletop)
     episodes: 100          # RoboCasa-DC: 100 Panda/GR1 pairs per task
     eval_seeds: 50         # 50 evaluation seeds per unseen task, each with its paired demos
     image_size: 128

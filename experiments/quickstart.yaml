@@ -26,7 +26,8 @@ backbone:
   attn_implementation: eager   # ~20% faster than sdpa for bf16 training on CPU
 
 data:
-  tabletop:
+  benchmark:
+    type: tabletop          # the registered benchmark (dcvla benchmark info tabletop)
     split: real_world
     episodes: 3
     eval_seeds: 1

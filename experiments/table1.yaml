@@ -33,8 +33,8 @@ grid:
         encoder_pretrained: /models/vjepa2-vitl-fpc64-256
         num_frames: 64
         trace_cameras: [front, side]
-  split: {data.tabletop.split: [category_balanced, precision_sensitive]}
-  demos: {data.tabletop.demos: [same, cross]}
+  split: {data.benchmark.split: [category_balanced, precision_sensitive]}
+  demos: {data.benchmark.demos: [same, cross]}
 
 table:
   kind: main

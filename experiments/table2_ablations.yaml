@@ -10,7 +10,7 @@ name: table2
 base: _paper_scale.yaml
 
 data:
-  tabletop: {demos: cross}
+  benchmark: {type: tabletop, demos: cross}
 
 grid:
   row:
@@ -22,7 +22,7 @@ grid:
       - {type: seetraceact, video_encoder: siglip, num_frames: 64, trace_cameras: [front, side]}
       - {type: seetraceact, trace: 3d, encoder_size: vitl, encoder_pretrained: /models/vjepa2-vitl-fpc64-256, num_frames: 64, trace_cameras: [front, side]}
       - {type: seetraceact, encoder_size: vitl, encoder_pretrained: /models/vjepa2-vitl-fpc64-256, num_frames: 64, trace_cameras: [front, side]}
-  split: {data.tabletop.split: [category_balanced, precision_sensitive]}
+  split: {data.benchmark.split: [category_balanced, precision_sensitive]}
 
 table:
   kind: ablation

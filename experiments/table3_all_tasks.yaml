@@ -11,7 +11,7 @@ name: table3
 base: _paper_scale.yaml
 
 data:
-  tabletop: {split: null, demos: same}   # every task trains and is evaluated (held-out seeds)
+  benchmark: {type: tabletop, split: null, demos: same}   # every task trains and is evaluated (held-out seeds)
 
 grid:
   method:

@@ -367,7 +367,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="e.g. num_tasks=2")
     p.set_defaults(func=_cmd_data_synth)
     from framework.bench.cli import add_bench_command
-    from framework.benchmarks.tabletop.cli import add_benchmark_command, add_generate_command
+    from framework.benchmarks.cli import add_benchmark_command
+    from framework.benchmarks.tabletop.cli import add_generate_command
     from framework.evaluation.cli import add_eval_command
     from framework.results.cli import add_analyze_command, add_table_command
     from framework.runs.cli import add_run_command

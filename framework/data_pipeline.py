@@ -14,6 +14,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
+from framework.core.benchmark import benchmark_for
 from framework.core.errors import InvalidInputError
 from framework.data.meta import camera_image_size
 
@@ -29,41 +30,26 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 
-def _generate_tabletop(config: ExperimentConfig) -> None:
-    """Generate the tabletop benchmark into the parent of ``data.dataset`` (which must be ``<dir>/robot``)."""
-    from framework.benchmarks.tabletop.generate import ROBOT_SET, GenerationConfig, generate
-    from framework.benchmarks.tabletop.splits import generation_tasks
-
-    data, spec = config.data, config.data.tabletop
-    assert spec is not None
-    root = Path(data.dataset)
-    if root.name != ROBOT_SET:
-        raise InvalidInputError(
-            f"data.dataset: with data.tabletop it must be <dir>/{ROBOT_SET} (the benchmark's Panda training "
-            f"set), got {data.dataset!r}"
-        )
-    generation = GenerationConfig(
-        tasks=generation_tasks(spec.split, spec.tasks),
-        split=spec.split,
-        episodes=spec.episodes,
-        eval_seeds=spec.eval_seeds,
-        image_size=spec.image_size,
-        seed=spec.seed,
-        vcodec=spec.vcodec,
-        privileged_state=spec.privileged_state,
-    )
-    log.info("generating the tabletop benchmark (%s) in %s", spec.split or "all tasks", root.parent)
-    generate(generation, root.parent, workers=spec.workers)
-
-
 def ensure_dataset(config: ExperimentConfig) -> None:
-    """Generate the dataset when it is missing and ``data.tabletop`` or ``data.synthetic`` says how."""
+    """Generate the dataset when it is missing and ``data.benchmark`` or ``data.synthetic`` says how.
+
+    Raises:
+        InvalidInputError: With ``data.benchmark``, a ``data.dataset`` that is not the benchmark's training
+            set; a benchmark whose data cannot be made here (the message says how to get it).
+    """
     data = config.data
     root = Path(data.dataset)
     if (root / "meta" / "info.json").is_file():
         return
-    if data.tabletop is not None:
-        _generate_tabletop(config)
+    if data.benchmark is not None:
+        spec = data.benchmark
+        expected = spec.training_datasets(spec.root_of(data.dataset))[0]
+        if Path(expected) != root:
+            raise InvalidInputError(
+                f"data.dataset: with data.benchmark ({spec.type}) it must be the benchmark's training set, "
+                f"<benchmark dir>/{Path(expected).name}; got {data.dataset!r}"
+            )
+        benchmark_for(spec, data.dataset).ensure_data()
         return
     if data.synthetic is None:
         return

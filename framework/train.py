@@ -34,9 +34,9 @@ from framework.checkpoint import (
     save_checkpoint,
     set_rng_state,
 )
-from framework.config.loader import Run, dump_config, write_run_files
+from framework.config.loader import Run, dump_config, load_experiment, write_run_files
 from framework.core.atomic import atomic_write_text
-from framework.core.errors import InvalidInputError, NonFiniteLossError, TrainingInterrupted
+from framework.core.errors import DcvlaError, InvalidInputError, NonFiniteLossError, TrainingInterrupted
 from framework.data_pipeline import TrainingData, build_training_data
 from framework.plots import plot_metrics
 from framework.policy import Policy, build_policy
@@ -157,10 +157,19 @@ def _same_config(run: Run, run_dir: Path) -> bool:
         return True
     if saved.read_text() == dump_config(run.config):
         return True
-    old, new = yaml.safe_load(saved.read_text()), yaml.safe_load(dump_config(run.config))
+    old, new = _saved_config(saved), yaml.safe_load(dump_config(run.config))
     for key in NOT_TRAINING_KEYS:
         old.pop(key, None), new.pop(key, None)
     return old == new
+
+
+def _saved_config(saved: Path) -> dict[str, Any]:
+    """A run's ``config.yaml`` as the current schema resolves it (an older file's keys read as today's)."""
+    try:
+        (old,) = load_experiment(saved)
+    except (DcvlaError, ValueError):  # not valid any more: compared as written (and so found different)
+        return yaml.safe_load(saved.read_text())
+    return yaml.safe_load(dump_config(old.config))
 
 
 def _refresh_config(run: Run, run_dir: Path) -> None:

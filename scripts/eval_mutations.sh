@@ -40,9 +40,9 @@ mutate extra_executed_step framework/evaluation/rollout.py \
 mutate demo_frames_sampled_otherwise framework/evaluation/demos.py \
   'self.dataset, self.camera, episode, self.video.num_frames, self.video.image_size' \
   'self.dataset, self.camera, episode, max(1, self.video.num_frames // 2), self.video.image_size' "$demos"
-mutate demo_sets_swapped framework/evaluation/benchmark.py \
-  'DEMO_SETS = {"cross": ("eval/demos_gr1", "gr1"), "same": ("eval/demos_panda", "panda")}' \
-  'DEMO_SETS = {"cross": ("eval/demos_panda", "panda"), "same": ("eval/demos_gr1", "gr1")}' "$demos"
+mutate demo_sets_swapped framework/benchmarks/tabletop/files.py \
+  'EVAL_DEMOS = {"cross": (EVAL_GR1_SET, "gr1"), "same": (EVAL_PANDA_SET, "panda")}' \
+  'EVAL_DEMOS = {"cross": (EVAL_PANDA_SET, "panda"), "same": (EVAL_GR1_SET, "gr1")}' "$demos"
 mutate noise_seed_dropped framework/evaluation/rollout.py \
   'demo.episode, demo.episode_length, seed=episode.noise_seed' 'demo.episode, demo.episode_length' "$contract"
 mutate flow_target_sign backbones/gr00t_n15/action_head.py \

@@ -6,7 +6,7 @@
 #   /data/robocasa_dc/<setting>/panda      GR00T LeRobot v2 (single_panda_gripper.<Task>, meta/modality.json)
 #                                          of the setting's seen tasks (read directly, see framework/data/gr00t_v2.py)
 #   /data/robocasa_dc/<setting>/gr1        cross-emb settings: the paired GR-1 demos + meta/pairing.json
-# Evaluation is NOT `dcvla eval` (RoboCasa runs in its own venv): per run,
+# Evaluation is NOT `dcvla eval` (RoboCasa runs in its own venv; `dcvla eval RUN` prints the commands): per run,
 #   dcvla train <file> --run <run>          # `dcvla run <file> --dry-run` lists the runs
 #   dcvla serve outputs/<run> --port 8000
 #   <robocasa venv>/bin/python scripts/robocasa_client.py --run-dir outputs/<run> --demos /data/robocasa_dc/eval/<demos>
@@ -25,7 +25,11 @@ backbone:
   tune_diffusion_model: true
 
 data:
-  dataset: /data/robocasa_dc/all_tasks_same/panda   # overridden per setting by the grids
+  benchmark:
+    type: robocasa_dc      # the registered benchmark (dcvla benchmark info robocasa_dc)
+    root: /data/robocasa_dc  # <root>/<split>_<demos>/panda (+ <split>_cross/gr1), <root>/eval/demos_<kind>
+    split: category_balanced
+    demos: same
   cameras: [observation.images.left_view, observation.images.right_view, observation.images.wrist_view]
   state_key: observation.state   # PandaOmron 16-d (modality.json slices it; the full vector is used)
   action_key: action             # 12-d: base motion 4, control mode 1, eef position 3, rotation 3, gripper 1

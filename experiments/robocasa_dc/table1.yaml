@@ -1,13 +1,14 @@
 # Table 1 (the paper's tab:sim) on RoboCasa-DC: Vid2Robot, UniSkill, ViVLA, SeeTraceAct x 4 settings
 # (category-balanced / precision-sensitive split x same- / cross-embodiment demos) = 16 runs.
-# The four settings are ONE zipped axis: each needs its own training dataset and demo dataset (the
-# same-emb runs train on every seen-task trajectory, ~3000 per task, and use the Panda's own videos as
-# demos; the cross-emb runs train on the 100 Panda episodes per task paired with GR-1 demos), and a
-# grid cannot make a path depend on two crossed axes. The table shows the four columns by label.
+# Each of the four settings has its own training dataset and demo dataset (the same-emb runs train on
+# every seen-task trajectory, ~3000 per task, and use the Panda's own videos as demos; the cross-emb runs
+# train on the 100 Panda episodes per task paired with GR-1 demos); the robocasa_dc benchmark places them
+# from data.benchmark.split and .demos (<root>/<split>_<demos>/panda), so the two axes simply cross.
 #
 # PAPER SCALE, GPU only (see _base.yaml for data layout and the train -> serve -> client -> table steps):
 #   dcvla run experiments/robocasa_dc/table1.yaml --dry-run           # the 16 runs
 #   dcvla train experiments/robocasa_dc/table1.yaml --run <run>       # one run (or a SLURM array of them)
+#   dcvla eval outputs/<run>                                          # prints the two commands below
 #   dcvla serve outputs/<run> --port 8000 &
 #   <robocasa venv>/bin/python scripts/robocasa_client.py --run-dir outputs/<run> \
 #       --demos /data/robocasa_dc/eval/demos_<panda|gr1> --demo-kind <same|cross> \
@@ -38,24 +39,13 @@ grid:
         encoder_pretrained: /models/vjepa2-vitl-fpc64-256
         num_frames: 64
         trace_cameras: [left_view, right_view]
-  setting:
-    description: [category_balanced-same, category_balanced-cross, precision_sensitive-same, precision_sensitive-cross]
-    data.dataset:
-      - /data/robocasa_dc/category_balanced_same/panda
-      - /data/robocasa_dc/category_balanced_cross/panda
-      - /data/robocasa_dc/precision_sensitive_same/panda
-      - /data/robocasa_dc/precision_sensitive_cross/panda
-    data.demo_dataset:
-      - null                                            # same-emb: the Panda's own episodes
-      - /data/robocasa_dc/category_balanced_cross/gr1
-      - null
-      - /data/robocasa_dc/precision_sensitive_cross/gr1
-    eval.demos: [same, cross, same, cross]
+  split: {data.benchmark.split: [category_balanced, precision_sensitive]}
+  demos: {data.benchmark.demos: [same, cross]}   # the benchmark places each setting's datasets
 
 table:
   kind: main
   rows: method
-  columns: [setting]
+  columns: [split, demos]
   ours: seetraceact
   title: Success rate on the five unseen tasks of each RoboCasa-DC split (50 seeds per task)
   labels:
@@ -63,7 +53,7 @@ table:
     uniskill: UniSkill
     vivla: ViVLA
     seetraceact: SeeTraceAct (Ours)
-    category_balanced-same: Category-balanced, same-emb demo
-    category_balanced-cross: Category-balanced, cross-emb demo
-    precision_sensitive-same: Precision-sensitive, same-emb demo
-    precision_sensitive-cross: Precision-sensitive, cross-emb demo
+    category_balanced: Category-balanced split
+    precision_sensitive: Precision-sensitive split
+    same: Same-emb demo
+    cross: Cross-emb demo

@@ -7,8 +7,8 @@
 name: robocasa_dc_table2
 base: _base.yaml
 
-eval:
-  demos: cross
+data:
+  benchmark: {demos: cross}
 
 grid:
   row:
@@ -20,9 +20,7 @@ grid:
       - {type: seetraceact, video_encoder: siglip, num_frames: 64, trace_cameras: [left_view, right_view]}
       - {type: seetraceact, trace: 3d, encoder_size: vitl, encoder_pretrained: /models/vjepa2-vitl-fpc64-256, num_frames: 64, trace_cameras: [left_view, right_view]}
       - {type: seetraceact, encoder_size: vitl, encoder_pretrained: /models/vjepa2-vitl-fpc64-256, num_frames: 64, trace_cameras: [left_view, right_view]}
-  split:
-    data.dataset: [/data/robocasa_dc/category_balanced_cross/panda, /data/robocasa_dc/precision_sensitive_cross/panda]
-    data.demo_dataset: [/data/robocasa_dc/category_balanced_cross/gr1, /data/robocasa_dc/precision_sensitive_cross/gr1]
+  split: {data.benchmark.split: [category_balanced, precision_sensitive]}
 
 table:
   kind: ablation

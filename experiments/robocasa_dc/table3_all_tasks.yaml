@@ -8,9 +8,7 @@ name: robocasa_dc_table3
 base: _base.yaml
 
 data:
-  dataset: /data/robocasa_dc/all_tasks_same/panda
-eval:
-  demos: same
+  benchmark: {split: all_tasks, demos: same}   # /data/robocasa_dc/all_tasks_same/panda
 
 grid:
   method:

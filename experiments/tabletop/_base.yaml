@@ -3,7 +3,7 @@
 # training episodes of the split's seen tasks with paired GR1 demos, and evaluation seeds of its unseen
 # tasks with their GR1 and Panda demos (`dcvla data generate tabletop --help`, `dcvla benchmark info tabletop`).
 # CPU scale: small backbone, 10 episodes per seen task at 128x128. Full scale: backbone.size=n1.5 with
-# backbone.pretrained, train.* = TrainConfig defaults, data.tabletop.episodes: 100 (RoboCasa-DC's 100
+# backbone.pretrained, train.* = TrainConfig defaults, data.benchmark.episodes: 100 (RoboCasa-DC's 100
 # pairs per task), eval_seeds: 50, workers: as many as the machine has.
 output_dir: outputs
 
@@ -15,7 +15,8 @@ backbone:
   attn_implementation: eager
 
 data:
-  tabletop:             # generated into outputs/datasets/tabletop_real_world_10ep_5eval_128px/
+  benchmark:             # generated into outputs/datasets/tabletop_real_world_10ep_5eval_128px/
+    type: tabletop          # the registered benchmark (dcvla benchmark info tabletop)
     split: real_world
     episodes: 10
     eval_seeds: 5

@@ -20,7 +20,8 @@ backbone:
   attn_implementation: eager
 
 data:
-  tabletop:
+  benchmark:
+    type: tabletop          # the registered benchmark (dcvla benchmark info tabletop)
     split: null         # training episodes and evaluation seeds for every listed task
     tasks: [press_button, push_block, close_laptop]
     episodes: 40

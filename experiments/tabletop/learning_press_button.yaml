@@ -4,7 +4,7 @@
 # steps of batch 16 = the 24000 press_button samples the 3-task run saw in 4500 steps:
 #   privileged=false  the robot state only (the 3-task benchmark, its press_button episodes 0-39)
 #   privileged=true   the state also holds every object's position and joint positions (a debugging
-#                     switch, data.tabletop.privileged_state): if this learns and `robot` does not, the
+#                     switch, data.benchmark.privileged_state): if this learns and `robot` does not, the
 #                     gap is seeing which button is the pink one, not the control
 #
 #   dcvla run experiments/tabletop/learning_press_button.yaml
@@ -27,8 +27,8 @@ eval:
 grid:
   method: null          # no_demo only (learning.yaml's method axis dropped)
   privileged:
-    data.tabletop.privileged_state: [false, true]
-    data.tabletop.tasks: [[press_button, push_block, close_laptop], [press_button]]
+    data.benchmark.privileged_state: [false, true]
+    data.benchmark.tasks: [[press_button, push_block, close_laptop], [press_button]]
     data.episodes:
       - [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23, 24, 25, 26, 27,
          28, 29, 30, 31, 32, 33, 34, 35, 36, 37, 38, 39]  # the 3-task benchmark's press_button episodes

@@ -14,7 +14,8 @@ name: learning_press_button_vision
 description: press_button alone, from images, with trace supervision or more vision tokens
 
 data:
-  tabletop:
+  benchmark:
+    type: tabletop          # the registered benchmark (dcvla benchmark info tabletop)
     tasks: [press_button, push_block, close_laptop]  # the 3-task benchmark, its press_button episodes
   episodes: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23, 24, 25,
              26, 27, 28, 29, 30, 31, 32, 33, 34, 35, 36, 37, 38, 39]

@@ -13,4 +13,4 @@ method:
   num_frames: 16
   trace_cameras: [front, side]
 grid:
-  demos: {data.tabletop.demos: [cross, same]}   # GR1 humanoid demos, or the Panda's own (train and eval)
+  demos: {data.benchmark.demos: [cross, same]}   # GR1 humanoid demos, or the Panda's own (train and eval)

@@ -63,7 +63,8 @@ def _prepare(cfg: EvalBenchConfig, work: Path) -> Path:
         "method": {"type": cfg.method},
         "data": {
             "dataset": str(bench / "robot"),
-            "tabletop": {
+            "benchmark": {
+                "type": "tabletop",
                 "split": None,
                 "tasks": [TASK],
                 "episodes": 1,

@@ -23,6 +23,7 @@ import copy
 import datetime as dt
 import importlib.metadata
 import json
+import logging
 import os
 import shlex
 import subprocess
@@ -46,7 +47,7 @@ from framework.config.schema import ExperimentConfig
 from framework.core.atomic import atomic_write_text
 from framework.core.config import RegisteredConfig
 from framework.core.errors import ConfigError, DcvlaError
-from framework.core.registry import BACKBONES, METHODS, Registry, RegistryError
+from framework.core.registry import BACKBONES, BENCHMARKS, METHODS, Registry, RegistryError
 from framework.core.validation import ConfigValidationError, describe, translate_validation_error
 
 __all__ = [
@@ -61,6 +62,8 @@ __all__ = [
     "validate_paths",
     "write_run_files",
 ]
+
+log = logging.getLogger(__name__)
 
 PATH_KEYS = ("dataset", "demo_dataset")  # keys of `data:` holding paths (see the module docstring)
 _LOADER_KEYS = ("base", "grid")  # top-level keys consumed before validation
@@ -166,10 +169,18 @@ def load_raw(path: str | Path) -> dict[str, Any]:
 
 
 def _resolve_section(
-    raw: dict[str, Any], section: str, registry: Registry[type], errors: list[tuple[str, str]]
+    raw: dict[str, Any],
+    section: str,
+    registry: Registry[type],
+    errors: list[tuple[str, str]],
+    where: str | None = None,
 ) -> RegisteredConfig:
-    """Validate ``raw[section]`` with the class its ``type:`` selects; errors are recorded, not raised."""
+    """Validate ``raw[section]`` with the class its ``type:`` selects; errors are recorded, not raised.
+
+    ``where``: the dotted path of ``raw[section]`` in the file (default: ``section``).
+    """
     value = raw.get(section)
+    section = where or section
     if not isinstance(value, dict):
         expected = f"a mapping with `type:` naming a registered {registry.kind}"
         got = "required key missing" if section not in raw else f"got {describe(value)}"
@@ -196,6 +207,56 @@ def _resolve_section(
         return _PLACEHOLDER
 
 
+_MIGRATED: set[str] = set()  # sources already told about data.tabletop
+
+
+def _migrate_tabletop(data: dict[str, Any], source: str, errors: list[tuple[str, str]]) -> None:
+    """Read the old ``data.tabletop: {...}`` as ``data.benchmark: {type: tabletop, ...}`` (in place).
+
+    A ``data.tabletop`` beside a tabletop ``data.benchmark`` (e.g. an old-style ``--set`` or grid axis on a
+    new file) overrides its keys.
+    """
+    old = data.pop("tabletop")
+    if old is None:
+        return
+    if not isinstance(old, dict):
+        errors.append(("data.tabletop", f"got {describe(old)} (expected a mapping; now data.benchmark)"))
+        return
+    new = data.get("benchmark")
+    if new is None:
+        data["benchmark"] = {"type": "tabletop", **old}
+    elif isinstance(new, dict) and new.get("type", "tabletop") == "tabletop":
+        data["benchmark"] = deep_merge({"type": "tabletop", **new}, old)
+    else:
+        errors.append(
+            ("data.tabletop", "given beside a data.benchmark of another type; it is data.benchmark now")
+        )
+        return
+    if source not in _MIGRATED:
+        _MIGRATED.add(source)
+        log.warning(
+            "%s: data.tabletop is read as data.benchmark: {type: tabletop, ...}; rename it (same keys)",
+            source,
+        )
+
+
+def _resolve_data(raw: dict[str, Any], source: str, errors: list[tuple[str, str]]) -> Any:
+    """``data:`` with its ``benchmark`` resolved through the registry and ``./`` paths made absolute."""
+    data = raw.get("data")
+    if not isinstance(data, dict):
+        return data
+    data = dict(data)
+    if "tabletop" in data:
+        _migrate_tabletop(data, source, errors)
+    if isinstance(data.get("benchmark"), dict):
+        failed = len(errors)
+        data["benchmark"] = _resolve_section(data, "benchmark", BENCHMARKS, errors, "data.benchmark")
+        if len(errors) > failed:  # reported; validate the rest without it
+            data.pop("benchmark")
+            data.setdefault("dataset", "?")
+    return _resolve_paths(data, Path(source).parent)
+
+
 def _available(registry: Registry[type]) -> str:
     return ", ".join(registry.names()) or "(none registered)"
 
@@ -219,11 +280,12 @@ def resolve(
 ) -> ExperimentConfig:
     """Validate one run's raw dict into an :class:`ExperimentConfig`.
 
-    ``backbone.type`` and ``method.type`` pick config classes from the registries; those sections are
-    validated by their classes, the rest by :class:`ExperimentConfig` (strict: unknown keys and wrong types
-    are errors). ``data.dataset`` and ``data.demo_dataset`` that start with ``./`` or ``../`` are made
-    absolute relative to the directory of ``source``; other relative paths are left as they are (relative
-    to the current working directory).
+    ``backbone.type``, ``method.type`` and ``data.benchmark.type`` pick config classes from the registries
+    (an old ``data.tabletop:`` is read as ``data.benchmark: {type: tabletop, ...}``, with a one-line
+    notice); those sections are validated by their classes, the rest by :class:`ExperimentConfig` (strict:
+    unknown keys and wrong types are errors). ``data.dataset`` and ``data.demo_dataset`` that start with
+    ``./`` or ``../`` are made absolute relative to the directory of ``source``; other relative paths are
+    left as they are (relative to the current working directory).
 
     Args:
         raw: Dict without ``base`` and ``grid`` (as :func:`load_raw` + grid expansion leave it).
@@ -242,7 +304,7 @@ def resolve(
     data["backbone"] = _resolve_section(raw, "backbone", backbones, errors)
     data["method"] = _resolve_section(raw, "method", methods, errors)
     if "data" in data:
-        data["data"] = _resolve_paths(data["data"], Path(source).parent)
+        data["data"] = _resolve_data(raw, source, errors)
     try:
         config = ExperimentConfig.model_validate(data)
     except ValidationError as exc:
@@ -384,10 +446,12 @@ def validate_paths(
 
 
 def dump_config(config: ExperimentConfig) -> str:
-    """Resolved config as YAML (field order, ``type`` first in backbone/method) that :func:`resolve` reads."""
+    """Resolved config as YAML (field order, ``type`` first in its sections) that :func:`resolve` reads."""
     data = config.model_dump(mode="json")
     data["backbone"] = config.backbone.dump()
     data["method"] = config.method.dump()
+    if config.data.benchmark is not None:
+        data["data"]["benchmark"] = config.data.benchmark.dump()
     return yaml_dump(data)
 
 

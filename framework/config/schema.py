@@ -2,73 +2,19 @@
 
 An experiment file is YAML with the top-level keys of :class:`ExperimentConfig`, plus two keys that the
 loader consumes before validation: ``base:`` (one parent file whose values this file overrides) and
-``grid:`` (axes that expand the file into several runs). ``backbone.type`` and ``method.type`` select a
-registered config class, whose own fields are validated next.
+``grid:`` (axes that expand the file into several runs). ``backbone.type``, ``method.type`` and
+``data.benchmark.type`` select a registered config class, whose own fields are validated next.
 """
 
 from __future__ import annotations
 
-import os
 from typing import Any, Literal
 
 from pydantic import Field, SerializeAsAny, model_validator
 
+from framework.core.benchmark import BenchmarkConfig
 from framework.core.config import RegisteredConfig, StrictModel
 from framework.data.synthetic_config import SyntheticDataConfig
-
-
-class TabletopDataConfig(StrictModel):
-    """The simulated tabletop benchmark, generated when ``data.dataset`` does not exist yet.
-
-    ``data.dataset`` must then be ``<dir>/robot`` (the Panda training set); the whole benchmark (paired GR1
-    demos in ``<dir>/demos_gr1``, evaluation seeds and their demos in ``<dir>/eval``) is written to
-    ``<dir>`` by ``dcvla data generate tabletop`` (``framework.benchmarks.tabletop.generate``).
-    """
-
-    # train on its seen tasks; eval seeds for its unseen tasks and held-out seeds of its seen ones (None: all)
-    split: str | None = "real_world"
-    tasks: list[str] | None = None  # restrict to these tasks (None: every task of the split)
-    episodes: int = Field(10, ge=1)  # Panda training episodes per training task (each with a GR1 demo)
-    eval_seeds: int = Field(5, ge=0)  # evaluation seeds per task (unseen tasks and held-out seen-task seeds)
-    image_size: int = Field(128, ge=16)  # square camera images, pixels
-    seed: int = 0  # generation seed: same seed, same datasets
-    workers: int = Field(1, ge=1)  # parallel generation processes (rendering dominates; 2 give ~1.5x)
-    vcodec: Literal["libsvtav1", "h264"] = "libsvtav1"  # video codec of the datasets
-    demos: Literal["cross", "same"] = "cross"  # training demos: the GR1's (cross) or the Panda's own (same)
-    # debugging switch: the state also holds every object's position and joint positions (in training and
-    # at evaluation), to tell a vision failure from a control failure (docs/learning.md)
-    privileged_state: bool = False
-
-    def default_root(self, output_dir: str) -> str:
-        """Where these settings generate the benchmark unless ``data.dataset`` says otherwise.
-
-        One directory per generation setting (split, tasks, episodes, eval seeds, image size, seed, codec),
-        so that experiments with different settings never share (and never refuse) a directory.
-        """
-        import hashlib
-
-        parts = [self.split or "all", f"{self.episodes}ep", f"{self.eval_seeds}eval", f"{self.image_size}px"]
-        if self.seed:
-            parts.append(f"seed{self.seed}")
-        if self.vcodec != "libsvtav1":
-            parts.append(self.vcodec)
-        if self.privileged_state:
-            parts.append("privileged")
-        if self.tasks:
-            parts.append(hashlib.sha1(",".join(self.tasks).encode()).hexdigest()[:8])
-        return f"{output_dir}/datasets/tabletop_{'_'.join(parts)}"
-
-    @model_validator(mode="after")
-    def _known(self) -> TabletopDataConfig:
-        from framework.benchmarks.tabletop.splits import SPLITS
-        from framework.benchmarks.tabletop.tasks import TASKS
-
-        if self.split is not None and self.split not in SPLITS:
-            raise ValueError(f"unknown split {self.split!r}; known: {', '.join(SPLITS)}")
-        unknown = [t for t in self.tasks or [] if t not in TASKS]
-        if unknown:
-            raise ValueError(f"unknown tasks {unknown}; known: {', '.join(TASKS)}")
-        return self
 
 
 class DataConfig(StrictModel):
@@ -76,15 +22,17 @@ class DataConfig(StrictModel):
 
     @property
     def same_embodiment_demos(self) -> bool:
-        """Whether the demos are the robot's own episodes (``tabletop.demos: same``, or no demo dataset)."""
-        if self.tabletop is not None:
-            return self.tabletop.demos == "same"
+        """Whether the demos are the robot's own episodes (``benchmark.demos: same``, or no demo dataset)."""
+        if self.benchmark is not None:
+            return self.benchmark.demos == "same"
         return self.demo_dataset is None or self.demo_dataset == self.dataset
 
-    dataset: str | None = None  # LeRobot v3.0 dataset root of the policy embodiment (None: from `tabletop`)
-    demo_dataset: str | None = None  # paired demonstration videos (None: `tabletop`'s demos, else `dataset`)
+    dataset: str | None = None  # LeRobot v3.0 dataset root of the policy embodiment (None: the benchmark's)
+    demo_dataset: str | None = None  # paired demonstration videos (None: the benchmark's, else `dataset`)
     synthetic: SyntheticDataConfig | None = None  # generate `dataset` (and its demos) if it is missing
-    tabletop: TabletopDataConfig | None = None  # generate the tabletop benchmark into dataset's parent
+    # the benchmark the data belongs to (`type:` selects a registered one): it makes the data when missing
+    # and gives `dcvla eval` its evaluation episodes and environment (None: a dataset of no benchmark)
+    benchmark: SerializeAsAny[BenchmarkConfig] | None = None
     cameras: list[str] | None = None  # image feature keys fed to the VLM, in order (None: all, sorted)
     state_key: str = "observation.state"  # proprioceptive state feature
     action_key: str = "action"  # action feature
@@ -99,9 +47,9 @@ class DataConfig(StrictModel):
     @model_validator(mode="after")
     def _one_generator(self) -> DataConfig:
         if self.dataset is None:
-            raise ValueError("dataset: required unless data.tabletop generates the benchmark")
-        if self.synthetic is not None and self.tabletop is not None:
-            raise ValueError("set at most one of data.synthetic and data.tabletop (both generate `dataset`)")
+            raise ValueError("dataset: required unless data.benchmark generates the benchmark")
+        if self.synthetic is not None and self.benchmark is not None:
+            raise ValueError("set at most one of data.synthetic and data.benchmark (both generate `dataset`)")
         return self
 
 
@@ -139,7 +87,7 @@ class EvalConfig(StrictModel):
     ``executed_steps`` of each before planning again.
     """
 
-    demos: Literal["cross", "same"] | None = None  # conditioning demos (None: data.tabletop.demos)
+    demos: Literal["cross", "same"] | None = None  # conditioning demos (None: data.benchmark.demos)
     # which seeds: "seen" (held-out initial states of the training tasks), "unseen" (tasks never trained
     # on) or "all"
     split: Literal["seen", "unseen", "all"] = "all"
@@ -194,28 +142,27 @@ class ExperimentConfig(StrictModel):
     @model_validator(mode="before")
     @classmethod
     def _derived_paths(cls, raw: Any) -> Any:
-        """Fill ``data.dataset``, ``data.demo_dataset`` and ``eval.demos`` from ``data.tabletop``."""
+        """Fill ``data.dataset``, ``data.demo_dataset`` and ``eval.demos`` from ``data.benchmark``.
+
+        ``data.benchmark`` is a config instance here (the loader resolves its ``type:``).
+        """
         if not isinstance(raw, dict):
             return raw
         raw = dict(raw)
         data = raw.get("data")
-        data = data.model_dump() if isinstance(data, DataConfig) else data
+        if isinstance(data, DataConfig):  # field by field: a dump would lose the benchmark config's class
+            data = {key: getattr(data, key) for key in DataConfig.model_fields}
         if not isinstance(data, dict):
             return raw
         data = dict(data)
         raw["data"] = data
-        spec = data.get("tabletop")
-        if spec is None:
-            return raw  # DataConfig reports a missing dataset
-        try:
-            spec = spec if isinstance(spec, TabletopDataConfig) else TabletopDataConfig.model_validate(spec)
-        except ValueError:
-            return raw  # reported with its key path by the normal validation
+        spec = data.get("benchmark")
+        if not isinstance(spec, BenchmarkConfig):
+            return raw  # none, or reported with its key path by the normal validation
         if data.get("dataset") is None:
-            data["dataset"] = f"{spec.default_root(raw.get('output_dir', 'outputs'))}/robot"
+            data["dataset"] = spec.training_datasets(spec.default_root(raw.get("output_dir", "outputs")))[0]
         if data.get("demo_dataset") is None:
-            demos = {"cross": "demos_gr1", "same": "demos_panda"}[spec.demos]
-            data["demo_dataset"] = os.path.join(os.path.dirname(str(data["dataset"]).rstrip("/")), demos)
+            data["demo_dataset"] = spec.training_datasets(spec.root_of(str(data["dataset"])))[1]
         evaluation = raw.get("eval")
         evaluation = evaluation.model_dump() if isinstance(evaluation, EvalConfig) else dict(evaluation or {})
         if evaluation.get("demos") is None:

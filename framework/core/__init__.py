@@ -4,10 +4,11 @@
 ``lint-imports`` in CI, keeps it so). It holds
 
 * the errors (:mod:`framework.core.errors`),
-* the registries of methods and backbones (:mod:`framework.core.registry`),
+* the registries of methods, backbones and benchmarks (:mod:`framework.core.registry`),
 * the strict config base classes (:mod:`framework.core.config`),
 * the backbone hooks (:mod:`framework.core.hooks`),
-* the method plugin API and its data requests (:mod:`framework.core.method`).
+* the method plugin API and its data requests (:mod:`framework.core.method`),
+* the benchmark plugin API and its evaluation episodes (:mod:`framework.core.benchmark`).
 
 A method plugin needs only this package (and ``backbones`` for the backbone it builds on)::
 
@@ -32,7 +33,7 @@ _EXPORTS = {
         "TrainingInterrupted",
         "did_you_mean",
     ),
-    "registry": ("Registry", "RegistryError", "PluginLoadError", "METHODS", "BACKBONES"),
+    "registry": ("Registry", "RegistryError", "PluginLoadError", "METHODS", "BACKBONES", "BENCHMARKS"),
     "config": ("StrictModel", "RegisteredConfig"),
     "hooks": ("HookInputs", "BackboneOutput"),
     "method": (
@@ -45,19 +46,25 @@ _EXPORTS = {
         "FramePairLabels",
         "DEMO_VIDEO_TOKENS",
     ),
+    "benchmark": ("Benchmark", "BenchmarkConfig", "EvalEpisode", "EnvFactory", "noise_seed", "benchmark_for"),
 }
 _MODULE_OF = {name: module for module, names in _EXPORTS.items() for name in names}
 __all__ = [  # = the names of _EXPORTS (tests/framework/test_core.py checks)
     "BACKBONES",
+    "BENCHMARKS",
     "DEMO_VIDEO_TOKENS",
     "METHODS",
     "BackboneOutput",
+    "Benchmark",
+    "BenchmarkConfig",
     "ConfigError",
     "DataRequirements",
     "DatasetError",
     "DcvlaError",
     "DemoFramePair",
     "DemoVideo",
+    "EnvFactory",
+    "EvalEpisode",
     "ExtraFeature",
     "FramePairLabels",
     "HookInputs",
@@ -71,10 +78,20 @@ __all__ = [  # = the names of _EXPORTS (tests/framework/test_core.py checks)
     "RegistryError",
     "StrictModel",
     "TrainingInterrupted",
+    "benchmark_for",
     "did_you_mean",
+    "noise_seed",
 ]
 
 if TYPE_CHECKING:
+    from framework.core.benchmark import (
+        Benchmark,
+        BenchmarkConfig,
+        EnvFactory,
+        EvalEpisode,
+        benchmark_for,
+        noise_seed,
+    )
     from framework.core.config import RegisteredConfig, StrictModel
     from framework.core.errors import (
         ConfigError,
@@ -96,7 +113,14 @@ if TYPE_CHECKING:
         Method,
         MethodConfig,
     )
-    from framework.core.registry import BACKBONES, METHODS, PluginLoadError, Registry, RegistryError
+    from framework.core.registry import (
+        BACKBONES,
+        BENCHMARKS,
+        METHODS,
+        PluginLoadError,
+        Registry,
+        RegistryError,
+    )
 
 
 def __getattr__(name: str) -> Any:

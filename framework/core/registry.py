@@ -1,9 +1,10 @@
-"""One small generic registry for methods, backbones and (later) benchmarks.
+"""One small generic registry for methods, backbones and benchmarks.
 
 The registered unit is a config class (a pydantic model with a ``build`` method); its registry key is
 the ``type:`` value of experiment files. Built-in entries register themselves when their module is
-imported (``methods/__init__.py`` imports them explicitly); third-party method packages declare an
-entry point in the group ``dcvla.methods`` whose target module registers on import.
+imported (``methods/__init__.py`` and ``framework/benchmarks/__init__.py`` import them explicitly);
+third-party packages declare an entry point in the group ``dcvla.methods`` (or ``dcvla.benchmarks``) whose
+target module registers on import.
 """
 
 from __future__ import annotations
@@ -133,3 +134,6 @@ class Registry(Generic[T]):
 
 METHODS: Registry[type] = Registry("method", entry_point_group="dcvla.methods", builtin_modules=("methods",))
 BACKBONES: Registry[type] = Registry("backbone", builtin_modules=("backbones",))
+BENCHMARKS: Registry[type] = Registry(
+    "benchmark", entry_point_group="dcvla.benchmarks", builtin_modules=("framework.benchmarks",)
+)

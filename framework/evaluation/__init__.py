@@ -1,4 +1,4 @@
-"""Closed-loop evaluation of trained runs on the tabletop benchmark's evaluation seeds (``dcvla eval``).
+"""Closed-loop evaluation of trained runs on their benchmark's evaluation episodes (``dcvla eval``).
 
 ``evaluate(run_dir, overrides=None, progress=True, ...) -> summary`` is the entry point
 (:mod:`framework.evaluation.evaluator`); it is imported lazily so that environment worker processes, which

@@ -31,8 +31,6 @@ from framework.data.samples import read_uniform_frames, resize_frames
 
 log = logging.getLogger(__name__)
 
-TRAINING_DEMOS = {"cross": "demos_gr1", "same": "demos_panda"}  # training demo sets beside ``robot``
-
 
 @dataclass
 class Demo:
@@ -48,12 +46,12 @@ class DemoSource:
 
     Args:
         requirements: The method's data requirements.
-        root: The evaluation demo dataset (``<benchmark>/eval/demos_gr1`` or ``demos_panda``).
-        benchmark_root: The benchmark directory (its training pairs give the length ratio of demo pairs).
-        demos: ``"cross"`` or ``"same"``.
+        root: The evaluation demo dataset (e.g. the tabletop's ``<benchmark>/eval/demos_gr1``).
+        training_pairs: ``(robot dataset, demo dataset)`` of the training pairs of the same demo kind (they
+            give the length ratio of demo pairs; :meth:`~framework.core.benchmark.Benchmark.training_pairs`).
     """
 
-    def __init__(self, requirements: DataRequirements, root: Path, benchmark_root: Path, demos: str) -> None:
+    def __init__(self, requirements: DataRequirements, root: Path, training_pairs: tuple[Path, Path]) -> None:
         self.root = Path(root)
         self.video = requirements.demo
         self.pair = requirements.demo_pair if self.video is None else None
@@ -68,9 +66,7 @@ class DemoSource:
                     f"{self.root}: no demo camera {self.camera!r}{did_you_mean(str(self.camera), cameras)}; "
                     f"cameras: {', '.join(cameras)}"
                 )
-        self.length_ratio = (
-            _length_ratio(Path(benchmark_root), TRAINING_DEMOS[demos]) if self.pair is not None else None
-        )
+        self.length_ratio = _length_ratio(*map(Path, training_pairs)) if self.pair is not None else None
 
     def demo(self, episode: int) -> Demo:
         """The demo of evaluation-demo ``episode`` as the method consumes it."""
@@ -103,9 +99,8 @@ class DemoSource:
         return self.dataset.read_frames(camera, episode, np.arange(length))
 
 
-def _length_ratio(benchmark_root: Path, demo_set: str) -> float:
-    """Median robot / demo episode length over the training pairs of ``demo_set`` (1.0 when unknown)."""
-    robot_root, demo_root = benchmark_root / "robot", benchmark_root / demo_set
+def _length_ratio(robot_root: Path, demo_root: Path) -> float:
+    """Median robot / demo episode length over the training pairs in ``demo_root`` (1.0 when unknown)."""
     try:
         pairs = json.loads((demo_root / "meta" / "pairing.json").read_text())["pairs"]
         robot, demo = open_dataset(robot_root), open_dataset(demo_root)

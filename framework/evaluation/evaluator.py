@@ -1,5 +1,8 @@
 """``evaluate(run_dir)``: roll a trained run out on its benchmark's evaluation seeds (``dcvla eval``).
 
+Generic over benchmarks: the run's :class:`~framework.core.benchmark.Benchmark` (``data.benchmark``, or the
+one whose manifest lies beside ``data.dataset``) gives the episodes, their demos and the environment.
+
 Files (``RUN_DIR/eval``): ``settings.json`` (what the records depend on), ``episodes.jsonl`` (one record per
 finished episode: ``task, seed, seed_index, demos, success, steps, wall_s, failure``), ``summary.json``
 (:mod:`framework.evaluation.records`), ``videos/<task>_seed<seed>.mp4``. A rerun with the same settings
@@ -9,7 +12,6 @@ task, ``eval.seed``), so the records do not depend on the number of workers or o
 
 from __future__ import annotations
 
-import functools
 import logging
 import time
 from collections.abc import Callable
@@ -17,10 +19,9 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from framework.config.schema import EvalConfig
+from framework.core.benchmark import benchmark_for
 from framework.core.errors import InvalidInputError
 from framework.evaluation import records as rec
-from framework.evaluation.benchmark import check_image_size, env_cameras, load_benchmark, select_episodes
-from framework.evaluation.workers import make_tabletop_env
 
 if TYPE_CHECKING:
     from framework.evaluation.demos import DemoSource
@@ -55,7 +56,7 @@ def evaluate(
     policy: BatchedPolicy | None = None,
     checkpoint: int | None = None,
 ) -> dict[str, Any]:
-    """Evaluate the latest checkpoint of ``run_dir`` on the evaluation seeds of its tabletop benchmark.
+    """Evaluate the latest checkpoint of ``run_dir`` on the evaluation episodes of its benchmark.
 
     Args:
         run_dir: A ``dcvla train`` run directory (``config.yaml``, checkpoints).
@@ -63,8 +64,8 @@ def evaluate(
             set explicitly on it, e.g. ``EvalConfig(episodes=2)``).
         progress: Show a progress bar over episodes.
         overwrite: Discard a previous evaluation with other settings instead of refusing.
-        make_env: ``make_env(task, cameras, image_size)`` environment factory (None: the Panda tabletop
-            env); must be picklable (a module-level function) for several workers.
+        make_env: ``make_env(task, cameras, image_size)`` environment factory (None: the benchmark's
+            ``env_factory()``); must be picklable (a module-level function) for several workers.
         on_record: Called with each record after it is written (e.g. to report progress elsewhere).
         policy: A policy already loaded, with the checkpoint ``meta`` of :meth:`BatchedPolicy.from_run`
             (``step``, ``cameras``, ``state_dim``, ``action_dim``; None: the run's latest checkpoint).
@@ -95,9 +96,15 @@ def evaluate(
     (run,) = load_experiment(run_dir / "config.yaml")
     config = run.config
     cfg = merge_eval_config(config.eval, overrides)
-    demos = cfg.demos or (config.data.tabletop.demos if config.data.tabletop else "cross")
-    bench = load_benchmark(Path(config.data.dataset).parent)
     data = config.data
+    demos = cfg.demos or (data.benchmark.demos if data.benchmark is not None else "cross")
+    bench = benchmark_for(data.benchmark, data.dataset)
+    external = bench.external_evaluation(run_dir, cfg.executed_steps, cfg.episodes)
+    if external:
+        raise InvalidInputError(
+            f"{run_dir}: the {bench.config.type} benchmark's episodes run in its own environment, not in "
+            "dcvla eval; evaluate with\n  " + "\n  ".join(external)
+        )
     cache = (
         (Path(data.demo_cache_dir) if data.demo_cache_dir else default_cache_dir())
         if data.cache_demo_features
@@ -113,10 +120,10 @@ def evaluate(
             f"eval.executed_steps: {cfg.executed_steps} exceeds the policy's action horizon "
             f"H = {policy.action_horizon} (actions per chunk); use at most {policy.action_horizon}"
         )
-    cameras = env_cameras(meta["cameras"], run_dir)
-    check_image_size(bench, Path(meta.get("dataset", data.dataset)), meta["cameras"])
-    episodes = select_episodes(
-        bench, demos, cfg.tasks, cfg.episodes, cfg.max_steps, cfg.seed, cfg.videos_per_task, cfg.split
+    cameras = bench.env_cameras(meta["cameras"], run_dir)
+    bench.check_training_data(Path(meta.get("dataset", data.dataset)), meta["cameras"])
+    episodes = bench.eval_episodes(
+        demos, cfg.tasks, cfg.episodes, cfg.max_steps, cfg.seed, cfg.videos_per_task, cfg.split
     )
     tasks = list(dict.fromkeys(e.task for e in episodes))
     splits = {e.task: e.split for e in episodes}
@@ -130,14 +137,16 @@ def evaluate(
         "max_steps": cfg.max_steps,
         "seed": cfg.seed,
     }
-    source = DemoSource(policy.policy.method.data_requirements(), bench.demo_root(demos), bench.root, demos)
+    source = DemoSource(
+        policy.policy.method.data_requirements(), bench.eval_demo_root(demos), bench.training_pairs(demos)
+    )
     rec.check_settings(eval_dir, settings, overwrite)
     wanted = {e.key for e in episodes}
     done = [r for r in rec.read_records(eval_dir / rec.EPISODES) if (r["task"], r["seed_index"]) in wanted]
     finished = {(r["task"], r["seed_index"]) for r in done}
     todo = [e for e in episodes if e.key not in finished]
-    if make_env is None and bench.generation.get("privileged_state"):
-        make_env = functools.partial(make_tabletop_env, privileged_state=True)
+    if make_env is None:
+        make_env = bench.env_factory()
     rollouts = Rollouts(
         policy,
         source,

@@ -17,8 +17,8 @@ from typing import Any
 
 import numpy as np
 
+from framework.core.benchmark import EvalEpisode
 from framework.core.errors import DcvlaError, InvalidInputError
-from framework.evaluation.benchmark import EvalEpisode
 from framework.evaluation.demos import DemoSource
 from framework.evaluation.workers import InlineWorker, ProcessWorker, Worker, WorkerDied, wait_ready
 from framework.inference import BatchedPolicy, EpisodeSession
@@ -59,7 +59,7 @@ class Rollouts:
         workers: Environment workers (1: in this process).
         executed_steps: Actions of each chunk executed before re-planning.
         draw_traces: Ask the policy for predicted traces while recording an episode.
-        make_env: Environment factory for the workers (None: the Panda tabletop env).
+        make_env: Environment factory of the workers (the benchmark's ``env_factory()``).
         state_dim: The policy's state size (checked against the env's).
         action_dim: The policy's action size (checked against the env's).
     """
@@ -73,7 +73,7 @@ class Rollouts:
         workers: int,
         executed_steps: int,
         draw_traces: bool,
-        make_env: Callable[..., Any] | None,
+        make_env: Callable[..., Any],
         state_dim: int,
         action_dim: int,
     ) -> None:

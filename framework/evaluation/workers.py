@@ -1,4 +1,4 @@
-"""Environment workers: each runs one tabletop episode at a time and executes the action chunks it is sent.
+"""Environment workers: each runs one benchmark episode at a time and executes the action chunks it is sent.
 
 Protocol (messages are tuples; replies are ``(kind, payload)``):
 
@@ -41,21 +41,6 @@ class WorkerDied(RuntimeError):
     """An environment worker process ended without replying."""
 
 
-def make_tabletop_env(
-    task: str, cameras: Sequence[str], image_size: int, privileged_state: bool = False
-) -> Any:
-    """The default environment: a Panda :class:`~framework.benchmarks.tabletop.env.TabletopEnv`.
-
-    ``privileged_state``: the benchmark was generated with object state in the robot state (a debugging
-    switch, ``generation.privileged_state`` of its manifest), so the policy expects it.
-    """
-    from framework.benchmarks.tabletop.env import TabletopEnv
-
-    return TabletopEnv(
-        task, robot="panda", cameras=tuple(cameras), image_size=image_size, privileged_state=privileged_state
-    )
-
-
 def describe_error(exc: BaseException) -> str:
     """``"error: <Type>: <message>"`` (first line, at most MAX_MESSAGE characters)."""
     text = str(exc).strip().splitlines()
@@ -71,12 +56,10 @@ class EpisodeRunner:
         make_env: ``make_env(task, cameras, image_size)`` builds an environment (picklable for processes).
     """
 
-    def __init__(
-        self, cameras: Sequence[str], image_size: int, make_env: Callable[..., Any] | None = None
-    ) -> None:
+    def __init__(self, cameras: Sequence[str], image_size: int, make_env: Callable[..., Any]) -> None:
         self.cameras = tuple(cameras)
         self.image_size = image_size
-        self.make_env = make_env or make_tabletop_env
+        self.make_env = make_env
         self.env: Any = None
         self.task: str | None = None
         self.job: dict[str, Any] = {}
@@ -164,7 +147,7 @@ class EpisodeRunner:
 class InlineWorker:
     """A worker in this process: each message is answered when sent."""
 
-    def __init__(self, cameras: Sequence[str], image_size: int, make_env: Callable[..., Any] | None) -> None:
+    def __init__(self, cameras: Sequence[str], image_size: int, make_env: Callable[..., Any]) -> None:
         self.runner = EpisodeRunner(cameras, image_size, make_env)
         self._reply: tuple[str, dict[str, Any]] | None = None
         self.waitables: tuple = ()
@@ -189,7 +172,7 @@ class InlineWorker:
 
 
 def _worker_main(
-    conn: Connection, cameras: Sequence[str], image_size: int, make_env: Callable[..., Any] | None
+    conn: Connection, cameras: Sequence[str], image_size: int, make_env: Callable[..., Any]
 ) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the main process's; it closes the workers
     runner = EpisodeRunner(cameras, image_size, make_env)
@@ -215,7 +198,7 @@ class ProcessWorker:
     Args:
         cameras: Cameras to render.
         image_size: Rendered image side.
-        make_env: Environment factory (None: the Panda tabletop env).
+        make_env: Environment factory (:meth:`framework.core.benchmark.Benchmark.env_factory`).
         reply_timeout_s: Longest wait for one reply (a reset or one chunk's steps).
     """
 
@@ -223,7 +206,7 @@ class ProcessWorker:
         self,
         cameras: Sequence[str],
         image_size: int,
-        make_env: Callable[..., Any] | None,
+        make_env: Callable[..., Any],
         reply_timeout_s: float = REPLY_TIMEOUT_S,
     ) -> None:
         context = multiprocessing.get_context("spawn")  # MuJoCo's GL contexts do not survive a fork

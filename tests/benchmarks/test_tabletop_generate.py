@@ -223,14 +223,14 @@ def test_split_generation_writes_seen_seeds_and_completes_an_old_benchmark(tmp_p
         vcodec="h264",
     )
     assert [s.name for s in gen.missing_eval_slots(config, out, manifest)] == ["pick_coke-eval-00000"]
-    from framework.evaluation.benchmark import load_benchmark, select_episodes
+    from framework.benchmarks.tabletop.benchmark import TabletopBenchmarkConfig
 
-    bench = load_benchmark(out)
+    bench = TabletopBenchmarkConfig().build(out)
     with pytest.raises(
         InvalidInputError, match=r"no evaluation seeds for the seen .*pick_coke.*--split real_world"
     ):
-        select_episodes(bench, "cross", None, None, None, 0, 0, split="seen")
-    assert [e.split for e in select_episodes(bench, "cross", None, None, None, 0, 0)] == ["unseen"]
+        bench.eval_episodes("cross", None, None, None, 0, 0, split="seen")
+    assert [e.split for e in bench.eval_episodes("cross", None, None, None, 0, 0)] == ["unseen"]
     assert main([*argv, "--no-progress", "--out", str(out)]) == 0  # the command the message gives
     assert json.loads((out / gen.SEEDS_FILE).read_text())["seeds"] == seeds  # the same seeds come back
     after = {
@@ -249,7 +249,8 @@ def test_a_benchmark_generated_before_a_setting_existed_still_resumes(tmp_path: 
     assert gen._check_manifest(config, tmp_path) == {"generation": old}
     with pytest.raises(InvalidInputError, match=r"privileged_state differ: privileged_state=False"):
         gen._check_manifest(_config(privileged_state=True), tmp_path)
-    from framework.evaluation.benchmark import Benchmark
+    from framework.benchmarks.tabletop.benchmark import TabletopBenchmarkConfig
 
-    command = Benchmark(tmp_path, 64, 20, [], {**old, "privileged_state": True}).generate_command()
+    (tmp_path / gen.MANIFEST).write_text(json.dumps({"generation": {**old, "privileged_state": True}}))
+    command = TabletopBenchmarkConfig().build(tmp_path).generate_command()
     assert command.endswith(f"--privileged-state --out {tmp_path}")

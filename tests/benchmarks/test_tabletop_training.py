@@ -1,5 +1,6 @@
-"""Training on the simulated benchmark: ``data.tabletop`` generates it on first use, and SeeTraceAct trains
-on its Panda episodes with GR1 (cross-embodiment) and Panda (same-embodiment) demos and its trace labels."""
+"""Training on the simulated benchmark: ``data.benchmark`` (tabletop) generates it on first use, and
+SeeTraceAct trains on its Panda episodes with GR1 (cross-embodiment) and Panda (same-embodiment) demos
+and its trace labels."""
 
 from __future__ import annotations
 
@@ -27,7 +28,8 @@ def _experiment(tmp_path: Path, demo_set: str) -> Path:
         "data": {
             "dataset": str(root / "robot"),
             "demo_dataset": str(root / demo_set),
-            "tabletop": {
+            "benchmark": {
+                "type": "tabletop",
                 "split": None,
                 "tasks": ["press_button"],
                 "episodes": 2,

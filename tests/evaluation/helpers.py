@@ -37,7 +37,8 @@ def train_tiny_run(bench: Path, run_dir: Path, method: dict[str, Any], **evaluat
         "method": method,
         "data": {
             "dataset": str(bench / "robot"),
-            "tabletop": {
+            "benchmark": {
+                "type": "tabletop",
                 "split": None,
                 "tasks": [TASK],
                 "episodes": GENERATION["episodes"],
@@ -92,9 +93,9 @@ class FaultyEnv:
 
 def faulty_env(task: str, cameras: Any, image_size: int, *, seed: int, how: str) -> FaultyEnv:
     """``make_env`` for :func:`framework.evaluation.evaluate`: the tabletop env failing on ``seed``."""
-    from framework.evaluation.workers import make_tabletop_env
+    from framework.benchmarks.tabletop.benchmark import make_env
 
-    return FaultyEnv(make_tabletop_env(task, cameras, image_size), seed, how)
+    return FaultyEnv(make_env(task, cameras, image_size), seed, how)
 
 
 class FakeEnv:

@@ -88,7 +88,7 @@ def _policy(cameras: tuple[str, ...]):
 
 def expected_actions(seed: int, cameras: tuple[str, ...]) -> np.ndarray:
     """``(MAX_STEPS, A)``: what the env must receive, worked out without the evaluation code."""
-    from framework.evaluation.benchmark import noise_seed
+    from framework.core.benchmark import noise_seed
 
     generator = torch.Generator().manual_seed(noise_seed(seed, "press_button", 3))
     rows = []

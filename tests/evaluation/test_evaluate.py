@@ -192,18 +192,17 @@ def test_demo_pairs_get_the_whole_demo_and_a_scaled_episode_length(tabletop_benc
     from framework.evaluation.demos import DemoSource
 
     root = tabletop_bench / "eval" / "demos_gr1"
-    pair = DemoSource(
-        DataRequirements(demo_pair=DemoFramePair(interval=2, image_size=16)), root, tabletop_bench, "cross"
-    )
+    pairs = (tabletop_bench / "robot", tabletop_bench / "demos_gr1")
+    pair = DemoSource(DataRequirements(demo_pair=DemoFramePair(interval=2, image_size=16)), root, pairs)
     demo = pair.demo(1)
     length = LeRobotV3Dataset(root).episode(1).length
     robot = LeRobotV3Dataset(tabletop_bench / "robot").episode(0).length
     gr1 = LeRobotV3Dataset(tabletop_bench / "demos_gr1").episode(0).length
     assert demo.frames.shape == (length, 3, 16, 16) and demo.episode is None
     assert demo.episode_length == round(length * robot / gr1)
-    video = DemoSource(DataRequirements(demo=DemoVideo(num_frames=4)), root, tabletop_bench, "cross").demo(1)
+    video = DemoSource(DataRequirements(demo=DemoVideo(num_frames=4)), root, pairs).demo(1)
     assert video.frames.shape == (4, 3, 32, 32) and video.episode == (root, 1, "observation.images.demo")
-    assert DemoSource(DataRequirements(), root, tabletop_bench, "cross").demo(1).frames is None
+    assert DemoSource(DataRequirements(), root, pairs).demo(1).frames is None
 
 
 def test_predicted_traces_are_opt_in_and_leave_the_actions_alone(sta_run: Path, no_demo_run: Path) -> None:
@@ -253,9 +252,9 @@ def test_evaluation_demos_are_the_training_demos_sampled_the_same_way(
     import torch
 
     from framework.config.loader import load_experiment
+    from framework.core.benchmark import benchmark_for
     from framework.data.dataset import open_dataset
     from framework.data_pipeline import build_training_data, make_samples
-    from framework.evaluation.benchmark import load_benchmark
     from framework.evaluation.demos import DemoSource
     from framework.inference import BatchedPolicy
 
@@ -268,7 +267,8 @@ def test_evaluation_demos_are_the_training_demos_sampled_the_same_way(
     sample = samples[0]
     robot_episode = int(sample["episode_index"])
     _, demo_episode = samples.demo_source(robot_episode)
-    source = DemoSource(requirements, tabletop_bench / "demos_gr1", tabletop_bench, "cross")
+    bench = benchmark_for(None, tabletop_bench / "robot")  # the benchmark beside the dataset
+    source = DemoSource(requirements, tabletop_bench / "demos_gr1", bench.training_pairs("cross"))
     demo = source.demo(demo_episode)
     assert torch.equal(demo.frames, sample["demo_frames"])
     before = sorted(p.name for p in cache.rglob("*.safetensors"))
@@ -276,6 +276,5 @@ def test_evaluation_demos_are_the_training_demos_sampled_the_same_way(
     session = policy.start(sample["instruction"], demo.frames, demo.episode)
     assert sorted(p.name for p in cache.rglob("*.safetensors")) == before  # found, not encoded again
     assert session.demo
-    bench = load_benchmark(tabletop_bench)
-    kinds = {demos: open_dataset(bench.demo_root(demos)).info["robot_type"] for demos in ("cross", "same")}
+    kinds = {d: open_dataset(bench.eval_demo_root(d)).info["robot_type"] for d in ("cross", "same")}
     assert kinds == {"cross": "gr1", "same": "panda"}

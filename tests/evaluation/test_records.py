@@ -7,9 +7,10 @@ from pathlib import Path
 
 import pytest
 
+from framework.benchmarks.tabletop.benchmark import TabletopBenchmarkConfig
+from framework.core.benchmark import noise_seed
 from framework.core.errors import InvalidInputError
 from framework.evaluation import records as rec
-from framework.evaluation.benchmark import env_cameras, noise_seed
 
 RECORD = {
     "task": "t",
@@ -93,6 +94,7 @@ def test_summary_shape_and_failure_kinds(tmp_path: Path) -> None:
 
 
 def test_policy_cameras_map_to_env_cameras(tmp_path: Path) -> None:
+    env_cameras = TabletopBenchmarkConfig().build(tmp_path).env_cameras
     cams = ["observation.images.front", "observation.images.wrist"]
     assert env_cameras(cams, tmp_path) == ("front", "wrist")
     with pytest.raises(InvalidInputError, match=r"observation.images.top.*front, side, wrist"):

@@ -10,8 +10,8 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from framework.core.benchmark import EvalEpisode
 from framework.core.errors import DcvlaError
-from framework.evaluation.benchmark import EvalEpisode
 from framework.evaluation.demos import Demo
 from framework.evaluation.rollout import Rollouts
 from framework.evaluation.workers import ProcessWorker, WorkerDied, wait_ready

@@ -53,6 +53,10 @@ def test_the_forbidden_lists_name_every_other_framework_module() -> None:
         "backbones",
         "methods",
     }
+    assert set(CONTRACTS["benchmarks"]["forbidden_modules"]) == others - {
+        "framework.data",
+        "framework.benchmarks",
+    } | {"backbones", "methods"}
 
 
 @pytest.mark.parametrize(
@@ -63,6 +67,8 @@ def test_the_forbidden_lists_name_every_other_framework_module() -> None:
         ("framework/data/stats.py", "framework.evaluation.records", "data"),
         ("methods/no_demo/method.py", "framework.policy", "methods"),
         ("backbones/video/config.py", "methods.seetraceact", "plugin-layers"),
+        ("framework/benchmarks/tabletop/tasks.py", "framework.evaluation.records", "benchmarks"),
+        ("framework/evaluation/stats.py", "framework.benchmarks.tabletop.tasks", "evaluation-generic"),
     ],
 )
 def test_a_deliberate_upward_import_breaks_the_contract(

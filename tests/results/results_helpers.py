@@ -26,7 +26,10 @@ def write_grid(tmp_path: Path, grid: dict[str, Any], table: dict[str, Any] | Non
         "output_dir": str(tmp_path / "outputs"),
         "backbone": {"type": "gr00t_n15", "size": "tiny"},
         "method": {"type": "no_demo"},
-        "data": {"dataset": str(tmp_path / "nowhere" / "robot"), "tabletop": {"split": "category_balanced"}},
+        "data": {
+            "dataset": str(tmp_path / "nowhere" / "robot"),
+            "benchmark": {"type": "tabletop", "split": "category_balanced"},
+        },
         "grid": grid,
     }
     if table is not None:
@@ -81,8 +84,8 @@ def run_dir(tmp_path: Path, name: str, labels: str) -> Path:
 
 MAIN_GRID = {
     "method": {"description": ["vid2robot", "seetraceact"]},
-    "split": {"data.tabletop.split": ["category_balanced", "precision_sensitive"]},
-    "demos": {"data.tabletop.demos": ["same", "cross"]},
+    "split": {"data.benchmark.split": ["category_balanced", "precision_sensitive"]},
+    "demos": {"data.benchmark.demos": ["same", "cross"]},
 }
 MAIN_TABLE = {
     "kind": "main",

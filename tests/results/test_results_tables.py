@@ -124,7 +124,7 @@ def test_main_csv(tmp_path: Path) -> None:
 
 ABLATION_GRID = {
     "row": {"description": ["no_demo", "no_trace", "full"]},
-    "split": {"data.tabletop.split": ["category_balanced", "precision_sensitive"]},
+    "split": {"data.benchmark.split": ["category_balanced", "precision_sensitive"]},
 }
 
 

@@ -1,10 +1,11 @@
 """A robosuite tabletop benchmark: 12 demo-conditioned tasks for the Panda and the GR1 humanoid.
 
-Importing this package picks MuJoCo's offscreen GL backend (``MUJOCO_GL``: egl, else osmesa, unless already
-set; :mod:`framework.benchmarks.gl`), and
-filters robosuite's INFO/WARNING chatter (its import-time warnings included) out of its logger. The
-robosuite-dependent modules (``objects``, ``scene``, ``env``, ``experts``) import it through that function;
-``tasks`` and ``plans`` import nothing heavy.
+Importing this package filters robosuite's INFO/WARNING chatter (its import-time warnings included) out of
+its logger, and nothing else: the modules that import robosuite (``scene``, ``env``, ``experts``, and
+``objects`` inside its functions) first pick MuJoCo's offscreen GL backend (``MUJOCO_GL``: egl, else
+osmesa, unless already set; :mod:`framework.benchmarks.gl`), so validating an experiment file or listing
+the tasks leaves the environment alone. ``tasks``, ``splits``, ``plans`` and ``benchmark`` import nothing
+heavy.
 """
 
 from __future__ import annotations
@@ -13,8 +14,6 @@ import logging
 from types import ModuleType
 
 from framework.benchmarks.gl import select_gl_backend
-
-select_gl_backend()
 
 ROBOSUITE_LOGGER = "robosuite_logs"  # robosuite's logger name (robosuite.utils.log_utils)
 
@@ -36,7 +35,12 @@ quiet_robosuite_log()
 
 
 def import_robosuite() -> ModuleType:
-    """Import robosuite with its log quieted to errors; raises ImportError when it is not installed."""
+    """Pick the GL backend, then import robosuite with its log quieted to errors.
+
+    Raises:
+        ImportError: robosuite is not installed.
+    """
+    select_gl_backend()
     quiet_robosuite_log()
     import robosuite
 

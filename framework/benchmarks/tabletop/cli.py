@@ -1,9 +1,8 @@
-"""The tabletop benchmark's commands: ``dcvla data generate tabletop`` and ``dcvla benchmark info``."""
+"""The tabletop benchmark's command: ``dcvla data generate tabletop``."""
 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from typing import Any
 
@@ -62,20 +61,6 @@ def print_manifest(manifest: dict[str, Any], out: str) -> None:
         )
 
 
-def _cmd_info(args: argparse.Namespace) -> int:
-    if args.benchmark == "robocasa_dc":
-        from framework.benchmarks.robocasa_dc.info import benchmark_info, print_benchmark_info
-    else:
-        from framework.benchmarks.tabletop.info import benchmark_info, print_benchmark_info
-
-    info = benchmark_info()
-    if args.json:
-        print(json.dumps(info, indent=2))
-    else:
-        print_benchmark_info(info)
-    return 0
-
-
 def add_generate_command(data: Any) -> None:
     """``dcvla data generate tabletop ...`` under the ``data`` sub-parsers."""
     generate = data.add_parser("generate", help="generate a simulated benchmark's datasets").add_subparsers(
@@ -108,14 +93,3 @@ def add_generate_command(data: Any) -> None:
     p.add_argument("--out", required=True, help="output directory (a killed run resumes here)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_generate)
-
-
-def add_benchmark_command(sub: Any) -> None:
-    """``dcvla benchmark info tabletop|robocasa_dc`` under the root sub-parsers."""
-    bench = sub.add_parser("benchmark", help="simulated benchmarks").add_subparsers(
-        dest="benchmark_command", required=True
-    )
-    p = bench.add_parser("info", help="tasks, instructions, categories, TIR and splits of a benchmark")
-    p.add_argument("benchmark", choices=["tabletop", "robocasa_dc"], help="benchmark name")
-    p.add_argument("--json", action="store_true", help="machine-readable output")
-    p.set_defaults(func=_cmd_info)

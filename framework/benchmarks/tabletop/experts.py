@@ -13,6 +13,10 @@ Run ``python -m framework.benchmarks.tabletop.experts --episodes 10`` for the su
 
 from __future__ import annotations
 
+from framework.benchmarks.tabletop import import_robosuite
+
+import_robosuite()  # before robosuite's own imports below: the GL backend, quiet logs, a clear error
+
 import argparse
 import time
 from typing import Any

@@ -49,21 +49,24 @@ from typing import Any
 
 import numpy as np
 
+from framework.benchmarks.tabletop.files import (
+    DEMO_PANDA_SET,
+    DEMO_SET,
+    ENV_CAMERAS,
+    EVAL_DIR,
+    EVAL_GR1_SET,
+    EVAL_PANDA_SET,
+    MANIFEST,
+    ROBOT_SET,
+    SEEDS_FILE,
+)
 from framework.core.atomic import atomic_write_file, atomic_write_text
 from framework.core.errors import InvalidInputError
 
 log = logging.getLogger(__name__)
 
-ROBOT_SET = "robot"  # Panda training episodes
-DEMO_SET = "demos_gr1"  # their paired GR1 demonstrations
-DEMO_PANDA_SET = "demos_panda"  # same-embodiment demos: each robot episode seen by its task's demo camera
-EVAL_DIR = "eval"  # evaluation seeds and their demos
-EVAL_GR1_SET = f"{EVAL_DIR}/demos_gr1"  # cross-embodiment demos of the evaluation seeds
-EVAL_PANDA_SET = f"{EVAL_DIR}/demos_panda"  # same-embodiment demos of the evaluation seeds
-SEEDS_FILE = f"{EVAL_DIR}/seeds.json"  # evaluation seeds, initial states and demo episode indices
-MANIFEST = "benchmark.json"  # settings, datasets and expert success counts of a generated benchmark
 STAGING = ".staging"  # finished slots, one file each (removed once every dataset is assembled)
-ROBOT_CAMERAS = ("front", "side", "wrist")  # cameras of the robot dataset (the policy's views)
+ROBOT_CAMERAS = ENV_CAMERAS  # cameras of the robot dataset (the policy's views)
 DEMO_KEY = "observation.images.demo"  # the demo camera's images in the demo datasets
 SPLIT_IDS = {"train": 0, "eval": 1}  # keeps training and evaluation seeds apart
 

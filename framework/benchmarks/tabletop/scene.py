@@ -12,6 +12,10 @@ one seed gives one layout whichever robot stands at the table.
 
 from __future__ import annotations
 
+from framework.benchmarks.tabletop import import_robosuite
+
+import_robosuite()  # before robosuite's own imports below: the GL backend, quiet logs, a clear error
+
 from collections.abc import Mapping, Sequence
 
 import numpy as np
