@@ -48,6 +48,8 @@ train:
 
 eval:
   executed_steps: 8     # of each H = 16 chunk
+  max_steps: 150        # per episode (the slowest expert of these tasks takes 138; the tasks' own limits,
+                        # 200-700, made evaluation 5 of the 8 minutes per method)
   workers: 2            # 2 environment processes, their chunk requests batched
   videos_per_task: 1    # outputs/quickstart/<run>/eval/videos/
 

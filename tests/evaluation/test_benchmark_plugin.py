@@ -191,3 +191,23 @@ def test_a_benchmark_registered_from_a_test_module_trains_and_evaluates_through_
     summary = json.loads((run / "eval" / "summary.json").read_text())
     assert summary["episodes"] == len(SEEDS)
     assert summary["successes"] == sum(e["success"] for e in logged.values())
+
+
+def test_a_run_saved_with_the_old_tabletop_key_is_the_same_finished_run(
+    no_demo_run: Path, tmp_path: Path
+) -> None:
+    """A run directory written before benchmarks were plugins (``data.tabletop`` in its config.yaml) is
+    found finished by the same experiment in today's form, not refused as a different config."""
+    from framework.config.loader import load_experiment
+    from framework.train import train
+    from tests.evaluation.conftest import copy_run
+
+    old = copy_run(no_demo_run, tmp_path / "old_run")
+    saved = yaml.safe_load((old / "config.yaml").read_text())
+    benchmark = saved["data"].pop("benchmark")
+    assert benchmark.pop("type") == "tabletop"
+    saved["data"]["tabletop"] = benchmark
+    (old / "config.yaml").write_text(yaml.safe_dump(saved, sort_keys=False))
+    (run,) = load_experiment(no_demo_run.parent / f"{no_demo_run.name}.yaml")
+    result = train(run, old, resume=True, progress=False)
+    assert result.step == 2 and result.run_dir == old
