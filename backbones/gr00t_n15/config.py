@@ -28,7 +28,6 @@ class Gr00tN15Config(RegisteredConfig):
     init (no ``pretrained``) a frozen LLM stays random: experiment files choose the flags.
     """
 
-    type: Literal["gr00t_n15"] = "gr00t_n15"  # registry key
     size: Literal["tiny", "small", "n1.5"] = "small"  # dimension preset (backbones/gr00t_n15/dims.py)
     pretrained: str | None = None  # local dir of nvidia/GR00T-N1.5-3B (config.json + safetensors)
     tokenizer: str | None = None  # local HF tokenizer dir (needed with real weights); None: offline bytes

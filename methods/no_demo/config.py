@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Literal
+from typing import TYPE_CHECKING
 
 from framework.core import METHODS, MethodConfig
 
@@ -17,8 +17,6 @@ class NoDemoConfig(MethodConfig):
 
     It has no hyperparameters of its own: everything that matters is in ``backbone`` and ``train``.
     """
-
-    type: Literal["no_demo"] = "no_demo"  # registry key
 
     def build(self, backbone: Gr00tN15) -> NoDemoMethod:
         """Create the (parameter-free) method."""

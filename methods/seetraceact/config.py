@@ -30,7 +30,6 @@ class SeeTraceActConfig(MethodConfig):
         "perceiver_head_dim": 16,
     }
 
-    type: Literal["seetraceact"] = "seetraceact"  # registry key
     # --- demo video (hook 1) ---
     video_encoder: Literal["vjepa2", "siglip"] = "vjepa2"  # ablation: siglip = w/o action-aware encoder
     encoder_size: Literal["tiny", "small", "vitl"] = "vitl"  # V-JEPA 2 preset (vitl = ViT-L fpc64-256)

@@ -25,7 +25,6 @@ class UniSkillConfig(MethodConfig):
 
     tiny_overrides: ClassVar[dict[str, Any]] = {"isd_size": "tiny"}
 
-    type: Literal["uniskill"] = "uniskill"  # registry key
     isd_size: Literal["tiny", "full"] = "full"  # ISD preset (full = the official IDM dims)
     isd_pretrained: str | None = None  # ISD weights (official idm.pth or `dcvla pretrain uniskill-isd`)
     depth_pretrained: str | None = None  # local HF dir of Depth-Anything-V2-Small-hf (None: random init)

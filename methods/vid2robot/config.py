@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Any, ClassVar, Literal
+from typing import TYPE_CHECKING, Any, ClassVar
 
 from pydantic import Field
 
@@ -34,7 +34,6 @@ class Vid2RobotConfig(MethodConfig):
         "embed_dim": 16,
     }
 
-    type: Literal["vid2robot"] = "vid2robot"  # registry key
     # --- demo video (hook 1) ---
     num_frames: int = Field(64, ge=1)  # demo (and robot-video) frames sampled uniformly over the episode
     encoder_image_size: int | None = Field(None, ge=14)  # SigLIP input side; None: the backbone's (224)

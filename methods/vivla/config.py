@@ -32,7 +32,6 @@ class ViVLAConfig(MethodConfig):
         "laq_size": "tiny",
     }
 
-    type: Literal["vivla"] = "vivla"  # registry key
     # --- demo video (hook 1), exactly as SeeTraceAct ---
     video_encoder: Literal["vjepa2"] = "vjepa2"  # fixed: ViVLA shares SeeTraceAct's action-aware encoder
     encoder_size: Literal["tiny", "small", "vitl"] = "vitl"  # V-JEPA 2 preset (vitl = ViT-L fpc64-256)

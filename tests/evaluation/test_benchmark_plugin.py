@@ -15,7 +15,7 @@ import json
 from collections.abc import Sequence
 from pathlib import Path
 from types import SimpleNamespace
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 import yaml
@@ -140,8 +140,6 @@ class ToyBenchmark(Benchmark):
 
 class ToyBenchmarkConfig(BenchmarkConfig):
     """``data.benchmark: {type: toy_reach}``."""
-
-    type: Literal["toy_reach"] = "toy_reach"
 
     def default_root(self, output_dir: str) -> str:
         return f"{output_dir}/datasets/toy_reach"

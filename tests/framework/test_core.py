@@ -47,3 +47,24 @@ def test_the_plugin_guide_imports_only_the_public_surface() -> None:
             assert name in core.__all__, (
                 f"docs/plugins.md imports {name}, which framework.core does not export"
             )
+
+
+def test_the_registry_key_is_written_once_and_is_the_config_type() -> None:
+    from pydantic import ValidationError
+
+    from framework.core import RegisteredConfig, Registry
+    from methods.no_demo.config import NoDemoConfig
+
+    registry = Registry("thing")
+
+    @registry.register("widget")
+    class WidgetConfig(RegisteredConfig):
+        size: int = 1  # a field
+
+    assert WidgetConfig().type == "widget"
+    assert WidgetConfig.model_validate({"size": 2}).dump() == {"type": "widget", "size": 2}
+    with pytest.raises(
+        ValidationError, match=r"'gadget' does not select WidgetConfig \(registered as 'widget'\)"
+    ):
+        WidgetConfig.model_validate({"type": "gadget"})
+    assert NoDemoConfig().type == "no_demo"  # the built-in configs carry no second copy of their key

@@ -20,7 +20,7 @@ import json
 import shlex
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 from pydantic import model_validator
 
@@ -40,7 +40,6 @@ EVAL_DEMOS = {"cross": "eval/demos_gr1", "same": "eval/demos_panda"}  # demo kin
 class RoboCasaBenchmarkConfig(BenchmarkConfig):
     """RoboCasa-DC (paper §4): 24 RoboCasa v0.2 kitchen tasks, two splits, same- or cross-embodiment demos."""
 
-    type: Literal["robocasa_dc"] = "robocasa_dc"  # registry key
     split: str = "category_balanced"  # category_balanced | precision_sensitive | all_tasks (Table 3)
     root: str = "/data/robocasa_dc"  # where the merged datasets and the evaluation demos were put
     # the RoboCasa v0.2 environment's interpreter, shown in the evaluation commands (None: a placeholder)

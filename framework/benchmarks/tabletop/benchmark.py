@@ -53,7 +53,6 @@ class TabletopBenchmarkConfig(BenchmarkConfig):
     paired GR1 demos ``<dir>/demos_gr1``, the evaluation seeds and their demos ``<dir>/eval``.
     """
 
-    type: Literal["tabletop"] = "tabletop"  # registry key
     # train on its seen tasks; eval seeds for its unseen tasks and held-out seeds of its seen ones (None: all)
     split: str | None = "real_world"
     tasks: list[str] | None = None  # restrict to these tasks (None: every task of the split)

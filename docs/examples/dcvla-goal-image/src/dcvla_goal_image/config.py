@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Literal
+from typing import TYPE_CHECKING
 
 from pydantic import Field, model_validator
 
@@ -17,7 +17,6 @@ if TYPE_CHECKING:
 class GoalImageConfig(MethodConfig):
     """Condition on the demo's last frame as patch tokens, plus learnable query tokens."""
 
-    type: Literal["goal_image"] = "goal_image"  # registry key
     image_size: int = Field(32, ge=8)  # goal frame resized to this square size, pixels
     patch_size: int = Field(8, ge=2)  # square patch size; image_size must be a multiple
     num_query_tokens: int = Field(2, ge=0)  # learnable query tokens (hook 2)
