@@ -54,7 +54,8 @@ def test_every_config_field_has_a_comment():
         match = re.match(r"    (\w+): .+ = ", line)
         if match:
             lines[match.group(1)] = (line, source[index - 1])
-    assert set(lines) == set(Gr00tN15Config.model_fields)
+    # `type` is RegisteredConfig's (commented there), filled from the registry key
+    assert set(lines) == set(Gr00tN15Config.model_fields) - {"type"}
     for name, (line, previous) in lines.items():
         assert "#" in line or previous.strip().startswith("#"), name
 
