@@ -24,6 +24,7 @@ from typing import Any
 
 from pydantic import model_validator
 
+from framework.benchmarks.robocasa_dc.info import benchmark_info, print_benchmark_info
 from framework.benchmarks.robocasa_dc.splits import EVAL_SEEDS, SPLITS
 from framework.benchmarks.robocasa_dc.tasks import TASKS
 from framework.core.benchmark import Benchmark, BenchmarkConfig, EnvFactory, EvalEpisode, noise_seed
@@ -210,19 +211,8 @@ class RoboCasaBenchmark(Benchmark):
     def check_training_data(self, dataset_root: Path, policy_cameras: Sequence[str]) -> None:
         """Nothing to check here: the client resizes RoboCasa's renders to the served policy's size."""
 
-    @classmethod
-    def info(cls) -> dict[str, Any]:
-        """:func:`framework.benchmarks.robocasa_dc.info.benchmark_info`."""
-        from framework.benchmarks.robocasa_dc.info import benchmark_info
-
-        return benchmark_info()
-
-    @classmethod
-    def print_info(cls, info: dict[str, Any]) -> None:
-        """:func:`framework.benchmarks.robocasa_dc.info.print_benchmark_info`."""
-        from framework.benchmarks.robocasa_dc.info import print_benchmark_info
-
-        print_benchmark_info(info)
+    info = staticmethod(benchmark_info)  # dcvla benchmark info --json
+    print_info = staticmethod(print_benchmark_info)  # dcvla benchmark info
 
 
 RoboCasaBenchmarkConfig.benchmark_class = RoboCasaBenchmark

@@ -29,6 +29,7 @@ from framework.benchmarks.tabletop.files import (
     SEEDS_FILE,
     TRAINING_DEMOS,
 )
+from framework.benchmarks.tabletop.info import benchmark_info, print_benchmark_info
 from framework.core.benchmark import Benchmark, BenchmarkConfig, EnvFactory, EvalEpisode, noise_seed
 from framework.core.errors import InvalidInputError, did_you_mean
 from framework.core.registry import BENCHMARKS
@@ -343,19 +344,8 @@ class TabletopBenchmark(Benchmark):
             )
         return names
 
-    @classmethod
-    def info(cls) -> dict[str, Any]:
-        """:func:`framework.benchmarks.tabletop.info.benchmark_info`."""
-        from framework.benchmarks.tabletop.info import benchmark_info
-
-        return benchmark_info()
-
-    @classmethod
-    def print_info(cls, info: dict[str, Any]) -> None:
-        """:func:`framework.benchmarks.tabletop.info.print_benchmark_info`."""
-        from framework.benchmarks.tabletop.info import print_benchmark_info
-
-        print_benchmark_info(info)
+    info = staticmethod(benchmark_info)  # dcvla benchmark info --json
+    print_info = staticmethod(print_benchmark_info)  # dcvla benchmark info
 
 
 TabletopBenchmarkConfig.benchmark_class = TabletopBenchmark
