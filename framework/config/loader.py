@@ -232,9 +232,9 @@ def _migrate_tabletop(data: dict[str, Any], source: str, errors: list[tuple[str,
             ("data.tabletop", "given beside a data.benchmark of another type; it is data.benchmark now")
         )
         return
-    run_dir_config = Path(source).name == "config.yaml" and (Path(source).parent / "run.json").is_file()
     if source not in _MIGRATED:  # a run directory's own config.yaml is not the user's to rename: quietly
         _MIGRATED.add(source)
+        run_dir_config = Path(source).name == "config.yaml" and (Path(source).parent / "run.json").is_file()
         log.log(
             logging.DEBUG if run_dir_config else logging.WARNING,
             "%s: data.tabletop is read as data.benchmark: {type: tabletop, ...}; rename it (same keys)",

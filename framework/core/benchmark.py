@@ -230,6 +230,37 @@ class Benchmark(ABC):
         """Print :meth:`info` for people (``dcvla benchmark info NAME``)."""
 
 
+def check_eval_split(split: str) -> None:
+    """Refuse an ``eval.split`` other than ``seen``, ``unseen`` or ``all``.
+
+    Raises:
+        InvalidInputError: Any other value.
+    """
+    if split not in SPLITS:
+        raise InvalidInputError(f"eval.split: expected seen, unseen or all, got {split!r}")
+
+
+def read_json_object(path: Path, missing: str) -> dict[str, Any]:
+    """A benchmark file that must hold a JSON object.
+
+    Args:
+        path: The file.
+        missing: What to do when it is absent (appended to the error).
+
+    Raises:
+        InvalidInputError: Missing, unreadable, or not an object, naming the file.
+    """
+    if not path.is_file():
+        raise InvalidInputError(f"{path}: missing; {missing}")
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise InvalidInputError(f"{path}: unreadable ({exc})") from exc
+    if not isinstance(data, dict):
+        raise InvalidInputError(f"{path}: expected a JSON object")
+    return data
+
+
 def noise_seed(seed: int, task: str, eval_seed: int) -> int:
     """The policy-noise seed of one episode: a pure function of its env seed, task and ``eval.seed``."""
     sequence = np.random.SeedSequence([int(eval_seed), zlib.crc32(task.encode()), int(seed)])
@@ -244,11 +275,7 @@ def manifest_benchmark(root: str | Path) -> str | None:
     path = Path(root) / MANIFEST
     if not path.is_file():
         return None
-    try:
-        data = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise InvalidInputError(f"{path}: unreadable ({exc})") from exc
-    name = data.get("benchmark", DEFAULT_BENCHMARK) if isinstance(data, dict) else None
+    name = read_json_object(path, "no manifest").get("benchmark", DEFAULT_BENCHMARK)
     if not isinstance(name, str):
         raise InvalidInputError(f"{path}: expected a JSON object whose 'benchmark' is a name")
     return name

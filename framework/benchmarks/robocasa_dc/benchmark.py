@@ -16,7 +16,7 @@ the commands, which ``dcvla eval`` prints for a RoboCasa-DC run), and the client
 
 from __future__ import annotations
 
-import json
+import functools
 import shlex
 from collections.abc import Sequence
 from pathlib import Path
@@ -27,7 +27,15 @@ from pydantic import model_validator
 from framework.benchmarks.robocasa_dc.info import benchmark_info, print_benchmark_info
 from framework.benchmarks.robocasa_dc.splits import EVAL_SEEDS, SPLITS
 from framework.benchmarks.robocasa_dc.tasks import TASKS
-from framework.core.benchmark import Benchmark, BenchmarkConfig, EnvFactory, EvalEpisode, noise_seed
+from framework.core.benchmark import (
+    Benchmark,
+    BenchmarkConfig,
+    EnvFactory,
+    EvalEpisode,
+    check_eval_split,
+    noise_seed,
+    read_json_object,
+)
 from framework.core.errors import InvalidInputError, did_you_mean
 from framework.core.registry import BENCHMARKS
 
@@ -90,17 +98,15 @@ class RoboCasaBenchmark(Benchmark):
                 f"merge, not generated ({DATA_DOCS}, 'Data layout'); or set data.benchmark.root"
             )
 
-    def _info(self) -> dict[str, Any]:
-        path = self.training_set / "meta" / "info.json"
-        try:
-            return json.loads(path.read_text())
-        except (OSError, json.JSONDecodeError) as exc:
-            raise InvalidInputError(f"{path}: unreadable ({exc})") from exc
+    @functools.cached_property
+    def training_info(self) -> dict[str, Any]:
+        """The training set's ``meta/info.json`` (read once)."""
+        return read_json_object(self.training_set / "meta" / "info.json", f"see {DATA_DOCS}, 'Data layout'")
 
     @property
     def image_size(self) -> int:
         """The training set's first camera's height (the client resizes RoboCasa's renders to it)."""
-        features = self._info().get("features", {})
+        features = self.training_info.get("features", {})
         shapes = [f["shape"] for f in features.values() if f.get("dtype") in ("video", "image")]
         if not shapes:
             raise InvalidInputError(f"{self.training_set / 'meta' / 'info.json'}: no camera feature")
@@ -109,7 +115,7 @@ class RoboCasaBenchmark(Benchmark):
     @property
     def fps(self) -> int:
         """The training set's ``fps`` (RoboCasa controls at 20 Hz)."""
-        return int(self._info().get("fps", 20))
+        return int(self.training_info.get("fps", 20))
 
     def tasks_of(self, split: str) -> list[str]:
         """The evaluation tasks of ``split`` (``"unseen"``: held out; ``"seen"``: trained; ``"all"``)."""
@@ -134,8 +140,7 @@ class RoboCasaBenchmark(Benchmark):
         Raises:
             InvalidInputError: A task that is not one of the split's evaluation tasks.
         """
-        if split not in ("seen", "unseen", "all"):
-            raise InvalidInputError(f"eval.split: expected seen, unseen or all, got {split!r}")
+        check_eval_split(split)
         available = self.tasks_of(split)
         for task in tasks or []:
             if task not in available:

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import functools
 import hashlib
-import json
 import logging
 import os
 from collections.abc import Sequence
@@ -30,7 +29,15 @@ from framework.benchmarks.tabletop.files import (
     TRAINING_DEMOS,
 )
 from framework.benchmarks.tabletop.info import benchmark_info, print_benchmark_info
-from framework.core.benchmark import Benchmark, BenchmarkConfig, EnvFactory, EvalEpisode, noise_seed
+from framework.core.benchmark import (
+    Benchmark,
+    BenchmarkConfig,
+    EnvFactory,
+    EvalEpisode,
+    check_eval_split,
+    noise_seed,
+    read_json_object,
+)
 from framework.core.errors import InvalidInputError, did_you_mean
 from framework.core.registry import BENCHMARKS
 
@@ -118,18 +125,6 @@ def make_env(task: str, cameras: Sequence[str], image_size: int, privileged_stat
     )
 
 
-def _read_json(path: Path, what: str) -> dict[str, Any]:
-    if not path.is_file():
-        raise InvalidInputError(f"{path}: missing; {what}")
-    try:
-        data = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise InvalidInputError(f"{path}: unreadable ({exc})") from exc
-    if not isinstance(data, dict):
-        raise InvalidInputError(f"{path}: expected a JSON object")
-    return data
-
-
 class TabletopBenchmark(Benchmark):
     """A tabletop benchmark directory: its generation settings (``benchmark.json``) and seeds."""
 
@@ -162,7 +157,7 @@ class TabletopBenchmark(Benchmark):
         hint = (
             "dcvla eval needs a run trained on a generated tabletop benchmark (dcvla data generate tabletop)"
         )
-        generation = _read_json(self.root / MANIFEST, hint).get("generation")
+        generation = read_json_object(self.root / MANIFEST, hint).get("generation")
         if not isinstance(generation, dict) or not isinstance(generation.get("image_size"), int):
             raise InvalidInputError(f"{self.root / MANIFEST}: expected generation.image_size (int)")
         return generation
@@ -175,9 +170,9 @@ class TabletopBenchmark(Benchmark):
             InvalidInputError: A missing or malformed file, naming the file and key.
         """
         path = self.root / SEEDS_FILE
-        seeds = _read_json(path, "the benchmark has no evaluation seeds (dcvla data generate tabletop)").get(
-            "seeds"
-        )
+        seeds = read_json_object(
+            path, "the benchmark has no evaluation seeds (dcvla data generate tabletop)"
+        ).get("seeds")
         if not isinstance(seeds, list):
             raise InvalidInputError(f"{path}: expected a 'seeds' list")
         for i, entry in enumerate(seeds):
@@ -261,8 +256,7 @@ class TabletopBenchmark(Benchmark):
         """
         from framework.benchmarks.tabletop.tasks import get_task
 
-        if split not in ("seen", "unseen", "all"):
-            raise InvalidInputError(f"eval.split: expected seen, unseen or all, got {split!r}")
+        check_eval_split(split)
         available = [t for t in self.tasks if split == "all" or self.split_of(t) == split]
         lacking = [t for t in self.trained_tasks if t not in self.tasks]
         if lacking and split in ("seen", "all"):
