@@ -157,6 +157,10 @@ class DemoVideoEncoder(nn.Module, ABC):
             tokens = self._encode(frames)
         return tokens.float()
 
+    def video_features(self, frames: torch.Tensor) -> torch.Tensor:
+        """The video feature tokens ``(B, N, C)`` of ``frames`` (all of this encoder's output)."""
+        return self(frames)
+
     def _context(self, device: torch.device) -> contextlib.ExitStack:
         stack = contextlib.ExitStack()
         if self.frozen:

@@ -33,9 +33,6 @@ if TYPE_CHECKING:
     from backbones.gr00t_n15.model import Gr00tN15
     from framework.config.schema import DataConfig
 
-# Batch key of demo video tokens computed once per episode at inference (Method.prepare_demo_features).
-DEMO_VIDEO_TOKENS = "demo_video_tokens"
-
 
 @dataclass(frozen=True)
 class ExtraFeature:
@@ -156,6 +153,9 @@ class Method(nn.Module, ABC):
 
     config_class: ClassVar[type[MethodConfig]]
     training_only_modules: ClassVar[tuple[str, ...]] = ()
+    # old state-dict key prefix -> new prefix (relative to the method) of a renamed submodule, so that the
+    # checkpoints written before the rename still load, e.g. {"resampler.": "demo_tokens.resampler."}
+    checkpoint_renames: ClassVar[dict[str, str]] = {}
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)
@@ -169,6 +169,8 @@ class Method(nn.Module, ABC):
         super().__init__()
         self.config = config
         self.hidden_size = backbone.hidden_size
+        if self.checkpoint_renames:
+            self.register_load_state_dict_pre_hook(_rename_checkpoint_keys)
 
     def data_requirements(self) -> DataRequirements:
         """Extra batch keys this method reads (default: none)."""
@@ -230,7 +232,8 @@ class Method(nn.Module, ABC):
         Called by :meth:`prepare_demo` and, when the features come from the demo-feature cache, by
         :meth:`framework.inference.BatchedPolicy.start`, always in eval mode without gradients. Methods whose
         video tokens depend on the demo alone override it to compute them here, once per episode instead
-        of at every chunk (:data:`DEMO_VIDEO_TOKENS`); :meth:`hook_inputs` then reads them when not training.
+        of at every chunk (:data:`framework.core.keys.DEMO_VIDEO_TOKENS`); :meth:`hook_inputs` then reads
+        them when not training.
 
         Args:
             features: ``(B, N, C)`` output of :meth:`cacheable_demo_encoder`.
@@ -273,3 +276,18 @@ class Method(nn.Module, ABC):
             method predicts no 2-D traces.
         """
         return None
+
+
+def _rename_checkpoint_keys(module: Method, state_dict: dict[str, Any], prefix: str, *_: Any) -> None:
+    """Load-state-dict pre-hook: rewrite the keys of ``module.checkpoint_renames`` to their new names.
+
+    Keys already under a new name are left as they are; an old key whose new name is also present is
+    dropped (the new one wins).
+    """
+    for key in [k for k in state_dict if k.startswith(prefix)]:
+        local = key[len(prefix) :]
+        for old, new in module.checkpoint_renames.items():
+            if local.startswith(old) and not local.startswith(new):
+                value = state_dict.pop(key)
+                state_dict.setdefault(prefix + new + local[len(old) :], value)
+                break

@@ -7,8 +7,8 @@ from typing import Any
 import torch
 from torch import nn
 
+from backbones.video import DEMO_TOKENS_RENAMES
 from framework.core import (
-    DEMO_VIDEO_TOKENS,
     BackboneOutput,
     DataRequirements,
     DemoVideo,
@@ -36,12 +36,13 @@ class SeeTraceActMethod(Method):
 
     config_class = SeeTraceActConfig
     training_only_modules = ("trace_decoder",)
+    checkpoint_renames = DEMO_TOKENS_RENAMES
 
     def __init__(self, config: SeeTraceActConfig, backbone: Any) -> None:
         super().__init__(config, backbone)
         from backbones.video.config import VideoEncoderConfig
         from backbones.video.encoders import build_demo_encoder
-        from backbones.video.perceiver import PerceiverResampler
+        from backbones.video.tokens import DemoVideoTokens
 
         self.config: SeeTraceActConfig = config
         encoder_config = VideoEncoderConfig(
@@ -52,9 +53,8 @@ class SeeTraceActMethod(Method):
             image_size=config.encoder_image_size,
             frozen=True,
         )
-        self.demo_encoder = build_demo_encoder(encoder_config, backbone)
-        self.resampler = PerceiverResampler.for_encoder(
-            self.demo_encoder,
+        self.demo_tokens = DemoVideoTokens(
+            build_demo_encoder(encoder_config, backbone),
             self.hidden_size,
             config.num_video_tokens,
             config.perceiver_depth,
@@ -95,28 +95,18 @@ class SeeTraceActMethod(Method):
 
     def cacheable_demo_encoder(self) -> nn.Module:
         """The frozen demo encoder: its features are computed once per demo and cached on disk."""
-        return self.demo_encoder
+        return self.demo_tokens.encoder
 
     # ----------------------------------------------------------------------------------------------------
     # hooks
     # ----------------------------------------------------------------------------------------------------
-    def encode_demo(self, demo_frames: torch.Tensor) -> torch.Tensor:
-        """``(B, T, 3, H, W)`` uint8 -> frozen encoder features ``(B, Ntok, C)`` (no gradient)."""
-        with torch.no_grad():
-            return self.demo_encoder(demo_frames)
-
     def prepare_demo_features(self, features: torch.Tensor) -> dict[str, torch.Tensor]:
         """The resampled video tokens ``(B, 32, D)`` once per episode (they depend on the demo alone)."""
-        return {"demo_features": features, DEMO_VIDEO_TOKENS: self.resampler(features.float())}
+        return self.demo_tokens.prepare(features)
 
     def hook_inputs(self, batch: dict[str, Any], training: bool) -> HookInputs:
         """Video tokens ``(B, 32, D)`` from the demo and the query tokens ``(B, N, D)``."""
-        video = None if training else batch.get(DEMO_VIDEO_TOKENS)
-        if video is None:
-            features = batch.get("demo_features")
-            if features is None:
-                features = self.encode_demo(batch["demo_frames"])
-            video = self.resampler(features.float())
+        video = self.demo_tokens.hook_tokens(batch, training)
         queries = self.queries.unsqueeze(0).expand(video.shape[0], -1, -1)
         return HookInputs(video_tokens=video, query_tokens=queries)
 

@@ -7,12 +7,23 @@ from typing import Any
 import torch
 from torch import nn
 
-from framework.core import BackboneOutput, DataRequirements, DemoVideo, HookInputs, Method
+from backbones.video import DEMO_TOKENS_RENAMES
+from framework.core import (
+    EPISODE_INDEX,
+    INSTRUCTION,
+    ROBOT_FEATURES,
+    ROBOT_FRAMES,
+    BackboneOutput,
+    DataRequirements,
+    DemoVideo,
+    HookInputs,
+    Method,
+)
 from methods.vid2robot.config import Vid2RobotConfig
 from methods.vid2robot.heads import Vid2RobotContrastive
 from methods.vid2robot.losses import same_value_positives
 
-ROBOT_KEYS = ("robot_frames", "robot_features")  # batch keys of the robot's own video (training only)
+ROBOT_KEYS = (ROBOT_FRAMES, ROBOT_FEATURES)  # batch keys of the robot's own video (training only)
 
 
 class Vid2RobotMethod(Method):
@@ -30,21 +41,21 @@ class Vid2RobotMethod(Method):
 
     config_class = Vid2RobotConfig
     training_only_modules = ("contrastive", "text_encoder")
+    checkpoint_renames = DEMO_TOKENS_RENAMES
 
     def __init__(self, config: Vid2RobotConfig, backbone: Any) -> None:
         super().__init__(config, backbone)
         from backbones.text.siglip import FrozenTextEncoder
         from backbones.video.config import VideoEncoderConfig
         from backbones.video.encoders import build_demo_encoder
-        from backbones.video.perceiver import PerceiverResampler
+        from backbones.video.tokens import DemoVideoTokens
 
         self.config: Vid2RobotConfig = config
         encoder_config = VideoEncoderConfig(
             kind="siglip", num_frames=config.num_frames, image_size=config.encoder_image_size, frozen=True
         )
-        self.demo_encoder = build_demo_encoder(encoder_config, backbone)
-        self.resampler = PerceiverResampler.for_encoder(
-            self.demo_encoder,
+        self.demo_tokens = DemoVideoTokens(
+            build_demo_encoder(encoder_config, backbone),
             self.hidden_size,
             config.num_video_tokens,
             config.perceiver_depth,
@@ -81,31 +92,18 @@ class Vid2RobotMethod(Method):
 
     def cacheable_demo_encoder(self) -> nn.Module:
         """The frozen SigLIP copy: demo (and robot-video) features are computed once and cached on disk."""
-        return self.demo_encoder
+        return self.demo_tokens.encoder
 
     # ----------------------------------------------------------------------------------------------------
     # hooks
     # ----------------------------------------------------------------------------------------------------
-    def encode_video(
-        self, batch: dict[str, Any], features_key: str, frames_key: str
-    ) -> tuple[torch.Tensor, torch.Tensor]:
-        """Resampled video tokens from cached features or frames (encoded without gradient).
-
-        Returns:
-            The batch tensor read (features or frames) and the tokens ``(B, Nv, D)``.
-        """
-        source = batch.get(features_key)
-        if source is not None:
-            features = source
-        else:
-            source = batch[frames_key]
-            with torch.no_grad():
-                features = self.demo_encoder(source)
-        return source, self.resampler(features.float())
+    def prepare_demo_features(self, features: torch.Tensor) -> dict[str, torch.Tensor]:
+        """The resampled video tokens ``(B, 32, D)`` once per episode (they depend on the demo alone)."""
+        return self.demo_tokens.prepare(features)
 
     def hook_inputs(self, batch: dict[str, Any], training: bool) -> HookInputs:
         """Video tokens ``(B, 32, D)`` from the demo; no query tokens."""
-        _, video = self.encode_video(batch, "demo_features", "demo_frames")
+        video = self.demo_tokens.hook_tokens(batch, training)
         # the contrastive losses read the resampled tokens before the VLM: carried to auxiliary_losses
         return HookInputs(video_tokens=video, context={"prompt": video} if training else {})
 
@@ -118,13 +116,13 @@ class Vid2RobotMethod(Method):
         """``vvcl`` (with VVCL on) and ``vtcl``, from the resampled tokens (before the VLM)."""
         prompt = hooks.context.get("prompt")
         if prompt is None:  # hook inputs made without training=True: resample
-            prompt = self.encode_video(batch, "demo_features", "demo_frames")[1]
-        text = self.text_encoder(list(batch["instruction"]))
-        text_positives = same_value_positives(list(batch["instruction"])).to(prompt.device)
+            prompt = self.demo_tokens.from_batch(batch)
+        text = self.text_encoder(list(batch[INSTRUCTION]))
+        text_positives = same_value_positives(list(batch[INSTRUCTION])).to(prompt.device)
         if self.config.vvcl is False:
             return self.contrastive(prompt, text, text_positives)
-        robot = self.encode_video(batch, "robot_features", "robot_frames")[1]
-        pair_positives = same_value_positives(batch["episode_index"]).to(prompt.device)
+        robot = self.demo_tokens.from_batch(batch, ROBOT_FEATURES, ROBOT_FRAMES)
+        pair_positives = same_value_positives(batch[EPISODE_INDEX]).to(prompt.device)
         return self.contrastive(prompt, text, text_positives, robot, pair_positives)
 
     def loss_weights(self) -> dict[str, float]:

@@ -10,8 +10,10 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from backbones.video import DEMO_TOKENS_RENAMES
 from framework.core import (
-    DEMO_VIDEO_TOKENS,
+    DEMO_FEATURES,
+    DEMO_FRAMES,
     BackboneOutput,
     DataRequirements,
     DemoVideo,
@@ -93,6 +95,20 @@ class LACTDemoEncoder(nn.Module):
     def num_frames(self) -> int:
         """``T`` frames expected per demo."""
         return self.video.num_frames
+
+    @property
+    def out_dim(self) -> int:
+        """``C``, the width of every output row."""
+        return self.video.out_dim
+
+    @property
+    def num_tokens(self) -> int:
+        """``N``, the video token rows that open the output (the label rows follow them)."""
+        return self.video.num_tokens
+
+    def video_features(self, frames: torch.Tensor) -> torch.Tensor:
+        """The V-JEPA 2 tokens ``(B, N, C)`` alone (a rollout needs no LAQ labels)."""
+        return self.video(frames)
 
     def segment_codes(self, frames: torch.Tensor) -> torch.Tensor:
         """LAQ codes of each demo segment (no gradient).
@@ -257,13 +273,14 @@ class ViVLAMethod(Method):
 
     config_class = ViVLAConfig
     training_only_modules = ("lact_head",)
+    checkpoint_renames = DEMO_TOKENS_RENAMES
 
     def __init__(self, config: ViVLAConfig, backbone: Any) -> None:
         super().__init__(config, backbone)
         from backbones.lapa.config import LAQConfig
         from backbones.video.config import VideoEncoderConfig
         from backbones.video.encoders import build_demo_encoder
-        from backbones.video.perceiver import PerceiverResampler
+        from backbones.video.tokens import DemoVideoTokens
 
         self.config: ViVLAConfig = config
         self.horizon = int(backbone.config.action_horizon)
@@ -280,9 +297,8 @@ class ViVLAMethod(Method):
         )
         laq = LAQConfig(size=config.laq_size, pretrained=config.laq_pretrained, frozen=True).build()
         regression = config.lact_loss == "regression"
-        self.demo_encoder = LACTDemoEncoder(video, laq, config.segment_boundaries(), latents=regression)
-        self.resampler = PerceiverResampler.for_encoder(
-            video,
+        self.demo_tokens = DemoVideoTokens(
+            LACTDemoEncoder(video, laq, config.segment_boundaries(), latents=regression),
             self.hidden_size,
             config.num_video_tokens,
             config.perceiver_depth,
@@ -294,6 +310,11 @@ class ViVLAMethod(Method):
         self.code_len, self.codebook, self.quant_dim = laq.code_seq_len, laq.codebook_size, laq.dims.quant_dim
         self.lact_width = self.quant_dim if regression else self.codebook  # per code position
         self.lact_head = nn.Linear(self.hidden_size, self.code_len * self.lact_width)
+
+    @property
+    def demo_encoder(self) -> LACTDemoEncoder:
+        """The frozen, cacheable demo encoder (V-JEPA 2 tokens + the demo segments' LAQ labels)."""
+        return self.demo_tokens.encoder
 
     @property
     def laq(self) -> nn.Module:
@@ -325,7 +346,7 @@ class ViVLAMethod(Method):
     def prepare_demo(self, demo_frames: torch.Tensor) -> dict[str, torch.Tensor]:
         """A rollout's per-demo entries: the V-JEPA 2 features only (the LAQ labels are training-only)."""
         with torch.no_grad():
-            return self.prepare_demo_features(self.demo_encoder.video(demo_frames))
+            return self.prepare_demo_features(self.demo_encoder.video_features(demo_frames))
 
     def prepare_demo_features(self, features: torch.Tensor) -> dict[str, torch.Tensor]:
         """The resampled video tokens ``(B, 32, D)`` once per episode (they depend on the demo alone).
@@ -334,23 +355,14 @@ class ViVLAMethod(Method):
             features: ``(B, N, C)`` video features, or the cached encoder output (video features, then
                 segment codes and latents, which rollouts do not use).
         """
-        video = self.demo_encoder.split(features)[0]
-        return {"demo_features": video, DEMO_VIDEO_TOKENS: self.resampler(video.float())}
+        return self.demo_tokens.prepare(features)
 
     # ----------------------------------------------------------------------------------------------------
     # hooks
     # ----------------------------------------------------------------------------------------------------
     def hook_inputs(self, batch: dict[str, Any], training: bool) -> HookInputs:
         """Video tokens ``(B, 32, D)`` from the demo and the LACT query tokens ``(B, S + 1, D)``."""
-        video = None if training else batch.get(DEMO_VIDEO_TOKENS)
-        if video is None:
-            features = batch.get("demo_features")
-            if features is None:
-                with torch.no_grad():
-                    features = self.demo_encoder.video(batch["demo_frames"])
-            else:
-                features = self.demo_encoder.split(features)[0]
-            video = self.resampler(features.float())
+        video = self.demo_tokens.hook_tokens(batch, training)
         queries = self.queries.unsqueeze(0).expand(video.shape[0], -1, -1)
         return HookInputs(video_tokens=video, query_tokens=queries)
 
@@ -378,12 +390,12 @@ class ViVLAMethod(Method):
         """
         regression = self.config.lact_loss == "regression"
         demo = None
-        features = batch.get("demo_features")
+        features = batch.get(DEMO_FEATURES)
         if features is not None:
             demo = self.demo_encoder.split(features)[2 if regression else 1]
         if demo is None:
             encode = self.demo_encoder.segment_latents if regression else self.demo_encoder.segment_codes
-            demo = encode(batch["demo_frames"])
+            demo = encode(batch[DEMO_FRAMES])
         rows = batch.get(ROBOT_LABELS)
         if rows is None:
             raise KeyError(

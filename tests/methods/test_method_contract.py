@@ -8,7 +8,8 @@ import pytest
 import torch
 from safetensors.torch import load, save
 
-from framework.core.method import DEMO_VIDEO_TOKENS, Method, MethodConfig
+from framework.core.keys import DEMO_VIDEO_TOKENS
+from framework.core.method import Method, MethodConfig
 from framework.core.registry import METHODS
 from framework.policy import ACTION_LOSS
 from framework.precision import to_inference_dtype

@@ -62,8 +62,8 @@ def test_demo_encoder_runs_once_per_demonstration_in_a_rollout(tiny_datasets, tm
     train(run, tmp_path / "run", progress=False)
     runner = PolicyRunner.from_run(tmp_path / "run")
     calls, resampled = [], []
-    runner.policy.method.demo_encoder.register_forward_hook(lambda *_: calls.append(1))
-    runner.policy.method.resampler.register_forward_hook(lambda *_: resampled.append(1))
+    runner.policy.method.demo_tokens.encoder.register_forward_hook(lambda *_: calls.append(1))
+    runner.policy.method.demo_tokens.resampler.register_forward_hook(lambda *_: resampled.append(1))
     rng = np.random.default_rng(0)
     demo = rng.integers(0, 255, (4, 3, 32, 32), dtype=np.uint8)
     images = rng.integers(0, 255, (3, 3, 32, 32), dtype=np.uint8)
@@ -114,12 +114,10 @@ def test_each_ablation_changes_exactly_what_it_claims(tiny_datasets, tmp_path) -
 
     # w/o action-aware video encoder: SigLIP features through the same resampler; nothing else changes.
     siglip, batch_s, _ = _build(tiny_datasets, tmp_path, video_encoder="siglip")
-    assert type(siglip.method.demo_encoder).__name__ != type(full.method.demo_encoder).__name__
+    assert type(siglip.method.demo_tokens.encoder).__name__ != type(full.method.demo_tokens.encoder).__name__
     assert set(siglip(batch_s).terms) == full_terms
-    same_outside_encoder = {n for n in full_params if not n.startswith(("demo_encoder.", "resampler."))}
-    assert same_outside_encoder == {
-        n for n in _param_names(siglip) if not n.startswith(("demo_encoder.", "resampler."))
-    }
+    same_outside_encoder = {n for n in full_params if not n.startswith("demo_tokens.")}
+    assert same_outside_encoder == {n for n in _param_names(siglip) if not n.startswith("demo_tokens.")}
 
 
 def test_short_cpu_run_halves_the_trace_loss(tiny_datasets, tmp_path) -> None:
@@ -152,7 +150,7 @@ def test_rollout_reads_the_training_demo_cache(tiny_datasets, tmp_path) -> None:
 
     runner = PolicyRunner.from_run(tmp_path / "run", demo_cache_dir=cache)
     calls: list[int] = []
-    runner.policy.method.demo_encoder.register_forward_hook(lambda *_: calls.append(1))
+    runner.policy.method.demo_tokens.encoder.register_forward_hook(lambda *_: calls.append(1))
     demo_root = tiny_datasets[1]
     demo = LeRobotV3Dataset(demo_root)
     camera = demo.camera_keys[0]  # the training pipeline's default demo camera

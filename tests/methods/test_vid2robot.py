@@ -88,7 +88,7 @@ def test_vvcl_on_reads_the_robot_video_and_off_does_not(tiny_datasets, tmp_path)
     uncached, batch_u, data_u = _build(tiny_datasets, tmp_path, cache=False)
     assert batch_u["robot_frames"].dtype == torch.uint8 and batch_u["robot_frames"].shape[1:3] == (4, 3)
     with torch.no_grad():
-        online = uncached.method.demo_encoder(batch_u["robot_frames"])
+        online = uncached.method.demo_tokens.encoder(batch_u["robot_frames"])
     torch.testing.assert_close(online, batch_on["robot_features"], rtol=1e-2, atol=1e-2)
     assert data_u.samples.robot_camera == data_u.cameras[0]
 
