@@ -22,7 +22,7 @@ if TYPE_CHECKING:
     from torch.utils.data import DataLoader, Sampler
 
     from framework.config.schema import ExperimentConfig
-    from framework.core.method import DataRequirements, FramePairLabels, Method
+    from framework.core.method import DataRequirements, DemoVideo, FramePairLabels, Method
     from framework.data.dataset import Dataset
     from framework.data.normalize import Normalizer
     from framework.data.samples import TrainingSamples
@@ -383,7 +383,7 @@ def _label_table(
     progress: Any,
 ) -> torch.Tensor:
     """``(T, ...)`` float32: ``labeller(o_t, o_{min(t + offset, T - 1)})`` for every frame ``t``."""
-    from framework.data.samples import resize_frames
+    from framework.data.demos import resize_frames
 
     length = dataset.episode(episode).length
     rows = []
@@ -490,40 +490,10 @@ def make_samples(
     (cached on disk with ``data.cache_demo_features``, else in memory) and looked up per sample.
     """
     from framework.data.normalize import Normalizer
-    from framework.data.samples import (
-        SAMPLE_KEYS,
-        DemoPairRequest,
-        DemoRequest,
-        ExtraKey,
-        RobotVideoRequest,
-        TrainingSamples,
-    )
+    from framework.data.samples import SAMPLE_KEYS, TrainingSamples
 
     cfg = data.config
-    demo = None
-    if requirements.demo is not None:
-        demo = DemoRequest(
-            num_frames=requirements.demo.num_frames,
-            camera=requirements.demo.camera,
-            image_size=requirements.demo.image_size,
-            demo_dataset=data.demo_dataset,
-        )
-    pair = None
-    if requirements.demo_pair is not None:
-        pair = DemoPairRequest(
-            interval=requirements.demo_pair.interval,
-            mapping=requirements.demo_pair.mapping,
-            camera=requirements.demo_pair.camera,
-            image_size=requirements.demo_pair.image_size,
-            demo_dataset=data.demo_dataset,
-        )
-    robot = None
-    if requirements.robot_video is not None:
-        robot = RobotVideoRequest(
-            num_frames=requirements.robot_video.num_frames,
-            camera=requirements.robot_video.camera,
-            image_size=requirements.robot_video.image_size,
-        )
+    demo, pair, robot = requirements.demo, requirements.demo_pair, requirements.robot_video
     missing = [x.feature for x in requirements.extra if x.feature not in data.dataset.features]
     if missing:
         hint = ""
@@ -533,7 +503,7 @@ def make_samples(
             f"{data.dataset.root / 'meta' / 'info.json'}: the method needs feature(s) {missing} that the "
             f"dataset lacks{hint}"
         )
-    extra = [ExtraKey(feature=x.feature, offsets=list(x.offsets), name=x.name) for x in requirements.extra]
+    extra = list(requirements.extra)
     normalized = {x.name: x.feature for x in requirements.extra if x.normalize}
     if normalized:
         modes = {**data.normalizer.modes, **{f: cfg.data.normalization for f in normalized.values()}}
@@ -552,7 +522,7 @@ def make_samples(
     use_cache = demo is not None and encoder is not None and cfg.data.cache_demo_features
     use_robot_cache = robot is not None and encoder is not None and cfg.data.cache_demo_features
 
-    def build(demo_request: DemoRequest | None, robot_request: RobotVideoRequest | None) -> TrainingSamples:
+    def build(demo_request: DemoVideo | None, robot_request: DemoVideo | None) -> TrainingSamples:
         try:
             return TrainingSamples(
                 data.dataset,
@@ -567,6 +537,7 @@ def make_samples(
                 demo=demo_request,
                 robot_video=robot_request,
                 demo_pair=pair,
+                demo_dataset=data.demo_dataset,
             )
         except (KeyError, ValueError) as exc:
             message = exc.args[0] if exc.args else str(exc)

@@ -14,7 +14,6 @@
 
 from __future__ import annotations
 
-import numpy as np
 import torch
 import torch.nn.functional as F
 
@@ -22,30 +21,12 @@ IMAGENET_MEAN = (0.485, 0.456, 0.406)  # transformers.image_utils.IMAGENET_DEFAU
 IMAGENET_STD = (0.229, 0.224, 0.225)  # transformers.image_utils.IMAGENET_DEFAULT_STD
 RESIZE_RATIO = 256 / 224  # shortest edge = int(crop_size * 256 / 224)
 
-FRAME_SAMPLING = "round(linspace(0, L - 1, T))"  # the rule of sample_frame_indices (part of cache keys)
+# the demo frame sampling rule (framework.data.demos.uniform_frame_indices; part of the cache keys)
+FRAME_SAMPLING = "round(linspace(0, L - 1, T))"
 VJEPA2_PREPROCESSING = (
     "shortest_edge=int(crop*256/224) bilinear antialias round-to-uint8; center_crop int((s-c)/2); "
     f"(x-255*mean)/(255*std) mean={IMAGENET_MEAN} std={IMAGENET_STD}"
 )
-
-
-def sample_frame_indices(length: int, num_frames: int) -> torch.Tensor:
-    """Indices of ``num_frames`` frames spread uniformly over an episode, first and last included.
-
-    The same rule as the data pipeline's demo sampling (``np.round(np.linspace(0, L - 1, T))``, rounding
-    half to even); short episodes repeat frames.
-
-    Args:
-        length: Number of frames ``L`` of the episode (>= 1).
-        num_frames: Number of frames ``T`` to take (>= 1).
-
-    Returns:
-        ``(T,)`` int64 indices in ``[0, L)``, non-decreasing.
-    """
-    if length < 1 or num_frames < 1:
-        raise ValueError(f"need length >= 1 and num_frames >= 1, got {length} and {num_frames}")
-    indices = np.round(np.linspace(0, length - 1, num_frames)).astype(np.int64)
-    return torch.from_numpy(indices)
 
 
 def vjepa2_resize_size(height: int, width: int, crop_size: int) -> tuple[int, int]:

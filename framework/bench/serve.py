@@ -204,9 +204,7 @@ def _quiet_server_logs() -> Iterator[None]:
 
 def _start(policy: BatchedPolicy, spec: ServingSpec, request: ServeRequest) -> EpisodeSession:
     """An in-process episode started as the server starts a reset's (demo sampled by the same code)."""
-    from framework.serving.frames import sample_demo
-
-    frames = None if request.demo is None else sample_demo(request.demo, spec)
+    frames = None if request.demo is None else spec.demo_processor.from_video(request.demo)
     return policy.start(request.prompt, frames, episode_length=request.episode_length, seed=0)
 
 

@@ -193,25 +193,20 @@ def build_subject(raw: dict[str, Any], batch_size: int, device: torch.device | s
 def demo_input(subject: Subject, episode: int = 0) -> tuple[torch.Tensor | None, int | None]:
     """The demo of robot ``episode``'s paired demonstration as :meth:`BatchedPolicy.start` takes it.
 
-    Sampled as :mod:`framework.evaluation.demos` samples evaluation demos: ``num_frames`` uniform frames
-    for a ``demo`` request, the whole demo for a ``demo_pair`` request, nothing for neither.
+    Sampled by the demo processor training and evaluation use (:class:`framework.data.demos.DemoProcessor`):
+    ``num_frames`` uniform frames for a ``demo`` request, the whole demo for a ``demo_pair`` request (with
+    the robot episode's length as the expected length), nothing for neither.
 
     Returns:
         ``(frames (T, 3, h, w) uint8 or None, expected episode length or None)``.
     """
-    from framework.data.dataset import open_dataset
-    from framework.data.samples import read_uniform_frames, resize_frames
+    from framework.data.demos import DemoProcessor
+    from framework.data.samples import pair_episodes
 
-    requirements = subject.policy.method.data_requirements()
-    request = requirements.demo or requirements.demo_pair
-    if request is None:
+    processor = DemoProcessor.for_method(subject.policy.method.data_requirements())
+    if not processor.needs_demo:
         return None, None
-    cfg = subject.config.data
-    dataset = open_dataset(Path(cfg.demo_dataset or cfg.dataset))
-    camera = request.camera if request.camera is not None else next(iter(dataset.camera_keys))
-    if requirements.demo is not None:
-        frames = read_uniform_frames(dataset, camera, episode, request.num_frames, request.image_size)
-        return torch.as_tensor(frames), None
-    length = dataset.episode(episode).length
-    frames = resize_frames(dataset.read_frames(camera, episode, np.arange(length)), request.image_size)
-    return torch.as_tensor(frames), length
+    robot = subject.data.dataset
+    dataset, demo_episode = pair_episodes(robot, subject.data.demo_dataset, [episode])[episode]
+    frames = processor.from_dataset(dataset, demo_episode, processor.camera_of(dataset))
+    return frames, None if processor.mode == "uniform" else robot.episode(episode).length

@@ -8,13 +8,16 @@ Sample ``i`` is frame ``t`` of episode ``e`` (frames of the chosen episodes, in 
   ``"action_is_pad"``: bool (H,);
 - ``"instruction"``: str (the task of frame ``t``); ``"embodiment_id"``, ``"episode_index"``,
   ``"frame_index"``: int64 scalar tensors;
-- per :class:`ExtraKey`: ``name`` (K, D) float32 (K, 3, H, W uint8 for a camera feature) and
-  ``{name}_is_pad`` bool (K,), raw values (not normalized);
-- with a :class:`DemoRequest`: ``"demo_frames"`` uint8 (num_frames, 3, h, w);
-- with a :class:`DemoPairRequest`: ``"demo_pair"`` uint8 (2, 3, h, w), the paired demo's frames at
-  :func:`demo_pair_indices` of ``t``;
-- with a :class:`RobotVideoRequest` (training only): ``"robot_frames"`` uint8 (num_frames, 3, h, w), the
-  robot episode's own video from one of its cameras, sampled like the demo.
+- per :class:`~framework.core.method.ExtraFeature`: ``name`` (K, D) float32 (K, 3, H, W uint8 for a camera
+  feature) and ``{name}_is_pad`` bool (K,), raw values (not normalized here);
+- with a ``demo`` (:class:`~framework.core.method.DemoVideo`): ``"demo_frames"`` uint8 (num_frames, 3, h, w),
+  sampled by :class:`framework.data.demos.DemoProcessor`;
+- with a ``demo_pair`` (:class:`~framework.core.method.DemoFramePair`): ``"demo_pair"`` uint8 (2, 3, h, w),
+  the paired demo's frames at :func:`demo_pair_indices` of ``t``;
+- with a ``robot_video`` (a :class:`~framework.core.method.DemoVideo`, training only): ``"robot_frames"``
+  uint8 (num_frames, 3, h, w), the robot episode's own video from one of its cameras, sampled like the demo.
+
+The request types are the method API's (:mod:`framework.core.method`): there is no second vocabulary.
 
 **Past-the-end rule.** An index outside the episode (``t + k >= length``, or ``< 0`` for a negative extra
 offset) is clamped to the nearest frame of the episode (the last one past the end) and flagged True in
@@ -25,15 +28,15 @@ from __future__ import annotations
 
 from collections import OrderedDict
 from collections.abc import Sequence
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 from torch.utils.data import Dataset
 
 from framework.core.errors import DatasetError, did_you_mean
+from framework.core.method import DemoFramePair, DemoVideo, ExtraFeature
+from framework.data.demos import DemoProcessor, resize_frames
 from framework.data.lerobot_v3 import LeRobotV3Dataset
 from framework.data.normalize import Normalizer
 
@@ -52,36 +55,6 @@ SAMPLE_KEYS = (  # the keys of every sample, besides extras
     "demo_pair",
 )
 PAIRING_FILE = "pairing.json"  # meta/ file of a demo dataset: {"paired_with", "pairs": [[demo, robot]]}
-
-
-@dataclass(frozen=True)
-class ExtraKey:
-    """An extra per-method input: a feature read at frame offsets from ``t``."""
-
-    feature: str  # dataset feature (numeric or camera) to read
-    offsets: Sequence[int]  # frame offsets from t, e.g. range(0, 16, 2); negative ones look back
-    name: str  # sample key of the values (the mask is f"{name}_is_pad")
-
-
-@dataclass(frozen=True)
-class DemoRequest:
-    """Which demonstration video each sample carries."""
-
-    num_frames: int  # frames sampled uniformly over the demo episode (np.linspace, rounded)
-    camera: str | None = None  # demo camera feature (None: the demo dataset's first camera)
-    image_size: int | None = None  # resize frames to (image_size, image_size) (None: native size)
-    demo_dataset: LeRobotV3Dataset | None = field(default=None, compare=False)  # None: same dataset
-
-
-@dataclass(frozen=True)
-class DemoPairRequest:
-    """Two frames of the paired demo at indices mapped from the sample's step (:func:`demo_pair_indices`)."""
-
-    interval: int  # k, demo frames between the two frames
-    mapping: str = "progress"  # "progress" (normalized episode progress) or "raw" (j = t)
-    camera: str | None = None  # demo camera feature (None: the demo dataset's first camera)
-    image_size: int | None = None  # resize frames to (image_size, image_size) (None: native size)
-    demo_dataset: LeRobotV3Dataset | None = field(default=None, compare=False)  # None: same dataset
 
 
 def demo_pair_indices(
@@ -111,47 +84,6 @@ def demo_pair_indices(
         raise ValueError(f"unknown demo-pair mapping {mapping!r} (expected 'progress' or 'raw')")
     j = min(max(int(j), 0), demo_length - 1)
     return j, min(j + int(interval), demo_length - 1)
-
-
-@dataclass(frozen=True)
-class RobotVideoRequest:
-    """The robot episode's own video each sample carries (e.g. for a prompt-robot video contrastive loss)."""
-
-    num_frames: int  # frames sampled uniformly over the robot episode (np.linspace, rounded)
-    camera: str | None = None  # robot camera feature (None: the first of the sample cameras)
-    image_size: int | None = None  # resize frames to (image_size, image_size) (None: native size)
-
-
-def read_uniform_frames(
-    source: LeRobotV3Dataset, camera: str, episode: int, num_frames: int, image_size: int | None
-) -> torch.Tensor:
-    """uint8 ``(num_frames, 3, h, w)``: frames of ``episode`` at uniform steps, first and last included."""
-    idx = uniform_frame_indices(source.episode(episode).length, num_frames)
-    unique, inverse = np.unique(idx, return_inverse=True)
-    return resize_frames(source.read_frames(camera, episode, unique)[inverse], image_size)
-
-
-def uniform_frame_indices(length: int, num_frames: int) -> np.ndarray:
-    """int64 ``(num_frames,)``: ``num_frames`` uniform steps over ``length`` frames, both ends included.
-
-    Frames repeat when ``num_frames > length`` (``np.linspace`` rounded), as for every sampled demo video.
-    """
-    return np.round(np.linspace(0, length - 1, num_frames)).astype(np.int64)
-
-
-def resize_frames(frames: np.ndarray, size: int | tuple[int, int] | None) -> torch.Tensor:
-    """uint8 (T, H, W, 3) -> uint8 (T, 3, h, w) (bilinear with antialiasing; None keeps H, W).
-
-    ``size`` is ``h = w`` or ``(h, w)``.
-    """
-    hw = (size, size) if isinstance(size, int) else size
-    if hw is None or frames.shape[1:3] == tuple(hw):
-        return torch.from_numpy(np.ascontiguousarray(frames.transpose(0, 3, 1, 2)))
-    tensor = torch.from_numpy(np.ascontiguousarray(frames)).permute(0, 3, 1, 2)
-    scaled = F.interpolate(
-        tensor.float(), size=tuple(hw), mode="bilinear", antialias=True, align_corners=False
-    )
-    return scaled.round().clamp(0, 255).to(torch.uint8)
 
 
 def load_pairing(demo: LeRobotV3Dataset, robot: LeRobotV3Dataset) -> dict[int, int]:
@@ -185,6 +117,31 @@ def load_pairing(demo: LeRobotV3Dataset, robot: LeRobotV3Dataset) -> dict[int, i
     return mapping
 
 
+def pair_episodes(
+    robot: LeRobotV3Dataset, demo: LeRobotV3Dataset | None, episodes: Sequence[int]
+) -> dict[int, tuple[LeRobotV3Dataset, int]]:
+    """``{robot episode: (demo dataset, demo episode)}``: each episode's paired demonstration.
+
+    Args:
+        robot: The robot dataset.
+        demo: The paired demo dataset (its ``meta/pairing.json`` says which demo goes with which robot
+            episode), or None: every robot episode is its own demo.
+        episodes: The robot episodes.
+
+    Raises:
+        DatasetError: A missing or malformed pairing file, or a robot episode without a demo.
+    """
+    if demo is None:
+        return {int(e): (robot, int(e)) for e in episodes}
+    pairing = load_pairing(demo, robot)
+    missing = [int(e) for e in episodes if e not in pairing]
+    if missing:
+        raise DatasetError(
+            demo.root / "meta" / PAIRING_FILE, f"robot episode {missing[0]} has no paired demo episode"
+        )
+    return {int(e): (demo, pairing[e]) for e in episodes}
+
+
 class TrainingSamples(Dataset):
     """Frames of a LeRobot v3.0 dataset as normalized training samples.
 
@@ -197,11 +154,14 @@ class TrainingSamples(Dataset):
         normalizer: Normalizes ``state_key`` and ``action_key``.
         embodiment_id: Value of ``embodiment_id`` in every sample.
         episodes: Episode indices to use (None: all).
-        extra: Extra features at offsets (see :class:`ExtraKey`).
+        extra: Extra features at offsets (their ``normalize`` flag is applied by the caller).
         demo: Demo video request (None: no ``demo_frames``).
-        demo_pair: Demo frame-pair request (None: no ``demo_pair``).
-        robot_video: Request for the robot episode's own video (None: no ``robot_frames``).
+        robot_video: Request for the robot episode's own video (None: no ``robot_frames``; its camera
+            defaults to the first of ``cameras``).
         cache_episodes: Episodes whose numeric columns stay cached per process.
+        demo_pair: Demo frame-pair request (None: no ``demo_pair``).
+        demo_dataset: The paired demo dataset, paired through its ``meta/pairing.json`` (None: each robot
+            episode is its own demo).
     """
 
     def __init__(
@@ -214,11 +174,12 @@ class TrainingSamples(Dataset):
         normalizer: Normalizer,
         embodiment_id: int,
         episodes: Sequence[int] | None = None,
-        extra: Sequence[ExtraKey] = (),
-        demo: DemoRequest | None = None,
-        robot_video: RobotVideoRequest | None = None,
+        extra: Sequence[ExtraFeature] = (),
+        demo: DemoVideo | None = None,
+        robot_video: DemoVideo | None = None,
         cache_episodes: int = 256,
-        demo_pair: DemoPairRequest | None = None,
+        demo_pair: DemoFramePair | None = None,
+        demo_dataset: LeRobotV3Dataset | None = None,
     ) -> None:
         self.dataset = dataset
         self.cameras = list(cameras)
@@ -230,6 +191,7 @@ class TrainingSamples(Dataset):
         self.demo = demo
         self.robot_video = robot_video
         self.demo_pair = demo_pair
+        self.demo_dataset = demo_dataset
         self.cache_episodes = cache_episodes
         self._check_keys()
         self.episode_indices = (
@@ -245,14 +207,13 @@ class TrainingSamples(Dataset):
         self._demo_of: dict[int, tuple[LeRobotV3Dataset, int]] = {}
         if demo is not None:
             if demo.num_frames < 1:
-                raise ValueError(f"DemoRequest.num_frames must be >= 1, got {demo.num_frames}")
-            self._demo_camera, self._demo_of = self._pair_demos(demo.camera, demo.demo_dataset, "demo")
+                raise ValueError(f"DemoVideo.num_frames must be >= 1, got {demo.num_frames}")
+            self._demo_processor = DemoProcessor.for_video(demo)
+            self._demo_camera, self._demo_of = self._pair_demos(demo.camera)
         if demo_pair is not None:
             if demo_pair.interval < 0:
-                raise ValueError(f"DemoPairRequest.interval must be >= 0, got {demo_pair.interval}")
-            self._pair_camera, self._pair_of = self._pair_demos(
-                demo_pair.camera, demo_pair.demo_dataset, "demo-pair"
-            )
+                raise ValueError(f"DemoFramePair.interval must be >= 0, got {demo_pair.interval}")
+            self._pair_camera, self._pair_of = self._pair_demos(demo_pair.camera)
         if robot_video is not None:
             self._setup_robot_video(robot_video)
         self._cache: OrderedDict[int, dict[str, np.ndarray]] = OrderedDict()
@@ -282,39 +243,18 @@ class TrainingSamples(Dataset):
         if clash:
             raise ValueError(f"extra sample keys {clash} collide with other sample keys")
 
-    def _pair_demos(
-        self, camera: str | None, demo_dataset: LeRobotV3Dataset | None, what: str
-    ) -> tuple[str, dict[int, tuple[LeRobotV3Dataset, int]]]:
+    def _pair_demos(self, camera: str | None) -> tuple[str, dict[int, tuple[LeRobotV3Dataset, int]]]:
         """The demo camera and ``{robot episode: (demo dataset, demo episode)}`` of a demo request."""
+        demo_dataset = self.demo_dataset
         source = demo_dataset if demo_dataset is not None else self.dataset
-        camera = camera if camera is not None else next(iter(source.camera_keys), None)
-        if camera not in source.camera_keys:
-            raise KeyError(
-                f"{source.root}: no {what} camera {camera!r}{did_you_mean(str(camera), source.camera_keys)}"
-            )
-        if demo_dataset is None:
-            return camera, {e: (self.dataset, e) for e in self.episode_indices}
-        pairing = load_pairing(demo_dataset, self.dataset)
-        demo_of = {}
-        for e in self.episode_indices:
-            if e not in pairing:
-                raise DatasetError(
-                    demo_dataset.root / "meta" / PAIRING_FILE,
-                    f"robot episode {e} has no paired demo episode",
-                )
-            demo_of[e] = (demo_dataset, pairing[e])
-        return camera, demo_of
+        camera = DemoProcessor(camera=camera).camera_of(source)
+        return camera, pair_episodes(self.dataset, demo_dataset, self.episode_indices)
 
-    def _setup_robot_video(self, request: RobotVideoRequest) -> None:
+    def _setup_robot_video(self, request: DemoVideo) -> None:
         if request.num_frames < 1:
-            raise ValueError(f"RobotVideoRequest.num_frames must be >= 1, got {request.num_frames}")
-        camera = request.camera if request.camera is not None else self.cameras[0]
-        if camera not in self.dataset.camera_keys:
-            raise KeyError(
-                f"{self.dataset.root}: no robot-video camera {camera!r}"
-                f"{did_you_mean(camera, self.dataset.camera_keys)}"
-            )
-        self._robot_camera = camera
+            raise ValueError(f"robot_video num_frames must be >= 1, got {request.num_frames}")
+        self._robot_processor = DemoProcessor.for_video(request)
+        self._robot_camera = self._robot_processor.camera_of(self.dataset, default=self.cameras[0])
 
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
@@ -364,28 +304,26 @@ class TrainingSamples(Dataset):
     def demo_camera(self) -> str:
         """The demo dataset's camera the demo frames come from (needs a demo request)."""
         if self.demo is None:
-            raise RuntimeError("these samples were built without a DemoRequest")
+            raise RuntimeError("these samples were built without a demo request")
         return self._demo_camera
 
     def demo_source(self, episode: int) -> tuple[LeRobotV3Dataset, int]:
         """The dataset and episode index of the demo paired with robot ``episode`` (needs a demo request)."""
         if self.demo is None:
-            raise RuntimeError("these samples were built without a DemoRequest")
+            raise RuntimeError("these samples were built without a demo request")
         return self._demo_of[episode]
 
     def demo_frames(self, episode: int) -> torch.Tensor:
         """uint8 ``(num_frames, 3, h, w)``: the demo paired with robot ``episode``, sampled as requested."""
         if self.demo is None:
-            raise RuntimeError("these samples were built without a DemoRequest")
+            raise RuntimeError("these samples were built without a demo request")
         return self._demo_frames(episode)
 
     def _demo_frames(self, episode: int) -> torch.Tensor:
         cached = self._demo_cache.get(episode)
         if cached is None:
             source, demo_ep = self._demo_of[episode]
-            cached = read_uniform_frames(
-                source, self._demo_camera, demo_ep, self.demo.num_frames, self.demo.image_size
-            )
+            cached = self._demo_processor.from_dataset(source, demo_ep, self._demo_camera)
             self._demo_cache[episode] = cached
             while len(self._demo_cache) > 32:
                 self._demo_cache.popitem(last=False)
@@ -395,19 +333,16 @@ class TrainingSamples(Dataset):
     def robot_camera(self) -> str:
         """The robot dataset's camera the robot video comes from (needs a robot-video request)."""
         if self.robot_video is None:
-            raise RuntimeError("these samples were built without a RobotVideoRequest")
+            raise RuntimeError("these samples were built without a robot-video request")
         return self._robot_camera
 
     def robot_frames(self, episode: int) -> torch.Tensor:
         """uint8 ``(num_frames, 3, h, w)``: robot ``episode``'s own video, sampled as requested."""
         if self.robot_video is None:
-            raise RuntimeError("these samples were built without a RobotVideoRequest")
+            raise RuntimeError("these samples were built without a robot-video request")
         cached = self._robot_cache.get(episode)
         if cached is None:
-            request = self.robot_video
-            cached = read_uniform_frames(
-                self.dataset, self._robot_camera, episode, request.num_frames, request.image_size
-            )
+            cached = self._robot_processor.from_dataset(self.dataset, episode, self._robot_camera)
             self._robot_cache[episode] = cached
             while len(self._robot_cache) > 32:
                 self._robot_cache.popitem(last=False)
@@ -417,7 +352,7 @@ class TrainingSamples(Dataset):
         """uint8 ``(2, 3, h, w)``: the paired demo's frames at :func:`demo_pair_indices` of step ``t``."""
         request = self.demo_pair
         if request is None:
-            raise RuntimeError("these samples were built without a DemoPairRequest")
+            raise RuntimeError("these samples were built without a demo-pair request")
         source, demo_ep = self._pair_of[episode]
         idx = demo_pair_indices(
             t,

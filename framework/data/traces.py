@@ -32,7 +32,7 @@ For points behind the camera the division uses ``DEPTH_EPS`` instead of the dept
 and ``observation.trace_valid.<short>`` float32[1] = 1.0 / 0.0 (float so that stats, normalization and
 parquet stay as for every other numeric feature; a [1] feature is a scalar column and a sample gives it
 as ``(K,)``). Frame t holds the projection of frame t: the future targets are read at offsets
-:func:`trace_offsets` by the data layer (``ExtraKey`` / the method's ``ExtraFeature``).
+:func:`trace_offsets` by the data layer (the method's ``ExtraFeature``).
 
 **Past-the-end rule.** A target ``t + n * Delta`` beyond the episode's last frame takes the last frame's
 values (trace and validity): the end effector is assumed to stay where the episode ended. These targets

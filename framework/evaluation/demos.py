@@ -1,15 +1,12 @@
 """The demonstration of each evaluation episode, sampled and resized exactly as training sampled it.
 
-What a method reads comes from its :class:`~framework.core.method.DataRequirements`:
+What a method reads comes from its :class:`~framework.core.method.DataRequirements`, through the one demo
+processor training uses (:class:`framework.data.demos.DemoProcessor`): ``num_frames`` uniform frames of a
+``demo`` video request, the whole demo for a ``demo_pair`` request (UniSkill; plus the expected robot
+episode length its progress mapping needs: ``L_demo`` times the median robot / demo length ratio of the
+training pairs of the same demo kind), nothing for neither (``no_demo``).
 
-* ``demo`` (:class:`~framework.core.method.DemoVideo`): ``num_frames`` frames uniformly over the demo episode,
-  resized to ``image_size`` (the training loader's :func:`framework.data.samples.read_uniform_frames`);
-* ``demo_pair`` only (:class:`~framework.core.method.DemoFramePair`: UniSkill): the whole demo at its native
-  rate, resized like the training pairs, plus the expected robot episode length its progress mapping needs:
-  ``L_demo`` times the median robot / demo length ratio of the training pairs of the same demo kind;
-* neither: no demo (``no_demo``).
-
-The camera is the request's or the demo dataset's first camera, as in training; ``demo_episode`` lets
+The camera is the request's or the demo dataset's first camera, as in training; ``Demo.episode`` lets
 :meth:`framework.inference.BatchedPolicy.start` reuse the training demo-feature cache.
 """
 
@@ -24,10 +21,10 @@ from typing import Any
 import numpy as np
 import torch
 
-from framework.core.errors import InvalidInputError, did_you_mean
+from framework.core.errors import InvalidInputError
 from framework.core.method import DataRequirements
 from framework.data.dataset import open_dataset
-from framework.data.samples import read_uniform_frames, resize_frames
+from framework.data.demos import DemoProcessor
 
 log = logging.getLogger(__name__)
 
@@ -53,35 +50,24 @@ class DemoSource:
 
     def __init__(self, requirements: DataRequirements, root: Path, training_pairs: tuple[Path, Path]) -> None:
         self.root = Path(root)
-        self.video = requirements.demo
-        self.pair = requirements.demo_pair if self.video is None else None
-        request = self.video or self.pair
+        self.processor = DemoProcessor.for_method(requirements)
         self.camera: str | None = None
         self._dataset = None
-        if request is not None:  # a method without a demo needs no demo dataset (until a video shows one)
-            cameras = self.dataset.camera_keys
-            self.camera = request.camera if request.camera is not None else next(iter(cameras), None)
-            if self.camera not in cameras:
-                raise InvalidInputError(
-                    f"{self.root}: no demo camera {self.camera!r}{did_you_mean(str(self.camera), cameras)}; "
-                    f"cameras: {', '.join(cameras)}"
-                )
-        self.length_ratio = _length_ratio(*map(Path, training_pairs)) if self.pair is not None else None
+        if self.processor.needs_demo:  # a method without a demo opens no demo dataset (until a video does)
+            self.camera = self.processor.camera_of(self.dataset)
+        pairs = self.processor.mode == "all"  # progress-mapped demo pairs need the expected robot length
+        self.length_ratio = _length_ratio(*map(Path, training_pairs)) if pairs else None
 
     def demo(self, episode: int) -> Demo:
         """The demo of evaluation-demo ``episode`` as the method consumes it."""
-        if self.video is not None:
-            frames = read_uniform_frames(
-                self.dataset, self.camera, episode, self.video.num_frames, self.video.image_size
-            )
+        if not self.processor.needs_demo:
+            return Demo(None, None, None)
+        assert self.camera is not None
+        frames = self.processor.from_dataset(self.dataset, episode, self.camera)
+        if self.processor.mode == "uniform":
             return Demo(frames, (self.root, episode, self.camera), None)
-        if self.pair is not None:
-            length = self.dataset.episode(episode).length
-            frames = resize_frames(
-                self.dataset.read_frames(self.camera, episode, np.arange(length)), self.pair.image_size
-            )
-            return Demo(frames, None, max(1, round(length * self.length_ratio)))
-        return Demo(None, None, None)
+        assert self.length_ratio is not None
+        return Demo(frames, None, max(1, round(len(frames) * self.length_ratio)))
 
     @property
     def dataset(self) -> Any:

@@ -13,31 +13,23 @@ from typing import Any
 
 import numpy as np
 
-from framework.core.errors import DatasetError, InvalidInputError
+from framework.core.errors import InvalidInputError
 from framework.data.mcap_io.exporter import EpisodeSource, export_mcap
 
 
-def _demo_frames(config: Any, source: EpisodeSource, policy: Any) -> tuple[Any, bool]:
+def episode_demo(config: Any, source: EpisodeSource, policy: Any) -> tuple[Any, bool]:
     """The demo the method trained with for this episode: (frames or None, whether traces can be asked)."""
+    from framework.data.demos import DemoProcessor
     from framework.data.lerobot_v3 import LeRobotV3Dataset
-    from framework.data.samples import load_pairing, read_uniform_frames
+    from framework.data.samples import pair_episodes
 
     requirements = policy.policy.method.data_requirements()
-    if requirements.demo is None:
+    processor = DemoProcessor.for_method(requirements)
+    if processor.mode != "uniform":
         return None, requirements.demo_pair is None  # demo-pair methods (UniSkill) predict no traces
-    data = config.data
-    demo = LeRobotV3Dataset(data.demo_dataset) if data.demo_dataset else source.dataset
-    episode = source.episode
-    if data.demo_dataset:  # as training: a demo dataset is paired through its meta/pairing.json
-        pairing = load_pairing(demo, source.dataset)
-        if episode not in pairing:
-            raise DatasetError(demo.root / "meta" / "pairing.json", f"robot episode {episode} has no demo")
-        episode = pairing[episode]
-    camera = requirements.demo.camera or demo.camera_keys[0]
-    frames = read_uniform_frames(
-        demo, camera, episode, requirements.demo.num_frames, requirements.demo.image_size
-    )
-    return frames, True
+    demo = LeRobotV3Dataset(config.data.demo_dataset) if config.data.demo_dataset else None
+    dataset, episode = pair_episodes(source.dataset, demo, [source.episode])[source.episode]
+    return processor.from_dataset(dataset, episode, processor.camera_of(dataset)), True
 
 
 def predict_traces(
@@ -59,7 +51,7 @@ def predict_traces(
     from framework.inference import BatchedPolicy
 
     policy = BatchedPolicy.from_run(run_dir, device=device)
-    demo, can = _demo_frames(config, source, policy)
+    demo, can = episode_demo(config, source, policy)
     if not can:
         return {}
     cams = list(policy.meta["cameras"])

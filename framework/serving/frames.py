@@ -1,12 +1,11 @@
-"""Camera images and demo videos as the policy saw them in training.
+"""Camera images as the policy saw them in training.
 
 Camera images must be ``(H, W, 3)`` uint8. An image of the training size is used as sent; one of another
 size but the same aspect ratio (within 1 %) is resized to the training size with the training resize
-(bilinear, antialiased: :func:`framework.data.samples.resize_frames`); any other shape is rejected, since
+(bilinear, antialiased: :func:`framework.data.demos.resize_frames`); any other shape is rejected, since
 squashing it would show the policy a distorted scene (crop or pad it on the client, e.g. with
-``openpi_client.image_tools.resize_with_pad``). Demo videos are sampled as training samples them:
-``num_frames`` uniform steps (:func:`framework.data.samples.uniform_frame_indices`), resized to the
-method's demo image size.
+``openpi_client.image_tools.resize_with_pad``). Demo videos go through training's demo processor
+(:attr:`framework.serving.spec.ServingSpec.demo_processor`).
 """
 
 from __future__ import annotations
@@ -14,10 +13,9 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-import torch
 
-from framework.data.samples import resize_frames, uniform_frame_indices
-from framework.serving.spec import ProtocolError, ServingSpec
+from framework.data.demos import resize_frames
+from framework.serving.spec import ProtocolError
 
 ASPECT_TOLERANCE = 0.01  # relative aspect-ratio difference still resized rather than rejected
 
@@ -54,20 +52,3 @@ def fit_image(image: Any, size: tuple[int, int], field: str) -> np.ndarray:
             "crop or pad it to that aspect ratio on the client",
         )
     return resize_frames(image[None], size)[0].numpy()
-
-
-def sample_demo(video: np.ndarray, spec: ServingSpec) -> torch.Tensor:
-    """The demo frames the method's ``prepare_demo`` gets, sampled as in training.
-
-    Args:
-        video: ``(T, H, W, 3)`` uint8 demonstration as sent.
-        spec: The served contract (``demo_mode``, ``demo_num_frames``, ``demo_image_size``).
-
-    Returns:
-        ``(T', 3, h, w)`` uint8: ``T' = demo_num_frames`` uniform frames (``"uniform"``) or all ``T``
-        (``"all"``), at ``demo_image_size`` (None: as sent).
-    """
-    if spec.demo_mode == "uniform":
-        assert spec.demo_num_frames is not None
-        video = video[uniform_frame_indices(len(video), spec.demo_num_frames)]
-    return resize_frames(video, spec.demo_image_size)

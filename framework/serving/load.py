@@ -9,9 +9,10 @@ from typing import Any
 
 import torch
 
+from framework.data.demos import DemoProcessor
 from framework.data.meta import camera_image_size
 from framework.inference import BatchedPolicy
-from framework.serving.spec import DemoMode, ServingSpec
+from framework.serving.spec import ServingSpec
 
 log = logging.getLogger(__name__)
 
@@ -64,16 +65,6 @@ def _camera_size(meta: dict[str, Any], fallback: int) -> tuple[int, int]:
     return size
 
 
-def _demo_contract(method: Any) -> tuple[DemoMode, int | None, int | None]:
-    """``(demo_mode, num_frames, image_size)`` from the method's data requirements."""
-    needs = method.data_requirements()
-    if needs.demo is not None:
-        return "uniform", int(needs.demo.num_frames), needs.demo.image_size
-    if needs.demo_pair is not None:  # the whole demo goes to prepare_demo (e.g. a per-frame skill table)
-        return "all", None, needs.demo_pair.image_size
-    return "none", None, None
-
-
 WEIGHT_DTYPES = {"fp32": torch.float32, "bf16": torch.bfloat16, "fp16": torch.float16}  # --weights-dtype
 
 
@@ -111,7 +102,7 @@ def load_policy(
         from framework.precision import to_inference_dtype
 
         to_inference_dtype(model.eval(), WEIGHT_DTYPES[weights_dtype])
-    demo_mode, num_frames, demo_size = _demo_contract(model.method)
+    demo = DemoProcessor.for_method(model.method.data_requirements())
     spec = ServingSpec(
         run=str(meta.get("run", meta["run_name"])),
         method=model.method.config.type,
@@ -122,9 +113,9 @@ def load_policy(
         state_dim=int(meta["state_dim"]),
         cameras=tuple(meta["cameras"]),
         image_size=_camera_size(meta, int(model.backbone.image_size)),
-        demo_mode=demo_mode,
-        demo_num_frames=num_frames,
-        demo_image_size=demo_size,
+        demo_mode=demo.mode,
+        demo_num_frames=demo.num_frames,
+        demo_image_size=demo.image_size,
         max_batch=max_batch,
     )
     return policy, spec

@@ -2,7 +2,8 @@
 
 Every check names the field and what was expected; a rejected request changes nothing on the server.
 Camera images are fitted to the training size here (:func:`framework.serving.frames.fit_image`); demo
-videos are only checked here and sampled in the model thread (:func:`framework.serving.frames.sample_demo`).
+videos are only checked here and sampled in the model thread
+(:attr:`framework.serving.spec.ServingSpec.demo_processor`).
 """
 
 from __future__ import annotations

@@ -23,7 +23,6 @@ from websockets.http11 import Request, Response
 from framework.inference import BatchedPolicy, EpisodeSession
 from framework.serving.batcher import StepBatcher, StepResult
 from framework.serving.codec import CodecError, packb, unpackb
-from framework.serving.frames import sample_demo
 from framework.serving.model_thread import ModelThread
 from framework.serving.requests import Observation, ResetRequest, parse_request
 from framework.serving.spec import DEFAULT_MAX_MESSAGE_MB, ProtocolError, ServingSpec
@@ -157,7 +156,7 @@ class PolicyServer:
 
     def _start(self, request: ResetRequest) -> tuple[EpisodeSession, int]:
         """Sample the demo as training did and start the episode (model thread)."""
-        frames = None if request.demo is None else sample_demo(request.demo, self.spec)
+        frames = None if request.demo is None else self.spec.demo_processor.from_video(request.demo)
         session = self.policy.start(
             request.prompt, frames, episode_length=request.episode_length, seed=request.seed
         )

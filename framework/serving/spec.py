@@ -3,15 +3,16 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from framework.data.demos import DemoMode, DemoProcessor
 
 PROTOCOL = "dcvla-policy"
 PROTOCOL_VERSION = 1
 DEFAULT_PORT = 8000  # openpi's default
 DEFAULT_MAX_MESSAGE_MB = 1024  # a demo video travels in one message; openpi's client sets no limit
 CAMERA_PREFIX = "observation.images."  # ``front`` is accepted for ``observation.images.front``
-
-DemoMode = Literal["none", "uniform", "all"]
 
 
 class ProtocolError(ValueError):
@@ -67,6 +68,13 @@ class ServingSpec:
     def needs_demo(self) -> bool:
         """Whether a reset must carry a demonstration video."""
         return self.demo_mode != "none"
+
+    @property
+    def demo_processor(self) -> DemoProcessor:
+        """How a sent demo video becomes the method's demo frames: training's processor, rebuilt."""
+        from framework.data.demos import DemoProcessor
+
+        return DemoProcessor(self.demo_mode, self.demo_num_frames, self.demo_image_size)
 
     def camera_aliases(self) -> dict[str, str]:
         """``{short name: camera key}`` for keys under ``observation.images.`` whose short name is unique."""

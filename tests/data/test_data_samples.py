@@ -10,10 +10,11 @@ import torch
 from data_helpers import LENGTHS, TASKS, expected_action, expected_state, fixture_root
 
 from framework.core.errors import DatasetError
+from framework.core.method import DemoVideo, ExtraFeature
 from framework.data.lerobot_v3 import LeRobotV3Dataset
 from framework.data.loader import collate, make_dataloader
 from framework.data.normalize import Normalizer
-from framework.data.samples import DemoRequest, ExtraKey, TrainingSamples
+from framework.data.samples import TrainingSamples
 
 CAMERAS = ["observation.images.agentview", "observation.images.wrist"]
 H = 16
@@ -74,8 +75,8 @@ def test_padding_past_episode_end(fixture_path):
 def test_extras_at_offsets(fixture_path):
     ds = LeRobotV3Dataset(fixture_path)
     extra = [
-        ExtraKey("observation.state", [0, 2, -1, 10], "future_state"),
-        ExtraKey("observation.images.wrist", [0, 4], "future_wrist"),
+        ExtraFeature("observation.state", (0, 2, -1, 10), "future_state"),
+        ExtraFeature("observation.images.wrist", (0, 4), "future_wrist"),
     ]
     samples = _samples(ds, extra=extra, episodes=[2, 0])
     assert len(samples) == 7 + 12
@@ -88,7 +89,7 @@ def test_extras_at_offsets(fixture_path):
     assert s["future_wrist"].shape == (2, 3, 64, 64)
     assert s["future_wrist_is_pad"].tolist() == [False, True]
     with pytest.raises(ValueError, match="collide"):
-        _samples(ds, extra=[ExtraKey("action", [0], "state")])
+        _samples(ds, extra=[ExtraFeature("action", (0,), "state")])
     first = samples[7]  # episode 0, frame 0: offset -1 is before the start
     assert (int(first["episode_index"]), int(first["frame_index"])) == (0, 0)
     assert first["future_state_is_pad"].tolist() == [False, False, True, False]
@@ -97,13 +98,13 @@ def test_extras_at_offsets(fixture_path):
 
 def test_demo_frames_same_embodiment(fixture_path):
     ds = LeRobotV3Dataset(fixture_path)
-    samples = _samples(ds, demo=DemoRequest(num_frames=5, camera="observation.images.agentview"))
+    samples = _samples(ds, demo=DemoVideo(num_frames=5, camera="observation.images.agentview"))
     s = samples[13]
     assert s["demo_frames"].shape == (5, 3, 64, 64) and s["demo_frames"].dtype == torch.uint8
     picks = np.round(np.linspace(0, 19, 5)).astype(int)
     want = torch.from_numpy(ds.read_frames("observation.images.agentview", 1, picks)).permute(0, 3, 1, 2)
     assert torch.equal(s["demo_frames"], want)
-    small = _samples(ds, demo=DemoRequest(num_frames=3, image_size=32))[0]["demo_frames"]
+    small = _samples(ds, demo=DemoVideo(num_frames=3, image_size=32))[0]["demo_frames"]
     assert small.shape == (3, 3, 32, 32)
 
 
@@ -111,8 +112,10 @@ def test_demo_frames_from_paired_dataset(synthetic_images):
     robot, demo = (LeRobotV3Dataset(p) for p in synthetic_images)
     norm = Normalizer(robot.stats, {"observation.state": "min_max", "action": "mean_std"})
     cams = ["observation.images.front", "observation.images.wrist"]
-    request = DemoRequest(num_frames=8, camera="observation.images.side", image_size=16, demo_dataset=demo)
-    samples = TrainingSamples(robot, cams, "observation.state", "action", 4, norm, 31, demo=request)
+    request = DemoVideo(num_frames=8, camera="observation.images.side", image_size=16)
+    samples = TrainingSamples(
+        robot, cams, "observation.state", "action", 4, norm, 31, demo=request, demo_dataset=demo
+    )
     pairs = {r: d for d, r in demo.read_meta_json("pairing.json")["pairs"]}
     index = robot.episode(0).length + 2  # episode 1
     s = samples[index]
@@ -128,10 +131,18 @@ def test_demo_frames_from_paired_dataset(synthetic_images):
 def test_missing_pairing_is_a_dataset_error(synthetic_images):
     robot = LeRobotV3Dataset(synthetic_images[0])
     norm = Normalizer(robot.stats, {"observation.state": "identity", "action": "identity"})
-    request = DemoRequest(num_frames=4, demo_dataset=robot)  # a dataset without meta/pairing.json
-    with pytest.raises(DatasetError, match=r"pairing\.json"):
+    request = DemoVideo(num_frames=4)
+    with pytest.raises(DatasetError, match=r"pairing\.json"):  # a demo dataset without meta/pairing.json
         TrainingSamples(
-            robot, ["observation.images.front"], "observation.state", "action", 4, norm, 0, demo=request
+            robot,
+            ["observation.images.front"],
+            "observation.state",
+            "action",
+            4,
+            norm,
+            0,
+            demo=request,
+            demo_dataset=robot,
         )
     with pytest.raises(KeyError, match="did you mean"):
         TrainingSamples(robot, ["observation.images.frnt"], "observation.state", "action", 4, norm, 0)
@@ -139,7 +150,7 @@ def test_missing_pairing_is_a_dataset_error(synthetic_images):
 
 def test_collate_and_dataloader_with_workers():
     ds = LeRobotV3Dataset(fixture_root("video"))
-    samples = _samples(ds, extra=[ExtraKey("observation.state", [1], "next_state")])
+    samples = _samples(ds, extra=[ExtraFeature("observation.state", (1,), "next_state")])
     samples = pickle.loads(pickle.dumps(samples))  # must survive being sent to workers
     sampler = list(range(39))[::-1]
     serial = list(make_dataloader(samples, batch_size=8, sampler=sampler, num_workers=0))

@@ -15,10 +15,11 @@ import yaml
 
 import framework.data.add_traces as add_traces_module
 from framework.core.errors import DatasetError
+from framework.core.method import ExtraFeature
 from framework.data.add_traces import add_traces
 from framework.data.lerobot_v3 import LeRobotV3Dataset
 from framework.data.normalize import Normalizer
-from framework.data.samples import ExtraKey, TrainingSamples
+from framework.data.samples import TrainingSamples
 from framework.data.tabletop import make_cameras
 from framework.data.traces import (
     EEF_POS_KEY,
@@ -211,8 +212,8 @@ def test_loader_reads_future_targets_with_the_past_the_end_rule(synthetic_images
     norm = Normalizer(ds.stats, {"observation.state": "identity", "action": "identity"})
     cam = STATIC[1]
     extra = [
-        ExtraKey(trace_key(cam), trace_offsets(), "trace"),
-        ExtraKey(trace_valid_key(cam), trace_offsets(), "valid"),
+        ExtraFeature(trace_key(cam), tuple(trace_offsets()), "trace"),
+        ExtraFeature(trace_valid_key(cam), tuple(trace_offsets()), "valid"),
     ]
     samples = TrainingSamples(ds, [cam], "observation.state", "action", 4, norm, 0, episodes=[0], extra=extra)
     cols = ds.read_columns(0, [trace_key(cam), trace_valid_key(cam)])

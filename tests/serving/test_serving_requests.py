@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from framework.serving.frames import fit_image, sample_demo
+from framework.serving.frames import fit_image
 from framework.serving.requests import ResetRequest, StepRequest, parse_request
 from framework.serving.spec import ProtocolError, ServingSpec
 
@@ -113,7 +113,7 @@ def test_malformed_requests_name_the_field(message: object, field: str, expected
 
 
 def test_same_aspect_images_are_resized_like_training() -> None:
-    from framework.data.samples import resize_frames
+    from framework.data.demos import resize_frames
 
     image = np.random.default_rng(0).integers(0, 255, (64, 96, 3), dtype=np.uint8)
     fitted = fit_image(image, (32, 48), "images['front']")
@@ -122,10 +122,11 @@ def test_same_aspect_images_are_resized_like_training() -> None:
 
 def test_demo_sampled_like_training() -> None:
     video = np.arange(10, dtype=np.uint8)[:, None, None, None] * np.ones((10, 24, 24, 3), np.uint8)
-    frames = sample_demo(video, _spec())
+    frames = _spec().demo_processor.from_video(video)
     assert frames.shape == (4, 3, 24, 24)
     assert frames[:, 0, 0, 0].tolist() == [0, 3, 6, 9]  # np.round(np.linspace(0, 9, 4))
-    assert sample_demo(video, _spec(demo_mode="all", demo_num_frames=None, demo_image_size=12)).shape == (
+    everything = _spec(demo_mode="all", demo_num_frames=None, demo_image_size=12).demo_processor
+    assert everything.from_video(video).shape == (
         10,
         3,
         12,

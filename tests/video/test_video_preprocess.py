@@ -18,7 +18,6 @@ from backbones.video.preprocess import (
     IMAGENET_MEAN,
     IMAGENET_STD,
     preprocess_vjepa2,
-    sample_frame_indices,
     vjepa2_resize_size,
 )
 
@@ -81,16 +80,3 @@ def test_wrong_crop_or_channel_order_is_detected():
     out = preprocess_vjepa2(frames, 256)[0, 0].numpy()
     swapped = (frames[0, 0].numpy()[::-1, 19 : 19 + 256, 18 : 18 + 256] - MEAN * 255.0) / (STD * 255.0)
     assert np.abs(out - swapped).max() > 0.1
-
-
-def test_sample_frame_indices_is_uniform_with_ends():
-    idx = sample_frame_indices(100, 64)
-    assert idx.dtype == torch.int64 and idx.shape == (64,)
-    assert idx[0] == 0 and idx[-1] == 99 and bool((idx[1:] >= idx[:-1]).all())
-    assert sample_frame_indices(5, 8).tolist() == [0, 1, 1, 2, 2, 3, 3, 4]
-    assert sample_frame_indices(1, 3).tolist() == [0, 0, 0]
-    np.testing.assert_array_equal(
-        sample_frame_indices(37, 64).numpy(), np.round(np.linspace(0, 36, 64)).astype(np.int64)
-    )
-    with pytest.raises(ValueError):
-        sample_frame_indices(0, 4)
