@@ -83,7 +83,7 @@ def _select_runs(runs: list, wanted: str | None, source: str) -> list:
 
 def _cmd_train(args: argparse.Namespace) -> int:
     from framework.config.loader import load_experiment, rerun_command
-    from framework.train import train
+    from framework.training.loop import train
 
     runs = _select_runs(load_experiment(args.file, args.set), args.run, args.file)
     run = runs[0]
@@ -186,7 +186,7 @@ def _cmd_pretrain_laq(args: argparse.Namespace) -> int:
     from backbones.lapa.config import LAQConfig
     from backbones.lapa.train import laq_optimizer, train_laq
     from framework.data.dataset import open_dataset
-    from framework.pretrain import FramePairSampler, PretrainRun
+    from framework.training.pretrain import FramePairSampler, PretrainRun
 
     _check_pretrain_args(args, "offset")
     dataset = open_dataset(args.dataset)
@@ -236,7 +236,7 @@ def _cmd_pretrain_isd(args: argparse.Namespace) -> int:
     from backbones.uniskill.fsd import FuturePredictor, fsd_optimizer, train_isd_fsd
     from backbones.uniskill.isd import build_isd
     from framework.data.dataset import open_dataset
-    from framework.pretrain import FramePairSampler, PretrainRun
+    from framework.training.pretrain import FramePairSampler, PretrainRun
 
     _check_pretrain_args(args, "interval")
     samplers, cameras = [], []
@@ -366,10 +366,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--demo-out", help="also write a paired cross-embodiment demo dataset here")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="e.g. num_tasks=2")
     p.set_defaults(func=_cmd_data_synth)
-    from framework.bench.cli import add_bench_command
     from framework.benchmarks.cli import add_benchmark_command
     from framework.benchmarks.tabletop.cli import add_generate_command
     from framework.evaluation.cli import add_eval_command
+    from framework.perf.cli import add_bench_command
     from framework.results.cli import add_analyze_command, add_table_command
     from framework.runs.cli import add_run_command
     from framework.serving.cli import add_serve_command

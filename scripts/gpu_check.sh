@@ -11,4 +11,4 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 PY="${DCVLA_PYTHON:-.venv/bin/python}"
 [ -x "$PY" ] || PY=python3
-exec "$PY" -m framework.bench.gpu_check "$@"
+exec "$PY" -m framework.perf.gpu_check "$@"

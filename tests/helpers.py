@@ -50,8 +50,8 @@ def build_tiny_policy(datasets, tmp_path: Path, method: dict, cache: bool = True
 
     from framework.config.loader import resolve
     from framework.data.loader import collate
-    from framework.data_pipeline import build_training_data
     from framework.policy import build_policy
+    from framework.training.data import build_training_data
 
     robot, demo = datasets
     raw = {

@@ -69,7 +69,7 @@ def feature_key(encoder_key: str, **parts: str | int | None) -> str:
 def demo_feature_key(encoder_key: str, camera: str, image_size: int | None) -> str:
     """The cache key of a demo's features: the encoder's key, the demo camera and the loader's resize.
 
-    Training (:mod:`framework.data_pipeline`) and rollouts (:class:`framework.inference.PolicyRunner`)
+    Training (:mod:`framework.training.data`) and rollouts (:class:`framework.inference.PolicyRunner`)
     both use it, so a demo encoded for one is found by the other.
     """
     return feature_key(encoder_key, camera=camera, image_size=image_size)

@@ -211,7 +211,7 @@ def _checkpoint_path(run_dir: Path, step: int) -> Path:
     Raises:
         InvalidInputError: The run has no checkpoint of that step (the message lists those it has).
     """
-    from framework.checkpoint import checkpoint_dir
+    from framework.rundir.checkpoint import checkpoint_dir
 
     name = f"step_{int(step):08d}"
     path = checkpoint_dir(run_dir) / name

@@ -92,7 +92,7 @@ def run_local(
 def prepare_data_job(file: str, overrides: Sequence[str]) -> list[str]:
     """Generate (or check) every dataset the file's runs read; returns their paths (a SLURM job body)."""
     from framework.config.loader import load_experiment
-    from framework.data_pipeline import ensure_dataset
+    from framework.training.data import ensure_dataset
 
     done: list[str] = []
     for run in load_experiment(file, overrides):

@@ -83,7 +83,7 @@ def load_policy(
         seed: Base seed of episodes started without their own seed.
         max_batch: Recorded in the spec (most steps per forward pass).
         weights_dtype: ``fp32`` (as trained), or ``bf16`` / ``fp16`` weights
-            (:func:`framework.precision.to_inference_dtype`, as GR00T N1.5 is deployed on GPUs).
+            (:func:`framework.inference.precision.to_inference_dtype`, as GR00T N1.5 is deployed on GPUs).
 
     Returns:
         ``(policy, spec)``.
@@ -99,7 +99,7 @@ def load_policy(
     policy = BatchedPolicy.from_run(Path(path), device=resolve_device(device), seed=seed)
     meta, model = policy.meta, policy.policy
     if weights_dtype != "fp32":
-        from framework.precision import to_inference_dtype
+        from framework.inference.precision import to_inference_dtype
 
         to_inference_dtype(model.eval(), WEIGHT_DTYPES[weights_dtype])
     demo = DemoProcessor.for_method(model.method.data_requirements())

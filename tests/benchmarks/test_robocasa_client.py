@@ -105,7 +105,7 @@ def _serve(run_dir: Path) -> tuple[subprocess.Popen, int]:
 def test_client_loop_against_dcvla_serve_writes_eval_records(tmp_path: Path, tiny_datasets) -> None:
     from framework.config.loader import load_experiment
     from framework.results.summary import load_eval_summary
-    from framework.train import train
+    from framework.training.loop import train
 
     (run,) = load_experiment(
         write_experiment(tmp_path / "exp.yaml", tiny_datasets, steps=2, checkpoint_every=2)

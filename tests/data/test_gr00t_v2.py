@@ -252,7 +252,7 @@ def test_errors_name_file_and_key(tmp_path: Path) -> None:
 
 def test_trains_two_steps_of_no_demo(gr00t_root: Path, tmp_path: Path) -> None:
     from framework.config.loader import load_experiment
-    from framework.train import train
+    from framework.training.loop import train
 
     config = {
         "name": "tiny_gr00t",

@@ -275,7 +275,7 @@ def test_export_run_draws_predicted_traces(tmp_path: Path, recordings: Path) -> 
 
     from framework.config.loader import load_experiment
     from framework.results.run_mcap import export_episode
-    from framework.train import train
+    from framework.training.loop import train
     from tests.helpers import write_experiment
 
     import_mcap(recordings, json_map(tmp_path), tmp_path / "ds")

@@ -28,7 +28,7 @@ def generate_benchmark(root: Path, **settings: Any) -> Path:
 def train_tiny_run(bench: Path, run_dir: Path, method: dict[str, Any], **evaluation: Any) -> Path:
     """Train a tiny-backbone ``method`` on ``bench`` for 2 steps into ``run_dir``; ``evaluation`` -> eval:."""
     from framework.config.loader import load_experiment
-    from framework.train import train
+    from framework.training.loop import train
 
     config = {
         "name": f"tiny_eval_{method['type']}",

@@ -197,7 +197,7 @@ def test_a_run_saved_with_the_old_tabletop_key_is_the_same_finished_run(
     """A run directory written before benchmarks were plugins (``data.tabletop`` in its config.yaml) is
     found finished by the same experiment in today's form, not refused as a different config."""
     from framework.config.loader import load_experiment
-    from framework.train import train
+    from framework.training.loop import train
     from tests.evaluation.conftest import copy_run
 
     old = copy_run(no_demo_run, tmp_path / "old_run")

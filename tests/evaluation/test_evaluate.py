@@ -254,16 +254,16 @@ def test_evaluation_demos_are_the_training_demos_sampled_the_same_way(
     from framework.config.loader import load_experiment
     from framework.core.benchmark import benchmark_for
     from framework.data.dataset import open_dataset
-    from framework.data_pipeline import build_training_data, make_samples
     from framework.evaluation.demos import DemoSource
     from framework.inference import BatchedPolicy
+    from framework.training.data import build_training_data
 
     (run,) = load_experiment(sta_run / "config.yaml")
     data = build_training_data(run.config)
     cache = Path(run.config.data.demo_cache_dir)
     policy = BatchedPolicy.from_run(sta_run, demo_cache_dir=cache)
     requirements = policy.policy.method.data_requirements()
-    samples = make_samples(data, requirements)  # without the method: the samples carry demo frames
+    samples = data.samples_for(requirements)  # without the method: the samples carry demo frames
     sample = samples[0]
     robot_episode = int(sample["episode_index"])
     _, demo_episode = samples.demo_source(robot_episode)

@@ -16,16 +16,16 @@ import numpy as np
 import pytest
 import torch
 
-from framework.bench.setup import Subject, demo_input
 from framework.config.loader import load_experiment
 from framework.core import DEMO_FEATURES, DEMO_FRAMES, DEMO_PAIR, METHODS
 from framework.data.lerobot_v3 import LeRobotV3Dataset
 from framework.data.mcap_io.exporter import EpisodeSource
 from framework.data.samples import demo_pair_indices
 from framework.evaluation.demos import DemoSource
+from framework.perf.setup import Subject, demo_input
 from framework.results.run_mcap import episode_demo
 from framework.serving.load import load_policy
-from framework.train import train
+from framework.training.loop import train
 from tests.helpers import build_tiny_policy, write_experiment
 
 ROBOT_EPISODE = 2  # paired with demo episode 3 below

@@ -1,8 +1,8 @@
 import pytest
 import torch
 
-from framework.checkpoint import latest_checkpoint, load_checkpoint, save_checkpoint
 from framework.core.errors import InvalidInputError
+from framework.rundir.checkpoint import latest_checkpoint, load_checkpoint, save_checkpoint
 
 
 def _save(run_dir, step, keep=2):

@@ -1,7 +1,7 @@
 """SIGKILL while a checkpoint is written: the previous one stays loadable and ``--resume`` finishes the run.
 
 A child process trains with a hook that sends itself SIGKILL in the middle of
-``framework.checkpoint.save_checkpoint`` for step 8 (checkpoints every 4 steps): either after the
+``framework.rundir.checkpoint.save_checkpoint`` for step 8 (checkpoints every 4 steps): either after the
 weights and training state are in the hidden temporary directory (before ``meta.json`` and the rename),
 or after the rename but before ``latest`` is replaced.
 """
@@ -19,14 +19,14 @@ import pytest
 import torch
 from safetensors.torch import load_file
 
-from framework.checkpoint import latest_checkpoint, load_checkpoint
 from framework.cli import main
+from framework.rundir.checkpoint import latest_checkpoint, load_checkpoint
 from tests.helpers import REPO, write_experiment
 
 _CHILD = """
 import os, signal, sys
 import torch
-import framework.checkpoint as ckpt
+import framework.rundir.checkpoint as ckpt
 from framework.cli import main
 
 where, target = sys.argv[1], "step_00000008"

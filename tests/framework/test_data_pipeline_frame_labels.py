@@ -11,7 +11,6 @@ from torch import nn
 from framework.core.errors import InvalidInputError
 from framework.core.method import DataRequirements, FramePairLabels
 from framework.data.demo_cache import read_feature_file
-from framework.data_pipeline import make_samples
 from tests.helpers import build_tiny_policy
 
 CAMERA = "observation.images.front"
@@ -34,7 +33,7 @@ class MeanPixels(nn.Module):
 
 
 class Stub:
-    """Just what make_samples asks of a method."""
+    """Just what the sample builder asks of a method."""
 
     def __init__(self, labeller: nn.Module) -> None:
         self.labeller = labeller
@@ -60,7 +59,7 @@ def _data(tiny_datasets, tmp_path, cache: bool):
 def test_rows_are_the_labeller_on_the_clamped_pair(tiny_datasets, tmp_path, cache) -> None:
     data = _data(tiny_datasets, tmp_path, cache)
     labeller = MeanPixels()
-    samples = make_samples(data, _requirements(), Stub(labeller))
+    samples = data.samples_for(_requirements(), Stub(labeller))
     assert labeller.calls > 0
     dataset, start = data.dataset, 0
     for episode in samples.base.episode_indices:
@@ -81,13 +80,13 @@ def test_rows_are_the_labeller_on_the_clamped_pair(tiny_datasets, tmp_path, cach
 
 def test_cached_tables_are_reused_exactly_and_keyed(tiny_datasets, tmp_path) -> None:
     data = _data(tiny_datasets, tmp_path, cache=True)
-    first = make_samples(data, _requirements(), Stub(MeanPixels()))
+    first = data.samples_for(_requirements(), Stub(MeanPixels()))
     files = sorted((tmp_path / "cache").rglob("*.safetensors"))
     assert files and not list((tmp_path / "cache").rglob("*.tmp"))
     table = read_feature_file(files[0])
     assert table.ndim == 2 and table.shape[1] == 2
     again = MeanPixels()
-    second = make_samples(data, _requirements(), Stub(again))
+    second = data.samples_for(_requirements(), Stub(again))
     assert again.calls == 0  # every table from the cache
     for i in (0, 7, len(first) - 1):
         assert torch.equal(first[i]["pair_means"], second[i]["pair_means"])
@@ -97,7 +96,7 @@ def test_cached_tables_are_reused_exactly_and_keyed(tiny_datasets, tmp_path) -> 
         (MeanPixels(), _requirements(offset=6)),
         (MeanPixels(), _requirements(image_size=16)),
     ):
-        make_samples(data, requirements, Stub(labeller))
+        data.samples_for(requirements, Stub(labeller))
         assert labeller.calls > 0
     assert len(list((tmp_path / "cache").rglob("*.safetensors"))) == 4 * len(files)
 
@@ -106,9 +105,9 @@ def test_bad_requests_are_input_errors(tiny_datasets, tmp_path) -> None:
     data = _data(tiny_datasets, tmp_path, cache=False)
     clash = DataRequirements(frame_labels=(FramePairLabels("images", offset=1),))
     with pytest.raises(InvalidInputError, match="collide"):
-        make_samples(data, clash, Stub(MeanPixels()))
+        data.samples_for(clash, Stub(MeanPixels()))
     camera = DataRequirements(
         frame_labels=(FramePairLabels("pair_means", 1, camera="observation.images.frnt"),)
     )
     with pytest.raises(InvalidInputError, match="frnt"):
-        make_samples(data, camera, Stub(MeanPixels()))
+        data.samples_for(camera, Stub(MeanPixels()))

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from framework.config.loader import load_experiment
-from framework.data_pipeline import build_training_data
+from framework.training.data import build_training_data
 from tests.helpers import write_experiment
 
 

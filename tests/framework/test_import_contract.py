@@ -62,7 +62,7 @@ def test_the_forbidden_lists_name_every_other_framework_module() -> None:
 @pytest.mark.parametrize(
     ("module", "upward", "contract"),
     [
-        ("backbones/gr00t_n15/dims.py", "framework.train", "backbones"),
+        ("backbones/gr00t_n15/dims.py", "framework.training.loop", "backbones"),
         ("framework/core/errors.py", "framework.config.schema", "core-floor"),
         ("framework/data/stats.py", "framework.evaluation.records", "data"),
         ("methods/no_demo/method.py", "framework.policy", "methods"),

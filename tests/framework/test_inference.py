@@ -8,7 +8,7 @@ import torch
 from framework.config.loader import load_experiment
 from framework.data.lerobot_v3 import LeRobotV3Dataset
 from framework.inference import PolicyRunner
-from framework.train import train
+from framework.training.loop import train
 from tests.helpers import write_experiment
 
 

@@ -9,9 +9,9 @@ import pytest
 import torch
 from torch import nn
 
-from framework.checkpoint import latest_checkpoint
 from framework.core.errors import InvalidInputError, TrainingInterrupted
-from framework.pretrain import PretrainRun
+from framework.rundir.checkpoint import latest_checkpoint
+from framework.training.pretrain import PretrainRun
 
 
 def _run(out, resume: bool = False) -> tuple[PretrainRun, nn.Linear]:

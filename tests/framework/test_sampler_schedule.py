@@ -3,8 +3,8 @@ import math
 
 import pytest
 
-from framework.sampler import ResumableSampler
-from framework.schedule import lr_factor
+from framework.training.sampler import ResumableSampler
+from framework.training.schedule import lr_factor
 
 
 def take(sampler: ResumableSampler, n: int) -> list[int]:

@@ -15,11 +15,11 @@ import torch
 import yaml
 from safetensors.torch import load_file
 
-from framework.checkpoint import latest_checkpoint
 from framework.config.loader import load_experiment
 from framework.core.errors import InvalidInputError, NonFiniteLossError
 from framework.policy import Policy
-from framework.train import read_status, train
+from framework.rundir.checkpoint import latest_checkpoint
+from framework.training.loop import read_status, train
 from tests.helpers import REPO, write_experiment
 
 

@@ -9,7 +9,7 @@ import pytest
 
 from framework.config.loader import load_experiment
 from framework.policy import Policy
-from framework.train import train
+from framework.training.loop import train
 from tests.helpers import write_experiment
 
 

@@ -11,8 +11,8 @@ from safetensors.torch import load, save
 from framework.core.keys import DEMO_VIDEO_TOKENS
 from framework.core.method import Method, MethodConfig
 from framework.core.registry import METHODS
+from framework.inference.precision import to_inference_dtype
 from framework.policy import ACTION_LOSS
-from framework.precision import to_inference_dtype
 from tests.helpers import build_tiny_policy
 
 
@@ -92,7 +92,7 @@ def test_method_contract(name: str, tiny_datasets, tmp_path) -> None:
     again = fresh.predict_actions(infer, generator=torch.Generator().manual_seed(1))
     torch.testing.assert_close(again, actions)
 
-    # bf16 weights (framework.precision, how GR00T N1.5 is deployed): finite actions close to fp32's.
+    # bf16 weights (framework.inference.precision, as GR00T N1.5 is deployed): finite actions close to fp32's.
     to_inference_dtype(fresh)
     low = fresh.predict_actions(infer, generator=torch.Generator().manual_seed(1))
     assert all(p.dtype == torch.bfloat16 for p in fresh.parameters()) and torch.isfinite(low).all()

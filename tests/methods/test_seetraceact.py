@@ -10,7 +10,7 @@ import torch
 
 from framework.config.loader import load_experiment
 from framework.inference import PolicyRunner
-from framework.train import train
+from framework.training.loop import train
 from methods.seetraceact.config import SeeTraceActConfig
 from tests.helpers import build_tiny_policy, write_experiment
 

@@ -21,7 +21,7 @@ from framework.data.lerobot_v3 import LeRobotV3Dataset
 from framework.data.samples import demo_pair_indices, load_pairing
 from framework.inference import PolicyRunner
 from framework.policy import ACTION_LOSS
-from framework.train import train
+from framework.training.loop import train
 from methods.uniskill.config import UniSkillConfig
 from methods.uniskill.method import SKILL_TABLE
 from tests.helpers import build_tiny_policy, write_experiment

@@ -9,7 +9,7 @@ import math
 import torch
 
 from framework.config.loader import load_experiment
-from framework.train import train
+from framework.training.loop import train
 from methods.vid2robot.config import Vid2RobotConfig
 from methods.vid2robot.heads import AttentionPool, ContrastiveHead
 from methods.vid2robot.losses import same_value_positives, sigmoid_contrastive_loss

@@ -16,7 +16,7 @@ from framework.cli import main
 from framework.config.loader import load_experiment
 from framework.data.demo_cache import frame_label_key, read_feature_file
 from framework.data.loader import collate
-from framework.train import train
+from framework.training.loop import train
 from methods.vivla.config import ViVLAConfig
 from methods.vivla.method import ROBOT_LABELS, lact_cross_entropy
 from tests.helpers import build_tiny_policy, write_experiment

@@ -13,7 +13,7 @@ from tests.helpers import write_experiment
 
 def _train(tmp: Path, datasets: tuple[Path, Path], name: str, method: dict) -> Path:
     from framework.config.loader import load_experiment
-    from framework.train import train
+    from framework.training.loop import train
 
     exp = write_experiment(tmp / f"{name}.yaml", datasets, steps=2, checkpoint_every=1)
     raw = yaml.safe_load(exp.read_text())

@@ -161,8 +161,8 @@ def test_concurrent_clients_are_batched_without_changing_actions(demo_run: Path,
 
 
 def test_a_checkpoint_directory_serves_that_checkpoint(demo_run: Path) -> None:
-    from framework.checkpoint import locate_run_checkpoint
     from framework.core.errors import InvalidInputError
+    from framework.rundir.checkpoint import locate_run_checkpoint
 
     _, spec = load_policy(demo_run / "checkpoints" / "step_00000001", "cpu")
     assert spec.step == 1 and spec.checkpoint.endswith("step_00000001")
@@ -199,7 +199,7 @@ def test_camera_size_comes_from_the_checkpoint_without_the_dataset(demo_run: Pat
     import json
     import shutil
 
-    from framework.checkpoint import META_FILE
+    from framework.rundir.checkpoint import META_FILE
 
     run = tmp_path / "moved_run"
     shutil.copytree(demo_run, run)

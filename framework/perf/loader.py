@@ -1,8 +1,8 @@
 """``dcvla bench data``: loader throughput vs the training step's consumption; demo-cache hit vs miss.
 
-The loader is the run's own (:meth:`framework.data_pipeline.TrainingData.dataloader`, default
+The loader is the run's own (:meth:`framework.training.data.TrainingData.dataloader`, default
 ``data.num_workers``) over the same samples the train bench's step consumes; the step rate is measured in
-the same run (:mod:`framework.bench.train`). A miss of the demo-feature cache
+the same run (:mod:`framework.perf.train`). A miss of the demo-feature cache
 (:class:`framework.data.demo_cache.DemoFeatureCache`) encodes the demo with the method's frozen encoder and
 writes the file; a hit reads it back; both go through a fresh cache object, as
 :meth:`framework.inference.BatchedPolicy.start` does.
@@ -18,9 +18,9 @@ from typing import Any
 
 import torch
 
-from framework.bench.measure import interleaved_times, ratio
-from framework.bench.setup import Subject, demo_input
-from framework.bench.train import TrainBenchConfig, bench_subject, subject_for
+from framework.perf.measure import interleaved_times, ratio
+from framework.perf.setup import Subject, demo_input
+from framework.perf.train import TrainBenchConfig, bench_subject, subject_for
 
 DEFAULT_METHODS = ("no_demo", "seetraceact")
 TARGETS = {"loader_over_step": 2.0}
@@ -32,7 +32,7 @@ def loader_rate(subject: Subject, batch_size: int, batches: int) -> tuple[float,
     Returns:
         ``(samples per second, worker processes)``.
     """
-    from framework.sampler import ResumableSampler
+    from framework.training.sampler import ResumableSampler
 
     data = subject.data
     workers = data.config.data.num_workers
@@ -120,7 +120,7 @@ def run_data_bench(cfg: TrainBenchConfig, work_dir: Path, batches: int = 8) -> d
 
 def print_data(payload: dict[str, Any]) -> None:
     """The data bench's table."""
-    from framework.bench.report import print_table
+    from framework.perf.report import print_table
 
     rows = []
     for name, r in payload["methods"].items():

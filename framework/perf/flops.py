@@ -6,7 +6,7 @@ from collections.abc import Callable
 
 import torch
 
-from framework.bench.measure import median_time
+from framework.perf.measure import median_time
 
 
 def count_flops(fn: Callable[[], None]) -> int:

@@ -1,6 +1,6 @@
 """The clients of ``dcvla bench serve``: openpi-client processes driven over pipes.
 
-Each :class:`OpenpiClient` is one :mod:`framework.bench.openpi_client_loop` subprocess of the
+Each :class:`OpenpiClient` is one :mod:`framework.perf.openpi_client_loop` subprocess of the
 openpi-client venv (:mod:`framework.serving.openpi_env`): a real ``WebsocketClientPolicy`` with one
 episode open, which times the step requests it is told to make and reports them as JSON lines.
 """
@@ -42,7 +42,7 @@ def client_python() -> Path:
 
 
 class OpenpiClient:
-    """One :mod:`framework.bench.openpi_client_loop` subprocess: a connected openpi-client with an episode.
+    """One :mod:`framework.perf.openpi_client_loop` subprocess: a connected openpi-client with an episode.
 
     Args:
         python: The openpi-client venv's python.

@@ -108,9 +108,9 @@ class BatchedPolicy:
             The policy; ``meta`` holds the checkpoint's metadata plus ``step``, ``checkpoint`` (its path)
             and ``run_name`` (the name in the run's config).
         """
-        from framework.checkpoint import load_checkpoint, locate_run_checkpoint
         from framework.config.loader import load_experiment
         from framework.policy import build_policy
+        from framework.rundir.checkpoint import load_checkpoint, locate_run_checkpoint
 
         run_dir, ckpt_dir = locate_run_checkpoint(Path(run_dir))
         (run,) = load_experiment(run_dir / "config.yaml")

@@ -1,12 +1,20 @@
-"""From an experiment's ``data:`` section to batches: dataset, normalizer, samples, DataLoader."""
+"""What a method adds to the training samples: normalized extras, cached video features, frame labels.
+
+:func:`method_samples` turns the plain :class:`~framework.data.samples.TrainingSamples` into the samples a
+method trains on, from its :class:`~framework.core.method.DataRequirements`: demo (and robot-video)
+features of a frozen, cacheable encoder computed once and cached on disk, frame-pair label tables computed
+once per episode, extras normalized with the dataset statistics. It reads the opened datasets and the data
+settings (:class:`SampleSource`), never an experiment file: the training-data builder
+(:mod:`framework.training.data`) makes the :class:`SampleSource` of a run.
+"""
 
 from __future__ import annotations
 
 import logging
 import time
 from collections import OrderedDict
-from collections.abc import Callable
-from dataclasses import dataclass, field
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -14,193 +22,48 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from framework.core.benchmark import benchmark_for
 from framework.core.errors import InvalidInputError
-from framework.data.meta import camera_image_size
 
 if TYPE_CHECKING:
-    from torch.utils.data import DataLoader, Sampler
-
-    from framework.config.schema import ExperimentConfig
     from framework.core.method import DataRequirements, DemoVideo, FramePairLabels, Method
-    from framework.data.dataset import Dataset
+    from framework.data.lerobot_v3 import LeRobotV3Dataset
     from framework.data.normalize import Normalizer
     from framework.data.samples import TrainingSamples
 
 log = logging.getLogger(__name__)
 
 
-def ensure_dataset(config: ExperimentConfig) -> None:
-    """Generate the dataset when it is missing and ``data.benchmark`` or ``data.synthetic`` says how.
-
-    Raises:
-        InvalidInputError: With ``data.benchmark``, a ``data.dataset`` that is not the benchmark's training
-            set; a benchmark whose data cannot be made here (the message says how to get it).
-    """
-    data = config.data
-    root = Path(data.dataset)
-    if (root / "meta" / "info.json").is_file():
-        return
-    if data.benchmark is not None:
-        spec = data.benchmark
-        expected = spec.training_datasets(spec.root_of(data.dataset))[0]
-        if Path(expected) != root:
-            raise InvalidInputError(
-                f"data.dataset: with data.benchmark ({spec.type}) it must be the benchmark's training set, "
-                f"<benchmark dir>/{Path(expected).name}; got {data.dataset!r}"
-            )
-        benchmark_for(spec, data.dataset).ensure_data()
-        return
-    if data.synthetic is None:
-        return
-    from framework.data.synthetic import write_synthetic_dataset
-
-    demo_root = Path(data.demo_dataset) if data.demo_dataset else None
-    if demo_root is not None and (demo_root / "meta" / "info.json").is_file():
-        raise InvalidInputError(
-            f"{demo_root}: a demo dataset exists but its robot dataset {root} does not; "
-            "remove the demo dataset to regenerate both, or point data.dataset at the right directory"
-        )
-    log.info("writing the synthetic dataset to %s%s", root, f" (demos: {demo_root})" if demo_root else "")
-    try:
-        write_synthetic_dataset(root, data.synthetic, demo_root=demo_root)
-    except ValueError as exc:  # e.g. a frame size the video encoder cannot take
-        raise InvalidInputError(f"data.synthetic: {exc}") from exc
-
-
 @dataclass
-class TrainingData:
-    """The opened datasets of a run and what the policy needs to know about them.
+class SampleSource:
+    """The opened datasets and the data settings the samples are read with.
 
     Attributes:
-        config: The run's config.
         dataset: The robot dataset.
-        demo_dataset: The paired demo dataset (None: demos come from ``dataset`` itself).
-        cameras: Camera keys fed to the VLM, in order.
-        normalizer: State/action normalizer (stored with every checkpoint).
-        state_dim: Real state dimension.
-        action_dim: Real action dimension.
-        samples: Training samples; built by :meth:`attach_method` once the method's needs are known.
+        demo_dataset: The paired demo dataset (None: each robot episode is its own demo).
+        cameras: Camera keys fed as ``images``, in order.
+        state_key: State feature.
+        action_key: Action feature.
+        action_horizon: H, actions per chunk.
+        normalizer: State/action normalizer (extended with the extras a method asks to normalize).
+        normalization: Normalization mode of those extras (``data.normalization``).
+        embodiment_id: The samples' ``embodiment_id``.
+        episodes: Robot episodes to use (None: all).
+        cache_demo_features: Cache frozen-encoder features and frame labels on disk.
+        cache_dir: The feature cache root.
     """
 
-    config: ExperimentConfig
-    dataset: Dataset
-    demo_dataset: Dataset | None
-    cameras: list[str]
+    dataset: LeRobotV3Dataset
+    demo_dataset: LeRobotV3Dataset | None
+    cameras: Sequence[str]
+    state_key: str
+    action_key: str
+    action_horizon: int
     normalizer: Normalizer
-    state_dim: int
-    action_dim: int
-    samples: Dataset | None = field(default=None)
-
-    def attach_method(self, method: Method, device: torch.device | str = "cpu") -> Dataset:
-        """Build the samples with the method's extra features and demo video (or cached demo features).
-
-        Args:
-            method: The run's method (its :meth:`~framework.core.method.Method.data_requirements`).
-            device: Where a cacheable demo encoder runs while demos are encoded once.
-        """
-        self.samples = make_samples(self, method.data_requirements(), method, device)
-        return self.samples
-
-    def dataloader(self, batch_size: int, sampler: Sampler[int], seed: int) -> DataLoader:
-        """Batches of :attr:`samples` in the order of ``sampler``."""
-        from framework.data.loader import make_dataloader
-
-        if self.samples is None:
-            raise RuntimeError("call attach_method() before dataloader()")
-        data = self.config.data
-        return make_dataloader(
-            self.samples,
-            batch_size,
-            sampler=sampler,
-            num_workers=data.num_workers,
-            prefetch_factor=data.prefetch_factor,
-            seed=seed,
-        )
-
-    def describe(self) -> dict[str, Any]:
-        """Facts stored in checkpoint metadata so that inference does not need the dataset."""
-        data = self.config.data
-        return {
-            "dataset": str(self.dataset.root),
-            "cameras": self.cameras,
-            "state_key": data.state_key,
-            "action_key": data.action_key,
-            "state_dim": self.state_dim,
-            "action_dim": self.action_dim,
-            "embodiment_id": data.embodiment_id,
-            "fps": self.dataset.fps,
-            "camera_size": self._camera_size(),
-        }
-
-    def _camera_size(self) -> list[int] | None:
-        """``[H, W]`` of the first training camera as ``info.json`` states it (None: not stated)."""
-        size = camera_image_size(self.dataset.features.get(self.cameras[0], {})) if self.cameras else None
-        return None if size is None else list(size)
-
-
-def _vector_dim(dataset: Dataset, key: str, field_name: str) -> int:
-    feature = dataset.features.get(key)
-    if feature is None:
-        from framework.core.errors import did_you_mean
-
-        raise InvalidInputError(
-            f"{dataset.root / 'meta' / 'info.json'}: no feature {key!r} (set by {field_name})"
-            f"{did_you_mean(key, dataset.features)}; features: {', '.join(sorted(dataset.features))}"
-        )
-    shape = feature.get("shape", [])
-    if len(shape) != 1:
-        raise InvalidInputError(
-            f"{dataset.root / 'meta' / 'info.json'}: feature {key!r} ({field_name}) must be a vector, "
-            f"has shape {shape}"
-        )
-    return int(shape[0])
-
-
-def build_training_data(config: ExperimentConfig) -> TrainingData:
-    """Open the datasets of ``config.data`` (writing the synthetic one first if asked) and fit dimensions.
-
-    Raises:
-        InvalidInputError: A missing dataset, feature or camera; a state/action too wide for the backbone.
-    """
-    from framework.data.dataset import open_dataset
-    from framework.data.normalize import Normalizer
-
-    data = config.data
-    ensure_dataset(config)
-    root = Path(data.dataset)
-    if not (root / "meta" / "info.json").is_file():
-        raise InvalidInputError(
-            f"{root}: not a LeRobot v3.0 dataset or GR00T v2 dataset (no meta/info.json); "
-            "set data.dataset to a dataset root "
-            "or add a data.synthetic section to generate one"
-        )
-    dataset = open_dataset(root)
-    own = not data.demo_dataset or Path(data.demo_dataset).resolve() == Path(data.dataset).resolve()
-    demo_dataset = None if own else open_dataset(Path(data.demo_dataset))  # the same path: its own episodes
-    cameras = list(data.cameras) if data.cameras is not None else sorted(dataset.camera_keys)
-    missing = [c for c in cameras if c not in dataset.camera_keys]
-    if missing or not cameras:
-        raise InvalidInputError(
-            f"{root}: data.cameras {missing or cameras} not in the dataset's cameras {dataset.camera_keys}"
-        )
-    state_dim = _vector_dim(dataset, data.state_key, "data.state_key")
-    action_dim = _vector_dim(dataset, data.action_key, "data.action_key")
-    backbone = config.backbone
-    for dim, limit, what in (
-        (state_dim, getattr(backbone, "max_state_dim", state_dim), "state"),
-        (action_dim, getattr(backbone, "max_action_dim", action_dim), "action"),
-    ):
-        if dim > limit:
-            raise InvalidInputError(
-                f"{root}: {what} dimension {dim} exceeds backbone.max_{what}_dim ({limit})"
-            )
-    modes = {data.state_key: data.normalization, data.action_key: data.normalization}
-    try:
-        normalizer = Normalizer(dataset.stats, modes)
-    except KeyError as exc:
-        raise InvalidInputError(f"{root / 'meta' / 'stats.json'}: {exc.args[0]}") from exc
-    return TrainingData(config, dataset, demo_dataset, cameras, normalizer, state_dim, action_dim)
+    normalization: str
+    embodiment_id: int
+    episodes: Sequence[int] | None
+    cache_demo_features: bool
+    cache_dir: Path
 
 
 class MethodSamples(Dataset):
@@ -374,7 +237,7 @@ def _precompute_robot_features(
 
 
 def _label_table(
-    dataset: Dataset,
+    dataset: LeRobotV3Dataset,
     camera: str,
     episode: int,
     request: FramePairLabels,
@@ -474,13 +337,13 @@ def _precompute_frame_labels(
     return tables
 
 
-def make_samples(
-    data: TrainingData,
+def method_samples(
+    source: SampleSource,
     requirements: DataRequirements,
     method: Method | None = None,
     device: torch.device | str = "cpu",
-) -> Dataset:
-    """Training samples of ``data`` carrying what ``requirements`` asks for.
+) -> tuple[Dataset, Normalizer]:
+    """Training samples of ``source`` carrying what ``requirements`` asks for.
 
     When the method has a cacheable (frozen) demo encoder and ``data.cache_demo_features`` is on, every
     demo is encoded once before training, its features are cached on disk and the samples carry
@@ -488,29 +351,33 @@ def make_samples(
     ``robot_features`` instead of ``robot_frames``. Requested frame labels
     (:class:`~framework.core.method.FramePairLabels`) are computed once per robot episode before training
     (cached on disk with ``data.cache_demo_features``, else in memory) and looked up per sample.
+
+    Returns:
+        The samples and the normalizer they use (``source.normalizer``, extended with the extras the
+        method asks to normalize: it is the one checkpoints store).
     """
     from framework.data.normalize import Normalizer
     from framework.data.samples import SAMPLE_KEYS, TrainingSamples
 
-    cfg = data.config
     demo, pair, robot = requirements.demo, requirements.demo_pair, requirements.robot_video
-    missing = [x.feature for x in requirements.extra if x.feature not in data.dataset.features]
+    missing = [x.feature for x in requirements.extra if x.feature not in source.dataset.features]
     if missing:
         hint = ""
         if any(m.startswith("observation.trace") for m in missing):
-            hint = f"; compute trace labels with `dcvla data add-traces {data.dataset.root}`"
+            hint = f"; compute trace labels with `dcvla data add-traces {source.dataset.root}`"
         raise InvalidInputError(
-            f"{data.dataset.root / 'meta' / 'info.json'}: the method needs feature(s) {missing} that the "
+            f"{source.dataset.root / 'meta' / 'info.json'}: the method needs feature(s) {missing} that the "
             f"dataset lacks{hint}"
         )
     extra = list(requirements.extra)
     normalized = {x.name: x.feature for x in requirements.extra if x.normalize}
+    normalizer = source.normalizer
     if normalized:
-        modes = {**data.normalizer.modes, **{f: cfg.data.normalization for f in normalized.values()}}
+        modes = {**normalizer.modes, **{f: source.normalization for f in normalized.values()}}
         try:
-            data.normalizer = Normalizer(data.dataset.stats, modes)
+            normalizer = Normalizer(source.dataset.stats, modes)
         except KeyError as exc:
-            raise InvalidInputError(f"{data.dataset.root / 'meta' / 'stats.json'}: {exc.args[0]}") from exc
+            raise InvalidInputError(f"{source.dataset.root / 'meta' / 'stats.json'}: {exc.args[0]}") from exc
     label_names = [r.name for r in requirements.frame_labels]
     taken = {*SAMPLE_KEYS, *(n for x in requirements.extra for n in (x.name, f"{x.name}_is_pad"))}
     clash = sorted({n for n in label_names if n in taken or label_names.count(n) > 1})
@@ -519,33 +386,31 @@ def make_samples(
     if requirements.frame_labels and method is None:
         raise ValueError("frame labels need the method (its frame_labeller)")
     encoder = method.cacheable_demo_encoder() if method is not None else None
-    use_cache = demo is not None and encoder is not None and cfg.data.cache_demo_features
-    use_robot_cache = robot is not None and encoder is not None and cfg.data.cache_demo_features
+    use_cache = demo is not None and encoder is not None and source.cache_demo_features
+    use_robot_cache = robot is not None and encoder is not None and source.cache_demo_features
 
     def build(demo_request: DemoVideo | None, robot_request: DemoVideo | None) -> TrainingSamples:
         try:
             return TrainingSamples(
-                data.dataset,
-                data.cameras,
-                cfg.data.state_key,
-                cfg.data.action_key,
-                action_horizon=getattr(cfg.backbone, "action_horizon", 16),
-                normalizer=data.normalizer,
-                embodiment_id=cfg.data.embodiment_id,
-                episodes=cfg.data.episodes,
+                source.dataset,
+                source.cameras,
+                source.state_key,
+                source.action_key,
+                action_horizon=source.action_horizon,
+                normalizer=normalizer,
+                embodiment_id=source.embodiment_id,
+                episodes=source.episodes,
                 extra=extra,
                 demo=demo_request,
                 robot_video=robot_request,
                 demo_pair=pair,
-                demo_dataset=data.demo_dataset,
+                demo_dataset=source.demo_dataset,
             )
         except (KeyError, ValueError) as exc:
             message = exc.args[0] if exc.args else str(exc)
             raise InvalidInputError(f"data: {message}") from exc
 
-    from framework.data.demo_cache import default_cache_dir
-
-    cache_dir = Path(cfg.data.demo_cache_dir) if cfg.data.demo_cache_dir else default_cache_dir()
+    cache_dir = source.cache_dir
     feature_files = robot_files = None
     if use_cache or use_robot_cache:
         full = build(demo, robot)
@@ -559,13 +424,14 @@ def make_samples(
     labels: dict[str, tuple[int, dict[int, Path | torch.Tensor]]] = {}
     for request in requirements.frame_labels:
         assert method is not None
-        label_cache = cache_dir if cfg.data.cache_demo_features else None
+        label_cache = cache_dir if source.cache_demo_features else None
         tables = _precompute_frame_labels(
             base, request, method.frame_labeller(request.name), label_cache, device
         )
         labels[request.name] = (request.offset, tables)
     if not normalized and feature_files is None and robot_files is None and not labels:
-        return base
-    return MethodSamples(
-        base, data.normalizer, normalized, feature_files, robot_feature_files=robot_files, frame_labels=labels
+        return base, normalizer
+    samples = MethodSamples(
+        base, normalizer, normalized, feature_files, robot_feature_files=robot_files, frame_labels=labels
     )
+    return samples, normalizer

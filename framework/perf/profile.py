@@ -15,7 +15,7 @@ from typing import Any
 
 import torch
 
-from framework.bench.train import PRECISIONS, TrainBenchConfig, make_step, subject_for
+from framework.perf.train import PRECISIONS, TrainBenchConfig, make_step, subject_for
 
 
 @dataclass(frozen=True)
@@ -89,7 +89,7 @@ def run_profile(cfg: ProfileConfig, work_dir: Path) -> dict[str, Any]:
 
 def print_profile(payload: dict[str, Any]) -> None:
     """The profile table: op, then self ms and calls per step in each precision."""
-    from framework.bench.report import print_table
+    from framework.perf.report import print_table
 
     cfg, totals = payload["config"], payload["total_self_ms"]
     rows = [

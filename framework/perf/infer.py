@@ -17,8 +17,8 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from framework.bench.measure import interleaved_times, ratio
-from framework.bench.setup import (
+from framework.perf.measure import interleaved_times, ratio
+from framework.perf.setup import (
     BASELINE,
     FULL_DATA,
     QUICK_DATA,
@@ -122,7 +122,7 @@ def run_infer_bench(cfg: InferBenchConfig, work_dir: Path) -> dict[str, Any]:
 
 def print_infer(payload: dict[str, Any]) -> None:
     """The infer bench's table."""
-    from framework.bench.report import print_table
+    from framework.perf.report import print_table
 
     cfg = payload["config"]
     rows = [

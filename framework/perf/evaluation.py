@@ -20,7 +20,7 @@ from typing import Any
 
 import yaml
 
-from framework.bench.report import fmt, machine, print_table
+from framework.perf.report import fmt, machine, print_table
 
 TASK = "press_button"  # the benchmark's task (short expert episodes, two static views)
 
@@ -48,7 +48,7 @@ def _prepare(cfg: EvalBenchConfig, work: Path) -> Path:
     """Generate the benchmark and train the policy (once per work directory); returns the run directory."""
     from framework.benchmarks.tabletop.generate import GenerationConfig, generate
     from framework.config.loader import load_experiment
-    from framework.train import train
+    from framework.training.loop import train
 
     bench = work / f"tabletop_{cfg.eval_seeds}x{cfg.image_size}px"
     generation = GenerationConfig(

@@ -37,14 +37,14 @@ def _sizes(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def _train_config(args: argparse.Namespace) -> Any:
-    from framework.bench.train import TrainBenchConfig
+    from framework.perf.train import TrainBenchConfig
 
     return TrainBenchConfig.from_sizes(args.quick, **_sizes(args))
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
-    from framework.bench.report import write_json
-    from framework.bench.train import print_train, run_train_bench
+    from framework.perf.report import write_json
+    from framework.perf.train import print_train, run_train_bench
 
     payload = _run(args, lambda work: run_train_bench(_train_config(args), work))
     print_train(payload)
@@ -53,8 +53,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 
 def _cmd_infer(args: argparse.Namespace) -> int:
-    from framework.bench.infer import InferBenchConfig, print_infer, run_infer_bench
-    from framework.bench.report import write_json
+    from framework.perf.infer import InferBenchConfig, print_infer, run_infer_bench
+    from framework.perf.report import write_json
 
     sizes = _sizes(args)
     sizes.pop("batch_size")
@@ -66,8 +66,8 @@ def _cmd_infer(args: argparse.Namespace) -> int:
 
 
 def _cmd_data(args: argparse.Namespace) -> int:
-    from framework.bench.loader import print_data, run_data_bench
-    from framework.bench.report import write_json
+    from framework.perf.loader import print_data, run_data_bench
+    from framework.perf.report import write_json
 
     payload = _run(args, lambda work: run_data_bench(_train_config(args), work, batches=args.batches))
     print_data(payload)
@@ -76,8 +76,8 @@ def _cmd_data(args: argparse.Namespace) -> int:
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
-    from framework.bench.evaluation import EvalBenchConfig, print_eval, run_eval_bench
-    from framework.bench.report import write_json
+    from framework.perf.evaluation import EvalBenchConfig, print_eval, run_eval_bench
+    from framework.perf.report import write_json
 
     cfg = EvalBenchConfig.quick_config() if args.quick else EvalBenchConfig()
     if args.size:
@@ -99,8 +99,8 @@ def _at_least(args: argparse.Namespace, **lows: int) -> None:
 
 
 def _cmd_serve(args: argparse.Namespace) -> int:
-    from framework.bench.report import write_json
-    from framework.bench.serve import ServeBenchConfig, print_serve, run_serve_bench
+    from framework.perf.report import write_json
+    from framework.perf.serve import ServeBenchConfig, print_serve, run_serve_bench
 
     _at_least(args, clients=1, requests=1, warmup=0, iters=1)
     sizes = _sizes(args)
@@ -114,8 +114,8 @@ def _cmd_serve(args: argparse.Namespace) -> int:
 
 
 def _cmd_profile(args: argparse.Namespace) -> int:
-    from framework.bench.profile import ProfileConfig, print_profile, run_profile
-    from framework.bench.report import write_json
+    from framework.perf.profile import ProfileConfig, print_profile, run_profile
+    from framework.perf.report import write_json
 
     cfg = ProfileConfig(
         method=args.method,

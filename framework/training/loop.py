@@ -4,7 +4,7 @@ Single process: ``dcvla train FILE``. Several GPUs or nodes: ``accelerate launch
 (or ``torchrun``); each process reads its own shard of the deterministic sample order, accelerate wraps
 the model for DDP and reduces gradients.
 
-What a run directory receives (see :mod:`framework.checkpoint` for the checkpoint layout)::
+What a run directory receives (see :mod:`framework.rundir.checkpoint` for the checkpoint layout)::
 
     config.yaml  run.json  normalizer.json  status.json  metrics.jsonl  checkpoints/
 """
@@ -27,21 +27,21 @@ import numpy as np
 import torch
 import yaml
 
-from framework.checkpoint import (
+from framework.config.loader import Run, dump_config, load_experiment, write_run_files
+from framework.core.atomic import atomic_write_text
+from framework.core.errors import DcvlaError, InvalidInputError, NonFiniteLossError, TrainingInterrupted
+from framework.policy import Policy, build_policy
+from framework.rundir.checkpoint import (
     latest_checkpoint,
     load_checkpoint,
     rng_state,
     save_checkpoint,
     set_rng_state,
 )
-from framework.config.loader import Run, dump_config, load_experiment, write_run_files
-from framework.core.atomic import atomic_write_text
-from framework.core.errors import DcvlaError, InvalidInputError, NonFiniteLossError, TrainingInterrupted
-from framework.data_pipeline import TrainingData, build_training_data
-from framework.plots import plot_metrics
-from framework.policy import Policy, build_policy
-from framework.sampler import ResumableSampler
-from framework.schedule import make_scheduler
+from framework.training.data import TrainingData, build_training_data
+from framework.training.plots import plot_metrics
+from framework.training.sampler import ResumableSampler
+from framework.training.schedule import make_scheduler
 
 log = logging.getLogger(__name__)
 
@@ -97,7 +97,8 @@ class StopFlag:
 def signals_to_flag() -> Iterator[StopFlag]:
     """Within the block, SIGTERM/SIGINT set the yielded flag (``flag.signum``) rather than stop the process.
 
-    The training loops (:func:`train`, :mod:`framework.pretrain`) check it between steps and checkpoint.
+    The training loops (:func:`train`, :mod:`~framework.training.pretrain`) check it between steps and
+    checkpoint.
     """
     flag = StopFlag()
     previous = {sig: signal.signal(sig, flag) for sig in (signal.SIGTERM, signal.SIGINT)}

@@ -1,11 +1,11 @@
 """``dcvla bench serve``: step latency and throughput through ``openpi-client`` vs in-process inference.
 
-Each method's policy is built as ``bench infer`` builds it (:mod:`framework.bench.setup`), saved as a run
+Each method's policy is built as ``bench infer`` builds it (:mod:`framework.perf.setup`), saved as a run
 (``config.yaml`` + checkpoint) and loaded back by :func:`framework.serving.load.load_policy`, as
 ``dcvla serve`` loads a run; a :class:`~framework.serving.server.PolicyServer` then serves it on a free
 localhost port from a background thread (:class:`~framework.serving.server.ServerThread`). Clients are
 openpi-client's own ``WebsocketClientPolicy`` in subprocesses of the openpi-client venv
-(:mod:`framework.serving.openpi_env`, :mod:`framework.bench.openpi_client_loop`). Every request is one
+(:mod:`framework.serving.openpi_env`, :mod:`framework.perf.openpi_client_loop`). Every request is one
 step for the same observation (the action chunk planned at step 0).
 
 Two phases, each timed in interleaved rounds after warm-up rounds (medians reported):
@@ -37,10 +37,10 @@ from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
-from framework.bench.measure import interleaved_rounds, interleaved_times, percentile, ratio
-from framework.bench.openpi_clients import OpenpiClient, client_python, open_clients
-from framework.bench.report import fmt, print_table
-from framework.bench.setup import (
+from framework.perf.measure import interleaved_rounds, interleaved_times, percentile, ratio
+from framework.perf.openpi_clients import OpenpiClient, client_python, open_clients
+from framework.perf.report import fmt, print_table
+from framework.perf.setup import (
     BASELINE,
     FULL_DATA,
     QUICK_DATA,
@@ -141,7 +141,7 @@ class ServeRequest:
         return {"images": images, "state": self.state, "executed": 0}
 
     def save(self, path: Path) -> Path:
-        """Write the ``.npz`` that :mod:`framework.bench.openpi_client_loop` reads."""
+        """Write the ``.npz`` that :mod:`framework.perf.openpi_client_loop` reads."""
         arrays: dict[str, np.ndarray] = {
             "prompt": np.array(self.prompt),
             "cameras": np.array(self.cameras),
@@ -176,11 +176,11 @@ def save_run(subject: Subject, run_dir: Path) -> Path:
     """Write ``subject``'s policy as a run that ``dcvla serve`` loads; returns the checkpoint directory.
 
     ``config.yaml`` is the resolved config and the checkpoint (step 0) carries the metadata that training
-    writes (``framework.train``: run name, normalizer, dataset facts).
+    writes (``framework.training.loop``: run name, normalizer, dataset facts).
     """
-    from framework.checkpoint import save_checkpoint
     from framework.config.loader import dump_config
     from framework.core.atomic import atomic_write_text
+    from framework.rundir.checkpoint import save_checkpoint
 
     atomic_write_text(run_dir / "config.yaml", dump_config(subject.config))
     meta = {"run": subject.config.name, "normalizer": subject.data.normalizer.to_dict()}

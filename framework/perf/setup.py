@@ -1,7 +1,7 @@
 """Bench subjects: a synthetic dataset, and each method's policy and batch built by the real pipeline.
 
 Policies are built the way training builds them (:func:`framework.config.loader.resolve`,
-:func:`framework.data_pipeline.build_training_data`, :func:`framework.policy.build_policy`), and batches
+:func:`framework.training.data.build_training_data`, :func:`framework.policy.build_policy`), and batches
 come through the training samples, so cached demo features (``data.cache_demo_features``) are in the batch
 exactly as the training loop sees them.
 """
@@ -177,8 +177,8 @@ def build_subject(raw: dict[str, Any], batch_size: int, device: torch.device | s
     """
     from framework.config.loader import resolve
     from framework.data.loader import collate
-    from framework.data_pipeline import build_training_data
     from framework.policy import build_policy
+    from framework.training.data import build_training_data
 
     config = resolve(raw, source=f"<bench {raw['method']['type']}>")
     torch.manual_seed(seed)

@@ -4,7 +4,7 @@ Layout of a pretraining run directory::
 
     out/pretrain.json        # the command's options (checked on --resume)
     out/metrics.jsonl        # one line per step: {"step": ..., "loss/...": ...}
-    out/checkpoints/...      # periodic checkpoints (framework.checkpoint layout): weights + optimizer + RNG
+    out/checkpoints/...      # periodic checkpoints (framework.rundir.checkpoint): weights + optimizer + RNG
     out/model.safetensors    # the final weights, in the format the methods load
 
 The frame-pair sampler is a seeded generator whose state travels in the checkpoint, so a resumed run draws
@@ -22,16 +22,16 @@ import numpy as np
 import torch
 from torch import nn
 
-from framework.checkpoint import (
+from framework.core.atomic import atomic_write_file
+from framework.core.errors import InvalidInputError, TrainingInterrupted
+from framework.rundir.checkpoint import (
     latest_checkpoint,
     load_checkpoint,
     rng_state,
     save_checkpoint,
     set_rng_state,
 )
-from framework.core.atomic import atomic_write_file
-from framework.core.errors import InvalidInputError, TrainingInterrupted
-from framework.train import METRICS_FILE, signals_to_flag, trim_metrics
+from framework.training.loop import METRICS_FILE, signals_to_flag, trim_metrics
 
 OPTIONS_FILE = "pretrain.json"
 WEIGHTS_FILE = "model.safetensors"

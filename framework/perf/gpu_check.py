@@ -30,9 +30,9 @@ from typing import Any
 import numpy as np
 import torch
 
-from framework.bench.measure import median_time, peak_memory, ratio, reset_peak_memory, synchronize
-from framework.bench.report import write_json
-from framework.bench.setup import QUICK_DATA, Subject, build_subject, demo_input, experiment, method_section
+from framework.perf.measure import median_time, peak_memory, ratio, reset_peak_memory, synchronize
+from framework.perf.report import write_json
+from framework.perf.setup import QUICK_DATA, Subject, build_subject, demo_input, experiment, method_section
 
 ANCHOR = {"chunk_ms": 47.88, "vlm_ms": 23.18, "action_expert_pass_ms": 6.18, "passes": 4}
 
@@ -96,7 +96,7 @@ def chunk_latency(subject: Subject, device: torch.device, mode: str, warmup: int
 
     policy = subject.policy
     if mode == "bf16_weights":
-        from framework.precision import to_inference_dtype
+        from framework.inference.precision import to_inference_dtype
 
         policy = to_inference_dtype(policy.eval(), torch.bfloat16)
     cfg = subject.config.data
@@ -152,7 +152,7 @@ class _null:
 
 def training(work: Path, dry: bool, device: torch.device, batch_size: int, warmup: int, iters: int) -> dict:
     """Training samples/s and peak memory at ``batch_size`` (halved on out-of-memory until it fits)."""
-    from framework.bench.train import make_step
+    from framework.perf.train import make_step
 
     errors = []
     while batch_size >= 1:
@@ -213,7 +213,7 @@ def run(dry: bool, batch_size: int, warmup: int, iters: int, work: Path) -> dict
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m framework.bench.gpu_check [--dry-run] [--out FILE.json] [--batch-size N]``."""
+    """``python -m framework.perf.gpu_check [--dry-run] [--out FILE.json] [--batch-size N]``."""
     p = argparse.ArgumentParser(prog="gpu_check", description=__doc__.splitlines()[0])
     p.add_argument("--dry-run", action="store_true", help="same code on CPU at tiny sizes")
     p.add_argument(
@@ -237,7 +237,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _print(payload: dict[str, Any]) -> None:
-    from framework.bench.report import print_table
+    from framework.perf.report import print_table
 
     rows = []
     for mode, r in payload["inference"].items():

@@ -18,9 +18,9 @@ from typing import Any, ClassVar
 
 import torch
 
-from framework.bench.flops import count_flops, matmul_peak
-from framework.bench.measure import interleaved_times, peak_memory, ratio, reset_peak_memory
-from framework.bench.setup import (
+from framework.perf.flops import count_flops, matmul_peak
+from framework.perf.measure import interleaved_times, peak_memory, ratio, reset_peak_memory
+from framework.perf.setup import (
     BASELINE,
     FULL_DATA,
     QUICK_DATA,
@@ -79,7 +79,7 @@ def autocast(precision: str, device: torch.device | str) -> contextlib.AbstractC
 
 def make_step(subject: Subject, precision: str) -> Any:
     """A closure running one training step (forward, backward, AdamW step) on the subject's batch."""
-    from framework.train import make_optimizer
+    from framework.training.loop import make_optimizer
 
     policy = subject.policy
     policy.train()
@@ -209,7 +209,7 @@ def run_train_bench(cfg: TrainBenchConfig, work_dir: Path) -> dict[str, Any]:
 
 def print_train(payload: dict[str, Any]) -> None:
     """The train bench's table."""
-    from framework.bench.report import print_table
+    from framework.perf.report import print_table
 
     rows = []
     for name, r in payload["methods"].items():

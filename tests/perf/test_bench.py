@@ -8,9 +8,9 @@ from pathlib import Path
 
 import pytest
 
-from framework.bench import gpu_check
 from framework.cli import main
 from framework.core.registry import METHODS
+from framework.perf import gpu_check
 from framework.serving.openpi_env import OPENPI_CLIENT, VENV, NoNetworkError, openpi_client_python
 
 PAIR = ["no_demo", "seetraceact"]  # the ratios the targets are about; every method runs in the slow test
@@ -77,7 +77,7 @@ def test_gpu_check_dry_run(tmp_path: Path, work: Path) -> None:
     assert payload["dry_run"] and payload["anchor_gr00t_n15_h100"]["chunk_ms"] == 47.88
     autocast = payload["inference"]["autocast"]
     _positive(autocast["chunk_ms"], autocast["vlm_ms"], autocast["action_expert_pass_ms"])
-    weights = payload["inference"]["bf16_weights"]  # framework.precision: runs on CPU too
+    weights = payload["inference"]["bf16_weights"]  # framework.inference.precision: runs on CPU too
     assert "error" not in weights, weights
     _positive(weights["chunk_ms"], weights["vlm_ms"], weights["action_expert_pass_ms"])
     _positive(payload["training"]["samples_per_s"])
@@ -85,7 +85,7 @@ def test_gpu_check_dry_run(tmp_path: Path, work: Path) -> None:
 
 def test_gpu_check_script_calls_the_module() -> None:
     script = Path(__file__).resolve().parents[2] / "scripts" / "gpu_check.sh"
-    assert "-m framework.bench.gpu_check" in script.read_text()
+    assert "-m framework.perf.gpu_check" in script.read_text()
 
 
 @pytest.mark.slow  # generates a small tabletop benchmark (~45 s) and starts worker processes
@@ -147,7 +147,7 @@ def test_bench_serve_quick(tmp_path: Path, work: Path) -> None:
 def test_bench_serve_without_openpi_client_says_how_to_make_it(
     monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture, tmp_path: Path
 ) -> None:
-    from framework.bench import openpi_clients
+    from framework.perf import openpi_clients
 
     def offline() -> Path:
         raise NoNetworkError("pip install openpi-client==0.1.2 could not reach a package index")
