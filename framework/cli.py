@@ -7,373 +7,40 @@ Exit codes: 0 success, 2 invalid input (experiment file, dataset, argument), 1 a
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import shlex
 import sys
 from collections.abc import Sequence
-from pathlib import Path
-from typing import Any
 
-from framework.core.errors import DcvlaError, InvalidInputError, TrainingInterrupted
+from framework.core.errors import DcvlaError, TrainingInterrupted
 
 log = logging.getLogger("dcvla")
 
 
-def _cmd_methods(args: argparse.Namespace) -> int:
-    from framework.core.registry import METHODS
-
-    names = METHODS.names(args.pattern)
-    if args.json:
-        print(json.dumps([{"name": n, "config": METHODS.origin(n)} for n in names], indent=2))
-        return 0
-    from rich.console import Console
-    from rich.table import Table
-
-    table = Table("method", "config class", "summary", title="registered methods")
-    for name in names:
-        cls = METHODS.get(name)
-        summary = (cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else ""
-        table.add_row(name, METHODS.origin(name), summary)
-    Console().print(table)
-    return 0
-
-
-def _cmd_validate(args: argparse.Namespace) -> int:
-    from framework.config.loader import validate_paths
-
-    results = validate_paths(args.paths)
-    failures = 0
-    for source, outcome in results:
-        if isinstance(outcome, Exception):
-            failures += 1
-            print(f"INVALID {outcome}", file=sys.stderr)
-            continue
-        if not outcome:
-            print(f"ok      {source}: partial base (merged into the files that name it; not a run)")
-            continue
-        print(f"ok      {source}: {len(outcome)} run(s)")
-        for run in outcome:
-            print(f"          {run.name}")
-    if not results:
-        raise InvalidInputError(f"no experiment files (*.yaml, *.yml) found under {' '.join(args.paths)}")
-    if failures:
-        print(f"{failures} of {len(results)} experiment file(s) are invalid", file=sys.stderr)
-        return 2
-    return 0
-
-
-def _select_runs(runs: list, wanted: str | None, source: str) -> list:
-    if wanted is None:
-        if len(runs) > 1:
-            names = "\n  ".join(r.name for r in runs)
-            raise InvalidInputError(
-                f"{source} declares a grid of {len(runs)} runs; pick one with --run NAME:\n  {names}"
-            )
-        return runs
-    chosen = [r for r in runs if r.name == wanted]
-    if not chosen:
-        from framework.core.errors import did_you_mean
-
-        raise InvalidInputError(
-            f"{source}: no run named {wanted!r}{did_you_mean(wanted, [r.name for r in runs])}"
-        )
-    return chosen
-
-
-def _cmd_train(args: argparse.Namespace) -> int:
-    from framework.config.loader import load_experiment, rerun_command
-    from framework.training.loop import train
-
-    runs = _select_runs(load_experiment(args.file, args.set), args.run, args.file)
-    run = runs[0]
-    run_dir = Path(args.out) if args.out else Path(run.config.output_dir) / run.name
-    command = rerun_command(run_dir)
-    result = train(run, run_dir, resume=args.resume, command=command, progress=not args.no_progress)
-    loss = "n/a" if result.final_loss is None else f"{result.final_loss:.4f}"
-    print(
-        f"finished {run.name}: {result.step} steps, final loss {loss}\n"
-        f"  run directory: {result.run_dir}\n  checkpoint:    {result.checkpoint}"
-    )
-    return 0
-
-
-def _cmd_data_info(args: argparse.Namespace) -> int:
-    from framework.data.info import collection_summary
-
-    print(json.dumps(collection_summary(Path(args.path)), indent=2))
-    return 0
-
-
-def _cmd_data_add_traces(args: argparse.Namespace) -> int:
-    from framework.data.add_traces import add_traces
-
-    calibration = Path(args.cameras) if args.cameras else None
-    added = add_traces(Path(args.dataset), calibration, overwrite=args.overwrite)
-    print(f"added {len(added)} column(s) to {args.dataset}: {', '.join(added)}")
-    return 0
-
-
-def _cmd_data_merge(args: argparse.Namespace) -> int:
-    from framework.data.merge import merge_datasets
-
-    def log(line: str) -> None:
-        print(line, file=sys.stderr, flush=True)
-
-    result = merge_datasets(
-        args.sources, args.out, args.episodes_per_source, args.vcodec, args.pair_with, log=log
-    )
-    pairs = f", {result['pairs']} pair(s)" if result["pairs"] is not None else ""
-    print(
-        f"wrote {result['out']}: {result['episodes']} episode(s), {result['frames']} frame(s), "
-        f"{result['tasks']} task(s){pairs}"
-    )
-    return 0
-
-
-def _cmd_data_synth(args: argparse.Namespace) -> int:
-    from framework.config.loader import apply_overrides
-    from framework.data.synthetic import write_synthetic_dataset
-    from framework.data.synthetic_config import SyntheticDataConfig
-
-    raw = apply_overrides({}, args.set, source="--set")
-    try:
-        config = SyntheticDataConfig.model_validate(raw)
-    except Exception as exc:  # pydantic.ValidationError
-        raise InvalidInputError(f"--set: invalid synthetic dataset options: {exc}") from exc
-    out = Path(args.out)
-    if out.exists():
-        raise InvalidInputError(f"{out}: already exists; choose a new directory")
-    demo = Path(args.demo_out) if args.demo_out else None
-    write_synthetic_dataset(out, config, demo_root=demo)
-    print(f"wrote {out}" + (f" and paired demos {demo}" if demo else ""))
-    return 0
-
-
-def _pretrain_options(args: argparse.Namespace) -> dict[str, Any]:
-    """The options a resumed pretraining run must repeat (all but --steps, --resume and the display ones)."""
-    skip = {"func", "verbose", "command", "pretrain_command", "out", "resume", "steps", "no_progress"}
-    skip.add("checkpoint_every")
-    return {k: v for k, v in sorted(vars(args).items()) if k not in skip}
-
-
-def _check_pretrain_args(args: argparse.Namespace, spacing: str) -> None:
-    """Reject non-positive --steps, spacing, --batch-size and --checkpoint-every."""
-    for name in ("steps", spacing, "batch_size", "checkpoint_every"):
-        if getattr(args, name) < 1:
-            raise InvalidInputError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
-
-
-def _pick_camera(dataset: Any, root: str, camera: str | None, spacing: int, flag: str) -> str:
-    """The camera to read from ``dataset`` (checked), with at least one episode longer than ``spacing``."""
-    from framework.core.errors import did_you_mean
-
-    cameras = dataset.camera_keys
-    if not cameras:
-        raise InvalidInputError(f"{root}: the dataset has no camera feature")
-    camera = camera or cameras[0]
-    if camera not in cameras:
-        raise InvalidInputError(f"{root}: no camera {camera!r}{did_you_mean(camera, cameras)}")
-    if not any(ep.length > spacing for ep in dataset.episodes):
-        raise InvalidInputError(f"{root}: no episode is longer than {flag} {spacing} frames")
-    return camera
-
-
-def _cmd_pretrain_laq(args: argparse.Namespace) -> int:
-    import torch
-    from tqdm.auto import tqdm
-
-    from backbones.lapa.config import LAQConfig
-    from backbones.lapa.train import laq_optimizer, train_laq
-    from framework.data.dataset import open_dataset
-    from framework.training.pretrain import FramePairSampler, PretrainRun
-
-    _check_pretrain_args(args, "offset")
-    dataset = open_dataset(args.dataset)
-    camera = _pick_camera(dataset, args.dataset, args.camera, args.offset, "--offset")
-    out = Path(args.out) if args.out else Path("outputs") / f"lapa_laq_{args.size}"
-    torch.manual_seed(args.seed)
-    model = LAQConfig(size=args.size).build()
-    sampler = FramePairSampler(dataset, camera, args.offset, args.batch_size, args.seed)
-    optimizer = laq_optimizer(model, args.lr)
-    options = {**_pretrain_options(args), "dataset": str(Path(args.dataset).resolve()), "camera": camera}
-    run = PretrainRun(
-        out, options, {"laq": model}, optimizer, [sampler], args.checkpoint_every, resume=args.resume
-    )
-    losses: list[float] = []
-    bar = tqdm(total=args.steps, initial=run.start_step, desc="LAQ", unit="step", disable=args.no_progress)
-    with bar:
-
-        def train(on_step: Any) -> None:
-            def each(step: int, loss: float) -> None:
-                losses.append(loss)
-                bar.update(1)
-                bar.set_postfix(recon=f"{loss:.4f}")
-                on_step(step, {"loss/recon": loss})
-
-            train_laq(
-                model, sampler, args.steps, on_step=each, optimizer=optimizer, start_step=run.start_step
-            )
-
-        run.run(train, args.steps)
-    weights = run.write_weights(lambda path: model.save(path, size=args.size))
-    final = f"final recon loss {losses[-1]:.4f}" if losses else "nothing left to train"
-    print(
-        f"trained LAQ ({args.size}) on {camera} pairs {args.offset} frames apart for {args.steps} steps "
-        f"(from step {run.start_step}), {final}\n  wrote {weights}"
-    )
-    return 0
-
-
-def _cmd_pretrain_isd(args: argparse.Namespace) -> int:
-    import itertools
-
-    import torch
-    from safetensors.torch import save_file
-    from tqdm.auto import tqdm
-
-    from backbones.uniskill.config import ISDConfig
-    from backbones.uniskill.fsd import FuturePredictor, fsd_optimizer, train_isd_fsd
-    from backbones.uniskill.isd import build_isd
-    from framework.data.dataset import open_dataset
-    from framework.training.pretrain import FramePairSampler, PretrainRun
-
-    _check_pretrain_args(args, "interval")
-    samplers, cameras = [], []
-    for i, root in enumerate(args.datasets):
-        dataset = open_dataset(root)
-        camera = _pick_camera(dataset, root, args.camera, args.interval, "--interval")
-        cameras.append(camera)
-        samplers.append(FramePairSampler(dataset, camera, args.interval, args.batch_size, args.seed + i))
-    out = Path(args.out) if args.out else Path("outputs") / f"uniskill_isd_{args.size}"
-    torch.manual_seed(args.seed)
-    isd = build_isd(ISDConfig(size=args.size, frozen=False))
-    predictor = FuturePredictor(isd.out_dim, resolution=args.resolution)
-    optimizer = fsd_optimizer(isd, predictor, args.lr)
-    options = {
-        **_pretrain_options(args),
-        "datasets": [str(Path(root).resolve()) for root in args.datasets],
-        "cameras": cameras,
-    }
-    modules = {"isd": isd, "predictor": predictor}
-    run = PretrainRun(out, options, modules, optimizer, samplers, args.checkpoint_every, resume=args.resume)
-    # datasets take turns, one batch each, counted from step 0 so a resumed run continues the rotation
-    turns = itertools.islice(itertools.cycle(samplers), run.start_step % len(samplers), None)
-    pairs = (next(s) for s in turns)
-    losses: list[float] = []
-    bar = tqdm(
-        total=args.steps, initial=run.start_step, desc="ISD/FSD", unit="step", disable=args.no_progress
-    )
-    with bar:
-
-        def train(on_step: Any) -> None:
-            def each(step: int, loss: float) -> None:
-                losses.append(loss)
-                bar.update(1)
-                bar.set_postfix(mse=f"{loss:.5f}")
-                on_step(step + 1, {"loss/fsd_mse": loss})
-
-            train_isd_fsd(
-                isd,
-                predictor,
-                pairs,
-                args.steps,
-                lr=args.lr,
-                on_step=each,
-                optimizer=optimizer,
-                start_step=run.start_step,
-            )
-
-        run.run(train, args.steps)
-    state = {k: v.detach().contiguous().cpu() for k, v in isd.state_dict().items()}
-    weights = run.write_weights(lambda path: save_file(state, str(path)))
-    change = f"pixel MSE {losses[0]:.5f} -> {losses[-1]:.5f}" if losses else "nothing left to train"
-    print(
-        f"trained the UniSkill ISD ({args.size}) with the FSD objective on {len(samplers)} dataset(s), "
-        f"pairs {args.interval} frames apart, for {args.steps} steps (from step {run.start_step}): "
-        f"{change}\n  wrote {weights}"
-    )
-    return 0
-
-
-def _add_run_dir_args(p: argparse.ArgumentParser, default: str) -> None:
-    """--out (a run directory), --checkpoint-every, --resume and --no-progress of a pretrain command."""
-    p.add_argument(
-        "--out", help=f"run directory: model.safetensors, checkpoints/, metrics.jsonl (default: {default})"
-    )
-    p.add_argument("--checkpoint-every", type=int, default=500, help="steps between checkpoints")
-    p.add_argument(
-        "--resume", action="store_true", help="continue from the run directory's latest checkpoint"
-    )
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
-
-
 def build_parser() -> argparse.ArgumentParser:
-    """The argument parser of ``dcvla``."""
-    parser = argparse.ArgumentParser(prog="dcvla", description=__doc__.splitlines()[0])
-    parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-
-    p = sub.add_parser("methods", help="list registered methods (built-in and dcvla.methods entry points)")
-    p.add_argument("pattern", nargs="?", default="*", help="fnmatch pattern, e.g. 'vid*'")
-    p.add_argument("--json", action="store_true", help="machine-readable output")
-    p.set_defaults(func=_cmd_methods)
-
-    p = sub.add_parser("validate", help="validate experiment files, expand grids, list runs (trains nothing)")
-    p.add_argument("paths", nargs="+", help="experiment files or directories (searched recursively)")
-    p.set_defaults(func=_cmd_validate)
-
-    p = sub.add_parser("train", help="train one run of an experiment file")
-    p.add_argument("file", help="experiment file (YAML)")
-    p.add_argument(
-        "--set", action="append", default=[], metavar="KEY=VALUE", help="override, e.g. train.lr=3e-4"
-    )
-    p.add_argument("--out", help="run directory (default: OUTPUT_DIR/RUN_NAME)")
-    p.add_argument("--run", help="which run of a grid file to train (see `dcvla validate FILE`)")
-    p.add_argument(
-        "--resume", action="store_true", help="continue from the run directory's latest checkpoint"
-    )
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.set_defaults(func=_cmd_train)
-
-    data = sub.add_parser("data", help="dataset tools").add_subparsers(dest="data_command", required=True)
-    p = data.add_parser(
-        "info", help="print a JSON summary of a LeRobot v3.0 dataset (or of each one under a directory)"
-    )
-    p.add_argument("path", help="dataset root (holds meta/info.json) or a directory of datasets")
-    p.set_defaults(func=_cmd_data_info)
-    p = data.add_parser(
-        "add-traces", help="project end-effector positions into each static camera (trace label columns)"
-    )
-    p.add_argument("dataset", help="LeRobot v3.0 dataset root with observation.eef_pos")
-    p.add_argument("--cameras", help="calibration YAML/JSON (default: the dataset's meta/cameras.json)")
-    p.add_argument("--overwrite", action="store_true", help="recompute existing trace columns")
-    p.set_defaults(func=_cmd_data_add_traces)
-    p = data.add_parser("merge", help="merge datasets (v3.0 or GR00T v2) into one LeRobot v3.0 dataset")
-    p.add_argument("sources", nargs="+", metavar="SRC", help="source dataset roots, merged in this order")
-    p.add_argument("--out", required=True, help="new dataset directory")
-    p.add_argument("--episodes-per-source", type=int, help="only the first N episodes of each source")
-    p.add_argument("--vcodec", choices=["libsvtav1", "h264"], default="libsvtav1", help="video codec")
-    p.add_argument("--pair-with", help="merged robot dataset the demo sources pair with (meta/pairing.json)")
-    p.set_defaults(func=_cmd_data_merge)
-    from framework.data.mcap_io.cli import add_mcap_commands
-    from framework.results.run_mcap import add_export_command
-
-    add_mcap_commands(data)
-    add_export_command(data)
-    p = data.add_parser("synth", help="write the procedural synthetic tabletop dataset (and paired demos)")
-    p.add_argument("out", help="new dataset directory")
-    p.add_argument("--demo-out", help="also write a paired cross-embodiment demo dataset here")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="e.g. num_tasks=2")
-    p.set_defaults(func=_cmd_data_synth)
+    """The argument parser of ``dcvla``: each package registers its own subcommands."""
     from framework.benchmarks.cli import add_benchmark_command
     from framework.benchmarks.tabletop.cli import add_generate_command
+    from framework.config.cli import add_config_commands
+    from framework.data.cli import add_data_commands
+    from framework.data.mcap_io.cli import add_mcap_commands
     from framework.evaluation.cli import add_eval_command
     from framework.perf.cli import add_bench_command
     from framework.results.cli import add_analyze_command, add_table_command
+    from framework.results.run_mcap import add_export_command
     from framework.runs.cli import add_run_command
     from framework.serving.cli import add_serve_command
+    from framework.training.cli import add_pretrain_command, add_train_command
 
+    parser = argparse.ArgumentParser(prog="dcvla", description=__doc__.splitlines()[0])
+    parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    add_config_commands(sub)
+    add_train_command(sub)
+    data = sub.add_parser("data", help="dataset tools").add_subparsers(dest="data_command", required=True)
+    add_data_commands(data)
+    add_mcap_commands(data)
+    add_export_command(data)
     add_generate_command(data)
     add_benchmark_command(sub)
     add_eval_command(sub)
@@ -382,40 +49,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_analyze_command(sub)
     add_serve_command(sub)
     add_bench_command(sub)
-
-    pretrain = sub.add_parser("pretrain", help="pretrain auxiliary networks").add_subparsers(
-        dest="pretrain_command", required=True
-    )
-    p = pretrain.add_parser(
-        "laq",
-        aliases=["lapa-laq"],
-        help="train the LAPA latent action quantizer on frame pairs (o_t, o_{t+K}) of a dataset",
-    )
-    p.add_argument("dataset", help="LeRobot v3.0 dataset root")
-    p.add_argument("--steps", type=int, default=1000, help="optimizer steps (official LAQ: 100,000)")
-    p.add_argument("--offset", type=int, default=30, help="frames between o_t and o_{t+K} (official: 30)")
-    p.add_argument("--size", choices=["tiny", "full"], default="full", help="LAQ preset")
-    p.add_argument("--camera", help="camera feature (default: the dataset's first camera)")
-    p.add_argument("--batch-size", type=int, default=64, help="frame pairs per step (official: 64)")
-    p.add_argument("--lr", type=float, default=1e-4, help="AdamW learning rate (official: 1e-4)")
-    p.add_argument("--seed", type=int, default=0, help="initialization and pair-sampling seed")
-    _add_run_dir_args(p, "outputs/lapa_laq_SIZE")
-    p.set_defaults(func=_cmd_pretrain_laq)
-    p = pretrain.add_parser(
-        "uniskill-isd",
-        help="train the UniSkill ISD with a small future-frame predictor on frame pairs (o_t, o_t+k)",
-    )
-    p.add_argument("datasets", nargs="+", help="LeRobot v3.0 dataset roots (batches alternate between them)")
-    p.add_argument("--steps", type=int, default=1000, help="optimizer steps")
-    p.add_argument("--interval", type=int, default=20, help="k, frames between o_t and o_t+k (paper: 20)")
-    p.add_argument("--size", choices=["tiny", "full"], default="full", help="ISD preset")
-    p.add_argument("--camera", help="camera feature (default: each dataset's first camera)")
-    p.add_argument("--batch-size", type=int, default=32, help="frame pairs per step (official: 32)")
-    p.add_argument("--lr", type=float, default=1e-4, help="AdamW learning rate (official: 1e-4)")
-    p.add_argument("--resolution", type=int, default=64, help="predictor frame side (multiple of 8)")
-    p.add_argument("--seed", type=int, default=0, help="initialization and pair-sampling seed")
-    _add_run_dir_args(p, "outputs/uniskill_isd_SIZE")
-    p.set_defaults(func=_cmd_pretrain_isd)
+    add_pretrain_command(sub)
     return parser
 
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from framework.data.synthetic import write_synthetic_dataset
-from framework.data.synthetic_config import SyntheticDataConfig
+from framework.data.synthetic.config import SyntheticDataConfig
 
 
 @pytest.fixture(scope="session")

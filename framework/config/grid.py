@@ -28,8 +28,8 @@ import re
 from dataclasses import dataclass
 from typing import Any
 
-from framework.config.overrides import split_key
 from framework.core.errors import ConfigError
+from framework.core.overrides import split_key
 from framework.core.validation import describe
 
 _AXIS_NAME = re.compile(r"^[A-Za-z0-9_.\-]+$")

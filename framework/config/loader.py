@@ -20,13 +20,8 @@ Conventions:
 from __future__ import annotations
 
 import copy
-import datetime as dt
-import importlib.metadata
-import json
 import logging
 import os
-import shlex
-import subprocess
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -35,7 +30,10 @@ from typing import Any
 from pydantic import ValidationError
 
 from framework.config.grid import expand_grid, overlaps, parse_grid
-from framework.config.overrides import (
+from framework.config.schema import ExperimentConfig
+from framework.core.config import RegisteredConfig
+from framework.core.errors import ConfigError, DcvlaError
+from framework.core.overrides import (
     apply_overrides,
     deep_merge,
     parse_override,
@@ -43,10 +41,6 @@ from framework.config.overrides import (
     yaml_dump,
     yaml_load,
 )
-from framework.config.schema import ExperimentConfig
-from framework.core.atomic import atomic_write_text
-from framework.core.config import RegisteredConfig
-from framework.core.errors import ConfigError, DcvlaError
 from framework.core.registry import BACKBONES, BENCHMARKS, METHODS, Registry, RegistryError
 from framework.core.validation import ConfigValidationError, describe, translate_validation_error
 
@@ -57,10 +51,8 @@ __all__ = [
     "is_partial_base",
     "load_experiment",
     "load_raw",
-    "rerun_command",
     "resolve",
     "validate_paths",
-    "write_run_files",
 ]
 
 log = logging.getLogger(__name__)
@@ -455,69 +447,3 @@ def dump_config(config: ExperimentConfig) -> str:
     if config.data.benchmark is not None:
         data["data"]["benchmark"] = config.data.benchmark.dump()
     return yaml_dump(data)
-
-
-def _git(args: list[str], cwd: Path) -> str | None:
-    try:
-        done = subprocess.run(
-            ["git", *args], cwd=cwd, capture_output=True, text=True, timeout=30, check=False
-        )
-    except (OSError, subprocess.SubprocessError):
-        return None
-    return done.stdout.strip() if done.returncode == 0 else None
-
-
-def _git_state(source: str) -> tuple[str | None, bool | None]:
-    """HEAD commit and dirtiness (tracked files only) of the repository holding ``source`` (or the cwd)."""
-    folder = Path(source).parent
-    cwd = folder if folder.is_dir() else Path.cwd()
-    commit = _git(["rev-parse", "HEAD"], cwd)
-    if commit is None:
-        return None, None
-    status = _git(["status", "--porcelain", "--untracked-files=no"], cwd)
-    return commit, None if status is None else bool(status)
-
-
-def _version() -> str | None:
-    try:
-        return importlib.metadata.version("dcvla")
-    except importlib.metadata.PackageNotFoundError:
-        return None
-
-
-def write_run_files(run_dir: str | Path, run: Run, command: str) -> None:
-    """Write ``config.yaml`` (the resolved config) and ``run.json`` (provenance) into ``run_dir``, atomically.
-
-    ``config.yaml`` is exactly :func:`dump_config` of the run's config (no header), so a resumed run can
-    compare texts.
-
-    ``run.json`` holds ``name``, ``source``, ``grid_point``, ``git_commit`` and ``git_dirty`` (of the
-    repository holding the experiment file, else of the current directory; null outside git; dirty counts
-    tracked files only), ``command`` (reruns the run), ``created`` (UTC, ISO 8601) and ``dcvla_version``.
-
-    Args:
-        run_dir: The run directory (created if missing).
-        run: The run.
-        command: One-line shell command that reruns it (usually :func:`rerun_command`).
-    """
-    run_dir = Path(run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(run_dir / "config.yaml", dump_config(run.config))
-    commit, dirty = _git_state(run.source)
-    info = {
-        "name": run.name,
-        "source": run.source,
-        "grid_point": run.point,
-        "git_commit": commit,
-        "git_dirty": dirty,
-        "command": " ".join(command.splitlines()),
-        "created": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
-        "dcvla_version": _version(),
-    }
-    atomic_write_text(run_dir / "run.json", json.dumps(info, indent=2, default=str) + "\n")
-
-
-def rerun_command(run_dir: str | Path) -> str:
-    """The shell command rerunning a run from its directory: ``dcvla train <dir>/config.yaml --out <dir>``."""
-    run_dir = Path(run_dir)
-    return shlex.join(["dcvla", "train", str(run_dir / "config.yaml"), "--out", str(run_dir)])

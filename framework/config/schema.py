@@ -14,7 +14,7 @@ from pydantic import Field, SerializeAsAny, model_validator
 
 from framework.core.benchmark import BenchmarkConfig
 from framework.core.config import RegisteredConfig, StrictModel
-from framework.data.synthetic_config import SyntheticDataConfig
+from framework.data.synthetic.config import SyntheticDataConfig
 
 
 class DataConfig(StrictModel):

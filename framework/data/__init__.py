@@ -11,7 +11,7 @@ Modules (import them directly; this package imports nothing heavy on its own):
 - :mod:`framework.data.normalize`: :class:`~framework.data.normalize.Normalizer`.
 - :mod:`framework.data.samples`: :class:`~framework.data.samples.TrainingSamples`, the torch Dataset.
 - :mod:`framework.data.loader`: ``collate`` and ``make_dataloader``.
-- :mod:`framework.data.tabletop`: the procedural world, calibrated cameras and the numpy rasterizer.
+- :mod:`framework.data.synthetic.world`: the procedural world, calibrated cameras and the numpy rasterizer.
 - :mod:`framework.data.synthetic`: the procedural tabletop dataset (with paired demos).
 - :mod:`framework.data.info`: ``dataset_summary`` behind ``dcvla data info``.
 

@@ -22,6 +22,7 @@ from framework.config.schema import EvalConfig
 from framework.core.benchmark import benchmark_for
 from framework.core.errors import InvalidInputError
 from framework.evaluation import records as rec
+from framework.rundir.layout import CONFIG_FILE
 
 if TYPE_CHECKING:
     from framework.evaluation.demos import DemoSource
@@ -89,11 +90,11 @@ def evaluate(
     from framework.inference import BatchedPolicy
 
     run_dir = Path(run_dir)
-    if not (run_dir / "config.yaml").is_file():
+    if not (run_dir / CONFIG_FILE).is_file():
         raise InvalidInputError(
             f"{run_dir}: not a run directory (no config.yaml); train one with dcvla train"
         )
-    (run,) = load_experiment(run_dir / "config.yaml")
+    (run,) = load_experiment(run_dir / CONFIG_FILE)
     config = run.config
     cfg = merge_eval_config(config.eval, overrides)
     data = config.data

@@ -18,8 +18,7 @@ from pathlib import Path
 from framework.config.schema import TableConfig
 from framework.core.errors import InvalidInputError
 from framework.results.summary import EvalSummary, load_eval_summary
-
-RUN_FILES = ("config.yaml", "run.json")  # the files that make a folder a run directory
+from framework.rundir.layout import CONFIG_FILE, RUN_FILES
 
 
 @dataclass(frozen=True)
@@ -121,7 +120,7 @@ def _from_runs_dir(root: Path) -> ResultSet:
         raise InvalidInputError(
             f"{root}: no run directories found (folders holding {' and '.join(RUN_FILES)})"
         )
-    configs = [load_experiment(run_dir / "config.yaml")[0].config for run_dir in run_dirs]
+    configs = [load_experiment(run_dir / CONFIG_FILE)[0].config for run_dir in run_dirs]
     runs = []
     for run_dir, config in zip(run_dirs, configs, strict=True):
         name = _run_name(run_dir)

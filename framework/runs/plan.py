@@ -17,8 +17,8 @@ from pathlib import Path
 from typing import Any
 
 from framework.config.loader import Run, load_experiment
+from framework.rundir.layout import LOG_FILE, STATUS_FILE
 
-LOG_FILE = "run.log"  # a job's train + eval output, in its run directory
 SUMMARY_FILE = "eval/summary.json"  # written by `dcvla eval` when an evaluation is complete
 EVAL_KEYS = ("demos", "episodes", "executed_steps", "max_steps", "seed")  # eval settings a summary records
 
@@ -78,7 +78,7 @@ def job_state(job: RunJob) -> str:
     ``done``: trained, and evaluated completely with the file's current evaluation settings (an evaluation
     with other settings leaves the run ``trained``; ``dcvla eval`` then says how to replace it).
     """
-    status_path = job.run_dir / "status.json"
+    status_path = job.run_dir / STATUS_FILE
     if not status_path.is_file():
         return "new"
     status = json.loads(status_path.read_text())

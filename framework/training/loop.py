@@ -25,11 +25,10 @@ from typing import Any
 
 import numpy as np
 import torch
-import yaml
 
-from framework.config.loader import Run, dump_config, load_experiment, write_run_files
+from framework.config.loader import Run
 from framework.core.atomic import atomic_write_text
-from framework.core.errors import DcvlaError, InvalidInputError, NonFiniteLossError, TrainingInterrupted
+from framework.core.errors import InvalidInputError, NonFiniteLossError, TrainingInterrupted
 from framework.policy import Policy, build_policy
 from framework.rundir.checkpoint import (
     latest_checkpoint,
@@ -38,16 +37,22 @@ from framework.rundir.checkpoint import (
     save_checkpoint,
     set_rng_state,
 )
+from framework.rundir.layout import (
+    METRICS_FILE,
+    NORMALIZER_FILE,
+    prepare_run_dir,
+    read_status,
+    refresh_config,
+    same_training_config,
+    trim_metrics,
+    write_status,
+)
 from framework.training.data import TrainingData, build_training_data
 from framework.training.plots import plot_metrics
 from framework.training.sampler import ResumableSampler
 from framework.training.schedule import make_scheduler
 
 log = logging.getLogger(__name__)
-
-METRICS_FILE = "metrics.jsonl"
-STATUS_FILE = "status.json"
-NORMALIZER_FILE = "normalizer.json"
 
 
 @dataclass
@@ -58,23 +63,6 @@ class TrainResult:
     step: int
     checkpoint: Path
     final_loss: float | None
-
-
-def write_status(run_dir: Path, state: str, step: int, message: str = "") -> None:
-    """Record the run state (running / finished / interrupted / failed) in ``status.json`` atomically."""
-    payload = {
-        "state": state,
-        "step": step,
-        "message": message,
-        "updated": time.strftime("%Y-%m-%dT%H:%M:%S"),
-    }
-    atomic_write_text(run_dir / STATUS_FILE, json.dumps(payload, indent=2) + "\n")
-
-
-def read_status(run_dir: Path) -> dict[str, Any] | None:
-    """The run's ``status.json``, or None."""
-    path = Path(run_dir) / STATUS_FILE
-    return json.loads(path.read_text()) if path.is_file() else None
 
 
 class StopFlag:
@@ -116,15 +104,6 @@ def seed_everything(seed: int) -> None:
     torch.manual_seed(seed)
 
 
-def trim_metrics(run_dir: Path, last_step: int) -> None:
-    """Drop metrics lines logged after ``last_step`` (the steps a resumed run will redo)."""
-    path = run_dir / METRICS_FILE
-    if not path.is_file():
-        return
-    kept = [line for line in path.read_text().splitlines() if line and json.loads(line)["step"] <= last_step]
-    atomic_write_text(path, "".join(line + "\n" for line in kept))
-
-
 def _to_device(batch: dict[str, Any], device: torch.device) -> dict[str, Any]:
     return {
         k: v.to(device, non_blocking=True) if isinstance(v, torch.Tensor) else v for k, v in batch.items()
@@ -148,70 +127,19 @@ def make_optimizer(policy: Policy, config: Any) -> torch.optim.Optimizer:
         return torch.optim.AdamW(params, **kwargs)
 
 
-NOT_TRAINING_KEYS = ("eval", "table", "description")  # config sections that do not change the trained model
-
-
-def _same_config(run: Run, run_dir: Path) -> bool:
-    """Whether ``run_dir`` was trained with ``run``'s config (evaluation and table settings may differ)."""
-    saved = run_dir / "config.yaml"
-    if not saved.is_file():
-        return True
-    if saved.read_text() == dump_config(run.config):
-        return True
-    old, new = _saved_config(saved), yaml.safe_load(dump_config(run.config))
-    for key in NOT_TRAINING_KEYS:
-        old.pop(key, None), new.pop(key, None)
-    return old == new
-
-
-def _saved_config(saved: Path) -> dict[str, Any]:
-    """A run's ``config.yaml`` as the current schema resolves it (an older file's keys read as today's)."""
-    try:
-        (old,) = load_experiment(saved)
-    except (DcvlaError, ValueError):  # not valid any more: compared as written (and so found different)
-        return yaml.safe_load(saved.read_text())
-    return yaml.safe_load(dump_config(old.config))
-
-
-def _refresh_config(run: Run, run_dir: Path) -> None:
-    """Rewrite ``config.yaml`` when only its evaluation/table settings changed (``dcvla eval`` reads them)."""
-    text = dump_config(run.config)
-    if (run_dir / "config.yaml").read_text() != text:
-        atomic_write_text(run_dir / "config.yaml", text)
-
-
 def _finished_result(run: Run, run_dir: Path) -> TrainResult | None:
     """The result of an already finished run with the same config, or None."""
     status = read_status(run_dir) if run_dir.exists() else None
     checkpoint = latest_checkpoint(run_dir) if status else None
-    if not status or status["state"] != "finished" or checkpoint is None or not _same_config(run, run_dir):
+    if not status or status["state"] != "finished" or checkpoint is None:
+        return None
+    if not same_training_config(run, run_dir):
         return None
     lines = (run_dir / METRICS_FILE).read_text().splitlines() if (run_dir / METRICS_FILE).is_file() else []
     final_loss = json.loads(lines[-1])["loss"] if lines else None
     return TrainResult(
         run_dir=run_dir, step=int(status["step"]), checkpoint=checkpoint, final_loss=final_loss
     )
-
-
-def _prepare_run_dir(run: Run, run_dir: Path, resume: bool, command: str) -> Path | None:
-    """Create or check the run directory; return the checkpoint to resume from, if any."""
-    existing = latest_checkpoint(run_dir) if run_dir.exists() else None
-    if existing is not None and not resume:
-        raise InvalidInputError(
-            f"{run_dir}: this run directory already has checkpoints of an unfinished or different run; "
-            "pass --resume to continue it or --out to start a new run elsewhere"
-        )
-    if existing is not None:
-        if not _same_config(run, run_dir):
-            raise InvalidInputError(
-                f"{run_dir / 'config.yaml'}: the resolved config differs from the one this run was started "
-                "with; resume with the same file and --set values, or start a new run with --out"
-            )
-        _refresh_config(run, run_dir)
-        return existing
-    run_dir.mkdir(parents=True, exist_ok=True)
-    write_run_files(run_dir, run, command)
-    return None
 
 
 def train(
@@ -241,12 +169,12 @@ def train(
     run_dir = Path(run_dir)
     finished = _finished_result(run, run_dir)
     if finished is not None:
-        _refresh_config(run, run_dir)
+        refresh_config(run, run_dir)
         log.info(
             "%s already finished (%d steps); use --out to train it again elsewhere", run_dir, finished.step
         )
         return finished
-    resume_from = _prepare_run_dir(run, run_dir, resume, command)
+    resume_from = prepare_run_dir(run, run_dir, resume, command)
 
     accelerator = Accelerator(
         mixed_precision=tcfg.mixed_precision, cpu=tcfg.device == "cpu", step_scheduler_with_optimizer=False

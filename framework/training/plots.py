@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from framework.rundir.layout import METRICS_FILE
+
 PLOT_FILE = "metrics.png"
 
 
@@ -23,7 +25,7 @@ def plot_metrics(run_dir: Path, out: Path | None = None) -> Path | None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    path = Path(run_dir) / "metrics.jsonl"
+    path = Path(run_dir) / METRICS_FILE
     records = [json.loads(line) for line in path.read_text().splitlines() if line] if path.is_file() else []
     if not records:
         return None

@@ -31,7 +31,8 @@ from framework.rundir.checkpoint import (
     save_checkpoint,
     set_rng_state,
 )
-from framework.training.loop import METRICS_FILE, signals_to_flag, trim_metrics
+from framework.rundir.layout import METRICS_FILE, trim_metrics
+from framework.training.loop import signals_to_flag
 
 OPTIONS_FILE = "pretrain.json"
 WEIGHTS_FILE = "model.safetensors"

@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 
 from framework.config.loader import apply_overrides, load_experiment
-from framework.config.overrides import deep_merge, yaml_load
 from framework.core.errors import ConfigError
+from framework.core.overrides import deep_merge, yaml_load
 
 RAW = {"train": {"steps": 10, "lr": 0.1}, "data": {"dataset": "d"}}
 

@@ -12,12 +12,11 @@ from framework.config.loader import (
     dump_config,
     load_experiment,
     load_raw,
-    rerun_command,
     resolve,
     validate_paths,
-    write_run_files,
 )
 from framework.core.errors import ConfigError
+from framework.rundir.layout import rerun_command, write_run_files
 
 
 @pytest.fixture(autouse=True)

@@ -7,7 +7,7 @@ import pytest
 from data_helpers import SMALL, fixture_root
 
 from framework.data.synthetic import write_synthetic_dataset
-from framework.data.synthetic_config import SyntheticDataConfig
+from framework.data.synthetic.config import SyntheticDataConfig
 
 
 @pytest.fixture(params=["video", "image"])

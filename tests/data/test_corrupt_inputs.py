@@ -19,7 +19,7 @@ import yaml
 
 from framework.cli import main
 from framework.data.synthetic import write_synthetic_dataset
-from framework.data.synthetic_config import SyntheticDataConfig
+from framework.data.synthetic.config import SyntheticDataConfig
 from tests.helpers import write_experiment
 
 DATA = "data/chunk-000/file-000.parquet"

@@ -9,9 +9,9 @@ import pytest
 from data_helpers import SMALL
 
 from framework.data.lerobot_v3 import LeRobotV3Dataset
-from framework.data.synthetic import GR1, PANDA, plan_episodes, write_synthetic_dataset
-from framework.data.synthetic_config import SyntheticDataConfig
-from framework.data.tabletop import make_cameras
+from framework.data.synthetic.config import SyntheticDataConfig
+from framework.data.synthetic.dataset import GR1, PANDA, plan_episodes, write_synthetic_dataset
+from framework.data.synthetic.world import make_cameras
 
 CAMERAS = ["observation.images.front", "observation.images.side", "observation.images.wrist"]
 STATIC = CAMERAS[:2]

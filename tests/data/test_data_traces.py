@@ -20,7 +20,7 @@ from framework.data.add_traces import add_traces
 from framework.data.lerobot_v3 import LeRobotV3Dataset
 from framework.data.normalize import Normalizer
 from framework.data.samples import TrainingSamples
-from framework.data.tabletop import make_cameras
+from framework.data.synthetic.world import make_cameras
 from framework.data.traces import (
     EEF_POS_KEY,
     future_indices,

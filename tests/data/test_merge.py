@@ -17,7 +17,7 @@ from framework.data.lerobot_v3 import LeRobotV3Dataset
 from framework.data.merge import merge_datasets
 from framework.data.samples import load_pairing
 from framework.data.synthetic import write_synthetic_dataset
-from framework.data.synthetic_config import SyntheticDataConfig
+from framework.data.synthetic.config import SyntheticDataConfig
 from tests.data.test_gr00t_v2 import CAMERAS, LENGTHS, MODALITY, _state, write_gr00t_dataset
 from tests.helpers import write_experiment
 

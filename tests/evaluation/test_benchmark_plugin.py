@@ -77,7 +77,7 @@ class ToyBenchmark(Benchmark):
 
     def ensure_data(self, progress: bool = True) -> None:
         from framework.data.synthetic import write_synthetic_dataset
-        from framework.data.synthetic_config import SyntheticDataConfig
+        from framework.data.synthetic.config import SyntheticDataConfig
 
         if not (self.root / "robot" / "meta" / "info.json").is_file():
             synthetic = SyntheticDataConfig(

@@ -19,7 +19,8 @@ from framework.config.loader import load_experiment
 from framework.core.errors import InvalidInputError, NonFiniteLossError
 from framework.policy import Policy
 from framework.rundir.checkpoint import latest_checkpoint
-from framework.training.loop import read_status, train
+from framework.rundir.layout import read_status
+from framework.training.loop import train
 from tests.helpers import REPO, write_experiment
 
 

@@ -9,12 +9,13 @@ from pathlib import Path
 import pytest
 from results_helpers import LABELS, MISSING, PARTIAL, main_experiment, run_dir, write_grid, write_summary
 
-from framework.config.loader import load_experiment, write_run_files
+from framework.config.loader import load_experiment
 from framework.core.errors import InvalidInputError
 from framework.evaluation.stats import wilson_interval
 from framework.results.collect import collect_results
 from framework.results.render import render_table
 from framework.results.tables import AVERAGE, SUCCESS, build_table
+from framework.rundir.layout import write_run_files
 
 
 def column(split: str, demos: str) -> str:

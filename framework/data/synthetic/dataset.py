@@ -1,6 +1,6 @@
 """The procedural synthetic dataset: a real LeRobot v3.0 dataset of a scripted tabletop, with paired demos.
 
-:func:`write_synthetic_dataset` writes, from :class:`~framework.data.synthetic_config.SyntheticDataConfig`:
+:func:`write_synthetic_dataset` writes, from :class:`~framework.data.synthetic.config.SyntheticDataConfig`:
 
 - at ``root``: ``num_tasks * episodes_per_task`` episodes of a Panda-like gripper (robot_type ``"panda"``),
   episode ``e`` doing task ``e // episodes_per_task``; lengths drawn in ``[min_length, max_length]``;
@@ -13,7 +13,7 @@ Both datasets have cameras ``observation.images.{front,side}`` (static) and ``ob
 ``observation.eef_pos`` (world frame, metres), ``observation.state`` and ``action``; the robot dataset also
 has the trace labels ``observation.trace.{front,side}`` and ``observation.trace_valid.{front,side}``
 (:mod:`framework.data.traces`, projected from the stored ``observation.eef_pos``), plus
-``meta/cameras.json`` (calibration, see :meth:`~framework.data.tabletop.Camera.to_json`) and
+``meta/cameras.json`` (calibration, see :meth:`~framework.data.synthetic.world.Camera.to_json`) and
 ``meta/scene.json`` (each episode's task kind and objects). The end effector follows a waypoint plan per
 task (approach, descend, close, lift, ...); objects follow it when grasped or pushed. Lift and home
 heights vary, so the end effector leaves the static views in some frames. Everything is a deterministic
@@ -28,8 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
-from framework.data.synthetic_config import SyntheticDataConfig
-from framework.data.tabletop import COLORS, Camera, Embodiment, Renderer, SceneObject, make_cameras
+from framework.data.synthetic.config import SyntheticDataConfig
+from framework.data.synthetic.world import COLORS, Camera, Embodiment, Renderer, SceneObject, make_cameras
 from framework.data.traces import compute_traces, parse_calibration, static_cameras, trace_features
 from framework.data.video import SVTAV1_MIN_WIDTH
 from framework.data.writer import LeRobotV3Writer

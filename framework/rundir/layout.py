@@ -1,0 +1,211 @@
+"""The run-directory contract: which files a run directory holds and how they are written and read.
+
+A training run directory holds::
+
+    config.yaml      the resolved experiment config (exactly dump_config: resumes compare its text)
+    run.json         provenance: name, source, grid point, git commit, command, created, dcvla version
+    normalizer.json  the state/action normalizer (also in every checkpoint's meta.json)
+    status.json      running / finished / interrupted / failed, the step and a message (atomic)
+    metrics.jsonl    one JSON line per logged step
+    metrics.png      the metrics plot
+    run.log          the output of `dcvla run`'s train + eval jobs
+    checkpoints/     step_XXXXXXXX/ and `latest` (framework.rundir.checkpoint)
+
+and, once evaluated, the evaluation records (framework.evaluation.records). Everything is written
+atomically (a temporary file, then a rename), so an interrupted job never leaves half a file.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import importlib.metadata
+import json
+import shlex
+import subprocess
+import time
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from framework.core.atomic import atomic_write_text
+from framework.core.errors import DcvlaError, InvalidInputError
+
+if TYPE_CHECKING:
+    from framework.config.loader import Run
+
+CONFIG_FILE = "config.yaml"  # the resolved config
+RUN_INFO_FILE = "run.json"  # provenance
+NORMALIZER_FILE = "normalizer.json"  # the state/action normalizer
+STATUS_FILE = "status.json"  # the run's state
+METRICS_FILE = "metrics.jsonl"  # one JSON object per logged step
+LOG_FILE = "run.log"  # a `dcvla run` job's train + eval output
+RUN_FILES = (CONFIG_FILE, RUN_INFO_FILE)  # the files that make a folder a run directory
+# config sections that do not change the trained model (a run resumes or is skipped when only they differ)
+NOT_TRAINING_KEYS = ("eval", "table", "description")
+
+
+def is_run_dir(path: str | Path) -> bool:
+    """Whether ``path`` holds a run directory's :data:`RUN_FILES`."""
+    return all((Path(path) / name).is_file() for name in RUN_FILES)
+
+
+def write_status(run_dir: Path, state: str, step: int, message: str = "") -> None:
+    """Record the run state (running / finished / interrupted / failed) in ``status.json`` atomically."""
+    payload = {
+        "state": state,
+        "step": step,
+        "message": message,
+        "updated": time.strftime("%Y-%m-%dT%H:%M:%S"),
+    }
+    atomic_write_text(Path(run_dir) / STATUS_FILE, json.dumps(payload, indent=2) + "\n")
+
+
+def read_status(run_dir: Path) -> dict[str, Any] | None:
+    """The run's ``status.json``, or None."""
+    path = Path(run_dir) / STATUS_FILE
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def trim_metrics(run_dir: Path, last_step: int) -> None:
+    """Drop metrics lines logged after ``last_step`` (the steps a resumed run will redo)."""
+    path = run_dir / METRICS_FILE
+    if not path.is_file():
+        return
+    kept = [line for line in path.read_text().splitlines() if line and json.loads(line)["step"] <= last_step]
+    atomic_write_text(path, "".join(line + "\n" for line in kept))
+
+
+NOT_TRAINING_KEYS = ("eval", "table", "description")  # config sections that do not change the trained model
+
+
+def same_training_config(run: Run, run_dir: Path) -> bool:
+    """Whether ``run_dir`` was trained with ``run``'s config (evaluation and table settings may differ)."""
+    import yaml
+
+    from framework.config.loader import dump_config
+
+    saved = Path(run_dir) / CONFIG_FILE
+    if not saved.is_file():
+        return True
+    if saved.read_text() == dump_config(run.config):
+        return True
+    old, new = saved_config(saved), yaml.safe_load(dump_config(run.config))
+    for key in NOT_TRAINING_KEYS:
+        old.pop(key, None), new.pop(key, None)
+    return old == new
+
+
+def saved_config(saved: Path) -> dict[str, Any]:
+    """A run's ``config.yaml`` as the current schema resolves it (an older file's keys read as today's)."""
+    import yaml
+
+    from framework.config.loader import dump_config, load_experiment
+
+    try:
+        (old,) = load_experiment(saved)
+    except (DcvlaError, ValueError):  # not valid any more: compared as written (and so found different)
+        return yaml.safe_load(saved.read_text())
+    return yaml.safe_load(dump_config(old.config))
+
+
+def refresh_config(run: Run, run_dir: Path) -> None:
+    """Rewrite ``config.yaml`` when only its evaluation/table settings changed (``dcvla eval`` reads them)."""
+    from framework.config.loader import dump_config
+
+    text = dump_config(run.config)
+    if (Path(run_dir) / CONFIG_FILE).read_text() != text:
+        atomic_write_text(Path(run_dir) / CONFIG_FILE, text)
+
+
+def prepare_run_dir(run: Run, run_dir: Path, resume: bool, command: str) -> Path | None:
+    """Create or check a training run directory; return the checkpoint to resume from, if any.
+
+    Raises:
+        InvalidInputError: Checkpoints there without ``resume``, or of another config.
+    """
+    from framework.rundir.checkpoint import latest_checkpoint
+
+    existing = latest_checkpoint(run_dir) if run_dir.exists() else None
+    if existing is not None and not resume:
+        raise InvalidInputError(
+            f"{run_dir}: this run directory already has checkpoints of an unfinished or different run; "
+            "pass --resume to continue it or --out to start a new run elsewhere"
+        )
+    if existing is not None:
+        if not same_training_config(run, run_dir):
+            raise InvalidInputError(
+                f"{run_dir / CONFIG_FILE}: the resolved config differs from the one this run was started "
+                "with; resume with the same file and --set values, or start a new run with --out"
+            )
+        refresh_config(run, run_dir)
+        return existing
+    run_dir.mkdir(parents=True, exist_ok=True)
+    write_run_files(run_dir, run, command)
+    return None
+
+
+def _git(args: list[str], cwd: Path) -> str | None:
+    try:
+        done = subprocess.run(
+            ["git", *args], cwd=cwd, capture_output=True, text=True, timeout=30, check=False
+        )
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return done.stdout.strip() if done.returncode == 0 else None
+
+
+def _git_state(source: str) -> tuple[str | None, bool | None]:
+    """HEAD commit and dirtiness (tracked files only) of the repository holding ``source`` (or the cwd)."""
+    folder = Path(source).parent
+    cwd = folder if folder.is_dir() else Path.cwd()
+    commit = _git(["rev-parse", "HEAD"], cwd)
+    if commit is None:
+        return None, None
+    status = _git(["status", "--porcelain", "--untracked-files=no"], cwd)
+    return commit, None if status is None else bool(status)
+
+
+def _version() -> str | None:
+    try:
+        return importlib.metadata.version("dcvla")
+    except importlib.metadata.PackageNotFoundError:
+        return None
+
+
+def write_run_files(run_dir: str | Path, run: Run, command: str) -> None:
+    """Write ``config.yaml`` (the resolved config) and ``run.json`` (provenance) into ``run_dir``, atomically.
+
+    ``config.yaml`` is exactly :func:`dump_config` of the run's config (no header), so a resumed run can
+    compare texts.
+
+    ``run.json`` holds ``name``, ``source``, ``grid_point``, ``git_commit`` and ``git_dirty`` (of the
+    repository holding the experiment file, else of the current directory; null outside git; dirty counts
+    tracked files only), ``command`` (reruns the run), ``created`` (UTC, ISO 8601) and ``dcvla_version``.
+
+    Args:
+        run_dir: The run directory (created if missing).
+        run: The run.
+        command: One-line shell command that reruns it (usually :func:`rerun_command`).
+    """
+    from framework.config.loader import dump_config
+
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(run_dir / CONFIG_FILE, dump_config(run.config))
+    commit, dirty = _git_state(run.source)
+    info = {
+        "name": run.name,
+        "source": run.source,
+        "grid_point": run.point,
+        "git_commit": commit,
+        "git_dirty": dirty,
+        "command": " ".join(command.splitlines()),
+        "created": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
+        "dcvla_version": _version(),
+    }
+    atomic_write_text(run_dir / RUN_INFO_FILE, json.dumps(info, indent=2, default=str) + "\n")
+
+
+def rerun_command(run_dir: str | Path) -> str:
+    """The shell command rerunning a run from its directory: ``dcvla train <dir>/config.yaml --out <dir>``."""
+    run_dir = Path(run_dir)
+    return shlex.join(["dcvla", "train", str(run_dir / CONFIG_FILE), "--out", str(run_dir)])
