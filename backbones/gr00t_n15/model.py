@@ -292,6 +292,15 @@ class Gr00tN15(nn.Module):
             vl, state, embodiment_id, action_dim, num_steps=num_steps, generator=generator
         )
 
+    @property
+    def action_horizon(self) -> int:
+        """``H``, actions per chunk."""
+        return int(self.config.action_horizon)
+
+    def vision_tower(self) -> nn.Module:
+        """The SigLIP vision tower of the Eagle VLM (shared or deep-copied by per-frame demo encoders)."""
+        return self.backbone.eagle_model.vision_model
+
     def num_parameters(self, trainable_only: bool = False) -> int:
         """Parameter count (all, or only those with ``requires_grad``)."""
         return sum(p.numel() for p in self.parameters() if p.requires_grad or not trainable_only)

@@ -28,7 +28,7 @@ from framework.core.errors import InvalidInputError
 if TYPE_CHECKING:
     from transformers import VJEPA2Config
 
-    from backbones.gr00t_n15.model import Gr00tN15
+    from framework.core.backbone import Backbone
 
 KEY_VERSION = 1  # bump when the encoding code changes the features for the same weights and config
 INIT_SEED = 0  # random-init V-JEPA 2 weights are drawn from this seed: same config -> same weights
@@ -327,8 +327,8 @@ class SiglipFrameEncoder(DemoVideoEncoder):
     kind = "siglip"
     frames_per_pass = 512  # frames through the tower at once (bounds activation memory)
 
-    def __init__(self, config: VideoEncoderConfig, backbone: Gr00tN15) -> None:
-        tower = backbone.backbone.eagle_model.vision_model
+    def __init__(self, config: VideoEncoderConfig, backbone: Backbone) -> None:
+        tower = backbone.vision_tower()
         vc = tower.config
         size = config.image_size or backbone.image_size
         if size % vc.patch_size:
@@ -381,7 +381,7 @@ def _chunks(x: torch.Tensor, size: int) -> Iterator[torch.Tensor]:
         yield x[start : start + size]
 
 
-def build_demo_encoder(config: VideoEncoderConfig, backbone: Gr00tN15 | None = None) -> DemoVideoEncoder:
+def build_demo_encoder(config: VideoEncoderConfig, backbone: Backbone | None = None) -> DemoVideoEncoder:
     """Build the demo-video encoder of ``config``.
 
     Args:

@@ -36,6 +36,7 @@ _EXPORTS = {
     "registry": ("Registry", "RegistryError", "PluginLoadError", "METHODS", "BACKBONES", "BENCHMARKS"),
     "config": ("StrictModel", "RegisteredConfig"),
     "hooks": ("HookInputs", "BackboneOutput"),
+    "backbone": ("Backbone",),
     "method": (
         "Method",
         "MethodConfig",
@@ -85,6 +86,7 @@ __all__ = [  # = the names of _EXPORTS (tests/framework/test_core.py checks)
     "ROBOT_FEATURES",
     "ROBOT_FRAMES",
     "STATE",
+    "Backbone",
     "BackboneOutput",
     "Benchmark",
     "BenchmarkConfig",
@@ -116,6 +118,7 @@ __all__ = [  # = the names of _EXPORTS (tests/framework/test_core.py checks)
 ]
 
 if TYPE_CHECKING:
+    from framework.core.backbone import Backbone
     from framework.core.benchmark import (
         Benchmark,
         BenchmarkConfig,

@@ -30,8 +30,8 @@ from framework.core.config import RegisteredConfig
 from framework.core.hooks import BackboneOutput, HookInputs
 
 if TYPE_CHECKING:
-    from backbones.gr00t_n15.model import Gr00tN15
     from framework.config.schema import DataConfig
+    from framework.core.backbone import Backbone
 
 
 @dataclass(frozen=True)
@@ -126,7 +126,7 @@ class MethodConfig(RegisteredConfig):
     tiny_overrides: ClassVar[dict[str, Any]] = {}
 
     @abstractmethod
-    def build(self, backbone: Gr00tN15) -> Method:
+    def build(self, backbone: Backbone) -> Method:
         """Create the method for ``backbone`` (its ``hidden_size`` is the width of hook tokens)."""
 
     def resolve_for(self, data: DataConfig) -> MethodConfig:
@@ -165,7 +165,7 @@ class Method(nn.Module, ABC):
         if not (isinstance(config_class, type) and issubclass(config_class, MethodConfig)):
             raise TypeError(f"{cls.__qualname__} must set `config_class` to its MethodConfig subclass")
 
-    def __init__(self, config: MethodConfig, backbone: Gr00tN15) -> None:
+    def __init__(self, config: MethodConfig, backbone: Backbone) -> None:
         super().__init__()
         self.config = config
         self.hidden_size = backbone.hidden_size

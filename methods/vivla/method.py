@@ -283,7 +283,7 @@ class ViVLAMethod(Method):
         from backbones.video.tokens import DemoVideoTokens
 
         self.config: ViVLAConfig = config
-        self.horizon = int(backbone.config.action_horizon)
+        self.horizon = backbone.action_horizon
         video = build_demo_encoder(
             VideoEncoderConfig(
                 kind=config.video_encoder,

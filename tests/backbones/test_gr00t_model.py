@@ -220,3 +220,15 @@ def test_timestep_features_follow_the_official_formulas():
     enc = sinusoidal_encoding(torch.tensor([[0.0, 250.0]]), 8)  # action encoder: [sin, cos], freq /half
     assert torch.equal(enc[0, 0], torch.tensor([0.0] * 4 + [1.0] * 4))
     torch.testing.assert_close(enc[0, 1, 1], torch.tensor(math.sin(250 * math.exp(-math.log(1e4) / 4))))
+
+
+def test_gr00t_offers_the_backbone_protocol_methods_use() -> None:
+    from framework.core import Backbone
+
+    model = Gr00tN15Config(size="tiny", action_horizon=8).build()
+    assert isinstance(model, Backbone)
+    assert model.action_horizon == 8 and model.hidden_size == model.dims.llm_hidden
+    tower = model.vision_tower()
+    assert tower is model.backbone.eagle_model.vision_model  # shared, not a copy
+    pixels = torch.zeros(1, 3, model.image_size, model.image_size)
+    assert tower(pixel_values=pixels).last_hidden_state.shape[-1] == tower.config.hidden_size
