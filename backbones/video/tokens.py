@@ -11,11 +11,13 @@ the cached features): the resampler reads the first ``num_tokens`` rows only.
 
 from __future__ import annotations
 
-from typing import Any, Protocol
+from typing import Any, ClassVar, Protocol
 
 import torch
 from torch import nn
 
+from backbones.video import DEMO_TOKENS_RENAMES
+from backbones.video.config import VideoEncoderConfig
 from backbones.video.perceiver import PerceiverResampler
 from framework.core.keys import DEMO_FEATURES, DEMO_FRAMES, DEMO_VIDEO_TOKENS
 
@@ -61,6 +63,25 @@ class DemoVideoTokens(nn.Module):
         super().__init__()
         self.encoder = encoder
         self.resampler = PerceiverResampler.for_encoder(encoder, width, num_tokens, depth, heads, head_dim)
+
+    @classmethod
+    def for_method(cls, encoder: nn.Module, width: int, config: Any) -> DemoVideoTokens:
+        """The component sized by a method config's resampler fields.
+
+        Args:
+            encoder: The frozen demo encoder.
+            width: ``D``, the VLM hidden size.
+            config: A method config with ``num_video_tokens``, ``perceiver_depth``, ``perceiver_heads`` and
+                ``perceiver_head_dim``.
+        """
+        return cls(
+            encoder,
+            width,
+            config.num_video_tokens,
+            config.perceiver_depth,
+            config.perceiver_heads,
+            config.perceiver_head_dim,
+        )
 
     @property
     def num_feature_tokens(self) -> int:
@@ -127,3 +148,52 @@ class DemoVideoTokens(nn.Module):
         """
         video = self.video_features(features)
         return {DEMO_FEATURES: video, DEMO_VIDEO_TOKENS: self.resampler(video)}
+
+
+def demo_encoder_config(config: Any, kind: str | None = None) -> VideoEncoderConfig:
+    """The frozen demo encoder's config from a method config's encoder fields.
+
+    Args:
+        config: A method config with ``num_frames`` and ``encoder_image_size`` and, unless ``kind`` is
+            given, ``video_encoder``, ``encoder_size`` and ``encoder_pretrained``.
+        kind: The encoder kind when the method fixes it (Vid2Robot: ``"siglip"``).
+    """
+    if kind is not None:
+        return VideoEncoderConfig(
+            kind=kind, num_frames=config.num_frames, image_size=config.encoder_image_size, frozen=True
+        )
+    return VideoEncoderConfig(
+        kind=config.video_encoder,
+        size=config.encoder_size,
+        pretrained=config.encoder_pretrained,
+        num_frames=config.num_frames,
+        image_size=config.encoder_image_size,
+        frozen=True,
+    )
+
+
+class DemoTokensMixin:
+    """For a method whose demo conditioning is a :class:`DemoVideoTokens` at ``self.demo_tokens``.
+
+    Mixed in before :class:`framework.core.Method`, it gives the method the component's cacheable encoder,
+    its once-per-episode video tokens and the checkpoint renames of the move into the component.
+    """
+
+    checkpoint_renames: ClassVar[dict[str, str]] = DEMO_TOKENS_RENAMES
+    demo_tokens: DemoVideoTokens
+
+    def cacheable_demo_encoder(self) -> nn.Module:
+        """The frozen demo encoder: its features are computed once per demo and cached on disk."""
+        return self.demo_tokens.encoder
+
+    def prepare_demo(self, demo_frames: torch.Tensor) -> dict[str, torch.Tensor]:
+        """A rollout's per-demo entries from ``(B, T, 3, H, W)`` uint8 frames: the video features only.
+
+        The encoder's extra rows (ViVLA's LAQ labels) are training-only, so rollouts skip them.
+        """
+        with torch.no_grad():
+            return self.prepare_demo_features(self.demo_tokens.encoder.video_features(demo_frames))
+
+    def prepare_demo_features(self, features: torch.Tensor) -> dict[str, torch.Tensor]:
+        """The resampled video tokens ``(B, Nv, D)`` once per episode (they depend on the demo alone)."""
+        return self.demo_tokens.prepare(features)

@@ -7,7 +7,7 @@ from typing import Any
 import torch
 from torch import nn
 
-from backbones.video import DEMO_TOKENS_RENAMES
+from backbones.video.tokens import DemoTokensMixin
 from framework.core import (
     BackboneOutput,
     DataRequirements,
@@ -22,7 +22,7 @@ from methods.seetraceact.decoder import TraceDecoder
 from methods.seetraceact.losses import masked_l1_loss, trace_losses_2d
 
 
-class SeeTraceActMethod(Method):
+class SeeTraceActMethod(DemoTokensMixin, Method):
     """The paper's method as one plugin; every Table 4 ablation is a field of :class:`SeeTraceActConfig`.
 
     Hooks: 32 video tokens (frozen V-JEPA 2 or SigLIP features -> Perceiver Resampler -> VLM width), then
@@ -36,31 +36,15 @@ class SeeTraceActMethod(Method):
 
     config_class = SeeTraceActConfig
     training_only_modules = ("trace_decoder",)
-    checkpoint_renames = DEMO_TOKENS_RENAMES
 
     def __init__(self, config: SeeTraceActConfig, backbone: Any) -> None:
         super().__init__(config, backbone)
-        from backbones.video.config import VideoEncoderConfig
         from backbones.video.encoders import build_demo_encoder
-        from backbones.video.tokens import DemoVideoTokens
+        from backbones.video.tokens import DemoVideoTokens, demo_encoder_config
 
         self.config: SeeTraceActConfig = config
-        encoder_config = VideoEncoderConfig(
-            kind=config.video_encoder,
-            size=config.encoder_size,
-            pretrained=config.encoder_pretrained,
-            num_frames=config.num_frames,
-            image_size=config.encoder_image_size,
-            frozen=True,
-        )
-        self.demo_tokens = DemoVideoTokens(
-            build_demo_encoder(encoder_config, backbone),
-            self.hidden_size,
-            config.num_video_tokens,
-            config.perceiver_depth,
-            config.perceiver_heads,
-            config.perceiver_head_dim,
-        )
+        encoder = build_demo_encoder(demo_encoder_config(config), backbone)
+        self.demo_tokens = DemoVideoTokens.for_method(encoder, self.hidden_size, config)
         self.queries = nn.Parameter(0.02 * torch.randn(config.num_trace_points, self.hidden_size))
         self.trace_decoder: TraceDecoder | None = None
         if config.trace != "none":
@@ -93,17 +77,9 @@ class SeeTraceActMethod(Method):
             training_only=(*names, *(f"{n}_is_pad" for n in names)),
         )
 
-    def cacheable_demo_encoder(self) -> nn.Module:
-        """The frozen demo encoder: its features are computed once per demo and cached on disk."""
-        return self.demo_tokens.encoder
-
     # ----------------------------------------------------------------------------------------------------
-    # hooks
+    # hooks (the demo encoder and its per-episode tokens: DemoTokensMixin)
     # ----------------------------------------------------------------------------------------------------
-    def prepare_demo_features(self, features: torch.Tensor) -> dict[str, torch.Tensor]:
-        """The resampled video tokens ``(B, 32, D)`` once per episode (they depend on the demo alone)."""
-        return self.demo_tokens.prepare(features)
-
     def hook_inputs(self, batch: dict[str, Any], training: bool) -> HookInputs:
         """Video tokens ``(B, 32, D)`` from the demo and the query tokens ``(B, N, D)``."""
         video = self.demo_tokens.hook_tokens(batch, training)

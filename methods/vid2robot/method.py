@@ -5,9 +5,8 @@ from __future__ import annotations
 from typing import Any
 
 import torch
-from torch import nn
 
-from backbones.video import DEMO_TOKENS_RENAMES
+from backbones.video.tokens import DemoTokensMixin
 from framework.core import (
     EPISODE_INDEX,
     INSTRUCTION,
@@ -26,7 +25,7 @@ from methods.vid2robot.losses import same_value_positives
 ROBOT_KEYS = (ROBOT_FRAMES, ROBOT_FEATURES)  # batch keys of the robot's own video (training only)
 
 
-class Vid2RobotMethod(Method):
+class Vid2RobotMethod(DemoTokensMixin, Method):
     """The Vid2Robot baseline (paper App. B) as one plugin.
 
     Hooks: 32 video tokens (frozen per-frame SigLIP features of the demo -> Perceiver Resampler -> VLM
@@ -41,27 +40,16 @@ class Vid2RobotMethod(Method):
 
     config_class = Vid2RobotConfig
     training_only_modules = ("contrastive", "text_encoder")
-    checkpoint_renames = DEMO_TOKENS_RENAMES
 
     def __init__(self, config: Vid2RobotConfig, backbone: Any) -> None:
         super().__init__(config, backbone)
         from backbones.text.siglip import FrozenTextEncoder
-        from backbones.video.config import VideoEncoderConfig
         from backbones.video.encoders import build_demo_encoder
-        from backbones.video.tokens import DemoVideoTokens
+        from backbones.video.tokens import DemoVideoTokens, demo_encoder_config
 
         self.config: Vid2RobotConfig = config
-        encoder_config = VideoEncoderConfig(
-            kind="siglip", num_frames=config.num_frames, image_size=config.encoder_image_size, frozen=True
-        )
-        self.demo_tokens = DemoVideoTokens(
-            build_demo_encoder(encoder_config, backbone),
-            self.hidden_size,
-            config.num_video_tokens,
-            config.perceiver_depth,
-            config.perceiver_heads,
-            config.perceiver_head_dim,
-        )
+        encoder = build_demo_encoder(demo_encoder_config(config, kind="siglip"), backbone)
+        self.demo_tokens = DemoVideoTokens.for_method(encoder, self.hidden_size, config)
         self.text_encoder = FrozenTextEncoder(
             config.text_encoder, config.text_tokenizer, max_length=config.text_max_length
         )
@@ -90,17 +78,9 @@ class Vid2RobotMethod(Method):
             training_only=ROBOT_KEYS,
         )
 
-    def cacheable_demo_encoder(self) -> nn.Module:
-        """The frozen SigLIP copy: demo (and robot-video) features are computed once and cached on disk."""
-        return self.demo_tokens.encoder
-
     # ----------------------------------------------------------------------------------------------------
-    # hooks
+    # hooks (the demo encoder and its per-episode tokens: DemoTokensMixin)
     # ----------------------------------------------------------------------------------------------------
-    def prepare_demo_features(self, features: torch.Tensor) -> dict[str, torch.Tensor]:
-        """The resampled video tokens ``(B, 32, D)`` once per episode (they depend on the demo alone)."""
-        return self.demo_tokens.prepare(features)
-
     def hook_inputs(self, batch: dict[str, Any], training: bool) -> HookInputs:
         """Video tokens ``(B, 32, D)`` from the demo; no query tokens."""
         video = self.demo_tokens.hook_tokens(batch, training)

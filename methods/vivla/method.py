@@ -10,7 +10,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from backbones.video import DEMO_TOKENS_RENAMES
+from backbones.video.tokens import DemoTokensMixin
 from framework.core import (
     DEMO_FEATURES,
     DEMO_FRAMES,
@@ -162,7 +162,7 @@ class LACTDemoEncoder(nn.Module):
         """Video tokens ``(B, N, C)``, segment codes ``(B, S, L)`` long and latents ``(B, S, L, Q)``.
 
         Codes and latents are None where ``features`` does not hold them (``(B, N, C)`` features from
-        :meth:`ViVLAMethod.prepare_demo`; latents only with ``latents``).
+        :meth:`ViVLAMethod.prepare_demo` (the video rows only); latents only with ``latents``).
         """
         n, s = self.video.num_tokens, self.num_segments
         allowed = (n, n + s, n + s + s * self.code_len) if self.latents else (n, n + s)
@@ -256,7 +256,7 @@ class LACTRobotLabeller(nn.Module):
         return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
 
 
-class ViVLAMethod(Method):
+class ViVLAMethod(DemoTokensMixin, Method):
     """The ViVLA baseline (paper App. B) as one plugin.
 
     Hooks: 32 video tokens (frozen V-JEPA 2 features of the demo -> Perceiver Resampler -> VLM width, as
@@ -273,38 +273,20 @@ class ViVLAMethod(Method):
 
     config_class = ViVLAConfig
     training_only_modules = ("lact_head",)
-    checkpoint_renames = DEMO_TOKENS_RENAMES
 
     def __init__(self, config: ViVLAConfig, backbone: Any) -> None:
         super().__init__(config, backbone)
         from backbones.lapa.config import LAQConfig
-        from backbones.video.config import VideoEncoderConfig
         from backbones.video.encoders import build_demo_encoder
-        from backbones.video.tokens import DemoVideoTokens
+        from backbones.video.tokens import DemoVideoTokens, demo_encoder_config
 
         self.config: ViVLAConfig = config
         self.horizon = backbone.action_horizon
-        video = build_demo_encoder(
-            VideoEncoderConfig(
-                kind=config.video_encoder,
-                size=config.encoder_size,
-                pretrained=config.encoder_pretrained,
-                num_frames=config.num_frames,
-                image_size=config.encoder_image_size,
-                frozen=True,
-            ),
-            backbone,
-        )
+        video = build_demo_encoder(demo_encoder_config(config), backbone)
         laq = LAQConfig(size=config.laq_size, pretrained=config.laq_pretrained, frozen=True).build()
         regression = config.lact_loss == "regression"
-        self.demo_tokens = DemoVideoTokens(
-            LACTDemoEncoder(video, laq, config.segment_boundaries(), latents=regression),
-            self.hidden_size,
-            config.num_video_tokens,
-            config.perceiver_depth,
-            config.perceiver_heads,
-            config.perceiver_head_dim,
-        )
+        encoder = LACTDemoEncoder(video, laq, config.segment_boundaries(), latents=regression)
+        self.demo_tokens = DemoVideoTokens.for_method(encoder, self.hidden_size, config)
         self.num_lact = config.num_demo_segments + 1
         self.queries = nn.Parameter(0.02 * torch.randn(self.num_lact, self.hidden_size))
         self.code_len, self.codebook, self.quant_dim = laq.code_seq_len, laq.codebook_size, laq.dims.quant_dim
@@ -338,24 +320,6 @@ class ViVLAMethod(Method):
         if name != ROBOT_LABELS:
             return super().frame_labeller(name)
         return LACTRobotLabeller(self.demo_encoder, latents=self.config.lact_loss == "regression")
-
-    def cacheable_demo_encoder(self) -> nn.Module:
-        """V-JEPA 2 + frozen LAQ: features and segment codes are computed once per demo and cached."""
-        return self.demo_encoder
-
-    def prepare_demo(self, demo_frames: torch.Tensor) -> dict[str, torch.Tensor]:
-        """A rollout's per-demo entries: the V-JEPA 2 features only (the LAQ labels are training-only)."""
-        with torch.no_grad():
-            return self.prepare_demo_features(self.demo_encoder.video_features(demo_frames))
-
-    def prepare_demo_features(self, features: torch.Tensor) -> dict[str, torch.Tensor]:
-        """The resampled video tokens ``(B, 32, D)`` once per episode (they depend on the demo alone).
-
-        Args:
-            features: ``(B, N, C)`` video features, or the cached encoder output (video features, then
-                segment codes and latents, which rollouts do not use).
-        """
-        return self.demo_tokens.prepare(features)
 
     # ----------------------------------------------------------------------------------------------------
     # hooks

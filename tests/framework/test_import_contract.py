@@ -111,3 +111,35 @@ def test_no_import_cycle_between_packages() -> None:
     rank = {name: i for i, name in enumerate(order)}  # a package comes after every package it imports
     assert rank["framework.core"] < rank["framework.data"] < rank["methods"]
     assert rank["framework.core"] < rank["backbones"] < rank["methods"] < rank["framework.cli"]
+
+
+def test_no_module_uses_another_module_s_private_names() -> None:
+    """``from x import _name`` and ``x._name`` (x another dcvla module) appear nowhere in the packages."""
+    import ast
+
+    modules = {}
+    for package in PACKAGES:
+        for path in (REPO / package).rglob("*.py"):
+            name = ".".join(path.relative_to(REPO).with_suffix("").parts).removesuffix(".__init__")
+            modules[name] = path
+    found = []
+    for path in modules.values():
+        tree = ast.parse(path.read_text())
+        aliases = {}
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom) and (node.module or "").split(".")[0] in PACKAGES:
+                for alias in node.names:
+                    if alias.name.startswith("_") and not alias.name.startswith("__"):
+                        found.append(f"{path}:{node.lineno}: from {node.module} import {alias.name}")
+                    if f"{node.module}.{alias.name}" in modules:
+                        aliases[alias.asname or alias.name] = alias.name
+            elif isinstance(node, ast.Import):
+                for alias in node.names:
+                    if alias.name.split(".")[0] in PACKAGES and alias.asname:
+                        aliases[alias.asname] = alias.name
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name):
+                private = node.attr.startswith("_") and not node.attr.startswith("__")
+                if node.value.id in aliases and private:
+                    found.append(f"{path}:{node.lineno}: {node.value.id}.{node.attr}")
+    assert not found, "\n".join(found)
