@@ -13,6 +13,7 @@ contract=tests/evaluation/test_eval_contract.py
 demos=tests/evaluation/test_evaluate.py::test_evaluation_demos_are_the_training_demos_sampled_the_same_way
 oracle=tests/evaluation/test_oracle.py::test_expert_oracle_succeeds_through_the_whole_action_path
 flow=tests/backbones/test_gr00t_training.py
+identity=tests/evaluation/test_input_identity.py
 
 mutate() {  # name file from to test...
   local name=$1 file=$2 from=$3 to=$4
@@ -38,8 +39,8 @@ mutate camera_swap framework/evaluation/workers.py \
 mutate extra_executed_step framework/evaluation/rollout.py \
   'worker.send(("act", chunk[:n]))' 'worker.send(("act", chunk[: n + 1]))' "$contract" "$oracle"
 mutate demo_frames_sampled_otherwise framework/evaluation/demos.py \
-  'self.dataset, self.camera, episode, self.video.num_frames, self.video.image_size' \
-  'self.dataset, self.camera, episode, max(1, self.video.num_frames // 2), self.video.image_size' "$demos"
+  'frames = self.processor.from_dataset(self.dataset, episode, self.camera)' \
+  'frames = self.processor.from_dataset(self.dataset, episode, self.camera).flip(0)' "$demos" "$identity"
 mutate demo_sets_swapped framework/benchmarks/tabletop/files.py \
   'EVAL_DEMOS = {"cross": (EVAL_GR1_SET, "gr1"), "same": (EVAL_PANDA_SET, "panda")}' \
   'EVAL_DEMOS = {"cross": (EVAL_PANDA_SET, "panda"), "same": (EVAL_GR1_SET, "gr1")}' "$demos"
