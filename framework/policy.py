@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING, Any
 import torch
 from torch import nn
 
+from framework.core.keys import ACTION_IS_PAD, ACTIONS, EMBODIMENT_ID, IMAGE_MASK, IMAGES, INSTRUCTION, STATE
 from framework.core.method import Method
 
 if TYPE_CHECKING:
@@ -60,9 +61,9 @@ class Policy(nn.Module):
             The total loss and its terms.
         """
         hooks = self.method.hook_inputs(batch, training=True)
-        vl = self.backbone.encode(batch["images"], batch["instruction"], hooks, batch.get("image_mask"))
+        vl = self.backbone.encode(batch[IMAGES], batch[INSTRUCTION], hooks, batch.get(IMAGE_MASK))
         action_loss = self.backbone.action_loss(
-            vl, batch["state"], batch["actions"], batch["action_is_pad"], batch["embodiment_id"], generator
+            vl, batch[STATE], batch[ACTIONS], batch[ACTION_IS_PAD], batch[EMBODIMENT_ID], generator
         )
         terms = {ACTION_LOSS: action_loss}
         total = action_loss
@@ -101,11 +102,11 @@ class Policy(nn.Module):
             {camera: (B, N, 2)} or None)``.
         """
         hooks = self.method.hook_inputs(batch, training=False)
-        vl = self.backbone.encode(batch["images"], batch["instruction"], hooks, batch.get("image_mask"))
+        vl = self.backbone.encode(batch[IMAGES], batch[INSTRUCTION], hooks, batch.get(IMAGE_MASK))
         actions = self.backbone.sample_actions(
             vl,
-            batch["state"],
-            batch["embodiment_id"],
+            batch[STATE],
+            batch[EMBODIMENT_ID],
             self.action_dim,
             num_steps=num_steps,
             generator=generator,

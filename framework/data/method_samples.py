@@ -23,6 +23,7 @@ import torch
 from torch.utils.data import Dataset
 
 from framework.core.errors import InvalidInputError
+from framework.core.keys import DEMO_FEATURES, EPISODE_INDEX, FRAME_INDEX, ROBOT_FEATURES
 
 if TYPE_CHECKING:
     from framework.core.method import DataRequirements, DemoVideo, FramePairLabels, Method
@@ -138,13 +139,13 @@ class MethodSamples(Dataset):
         sample = self.base[index]
         for name, feature in self.normalized.items():
             sample[name] = torch.as_tensor(self.normalizer.normalize(feature, sample[name].numpy()))
-        episode = int(sample["episode_index"])
+        episode = int(sample[EPISODE_INDEX])
         if self.feature_files is not None:
-            sample["demo_features"] = self.demo_features(episode)
+            sample[DEMO_FEATURES] = self.demo_features(episode)
         if self.robot_feature_files is not None:
-            sample["robot_features"] = self.robot_features(episode)
+            sample[ROBOT_FEATURES] = self.robot_features(episode)
         if self.frame_labels:
-            t = int(sample["frame_index"])
+            t = int(sample[FRAME_INDEX])
             for name, (offset, tables) in self.frame_labels.items():
                 table = tables[episode]
                 if isinstance(table, Path):

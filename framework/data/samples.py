@@ -35,24 +35,38 @@ import torch
 from torch.utils.data import Dataset
 
 from framework.core.errors import DatasetError, did_you_mean
+from framework.core.keys import (
+    ACTION_IS_PAD,
+    ACTIONS,
+    DEMO_FRAMES,
+    DEMO_PAIR,
+    EMBODIMENT_ID,
+    EPISODE_INDEX,
+    FRAME_INDEX,
+    IMAGE_MASK,
+    IMAGES,
+    INSTRUCTION,
+    ROBOT_FRAMES,
+    STATE,
+)
 from framework.core.method import DemoFramePair, DemoVideo, ExtraFeature
 from framework.data.demos import DemoProcessor, resize_frames
 from framework.data.lerobot_v3 import LeRobotV3Dataset
 from framework.data.normalize import Normalizer
 
 SAMPLE_KEYS = (  # the keys of every sample, besides extras
-    "images",
-    "image_mask",
-    "state",
-    "actions",
-    "action_is_pad",
-    "instruction",
-    "embodiment_id",
-    "episode_index",
-    "frame_index",
-    "demo_frames",
-    "robot_frames",
-    "demo_pair",
+    IMAGES,
+    IMAGE_MASK,
+    STATE,
+    ACTIONS,
+    ACTION_IS_PAD,
+    INSTRUCTION,
+    EMBODIMENT_ID,
+    EPISODE_INDEX,
+    FRAME_INDEX,
+    DEMO_FRAMES,
+    ROBOT_FRAMES,
+    DEMO_PAIR,
 )
 PAIRING_FILE = "pairing.json"  # meta/ file of a demo dataset: {"paired_with", "pairs": [[demo, robot]]}
 
@@ -379,15 +393,15 @@ class TrainingSamples(Dataset):
         # layout changes happen in numpy: torch's intra-op threads stall on busy cores for such small copies
         rows, pad = self._window(t, np.arange(self.action_horizon), length)
         sample: dict[str, Any] = {
-            "images": torch.from_numpy(np.ascontiguousarray(images.transpose(0, 3, 1, 2))),
-            "image_mask": torch.ones(len(self.cameras), dtype=torch.bool),
-            "state": torch.from_numpy(np.ascontiguousarray(data["__state"][t], dtype=np.float32)),
-            "actions": torch.from_numpy(np.ascontiguousarray(data["__actions"][rows], dtype=np.float32)),
-            "action_is_pad": torch.from_numpy(pad),
-            "instruction": self.dataset.tasks[int(data["task_index"][t])],
-            "embodiment_id": torch.tensor(self.embodiment_id, dtype=torch.int64),
-            "episode_index": torch.tensor(episode, dtype=torch.int64),
-            "frame_index": torch.tensor(t, dtype=torch.int64),
+            IMAGES: torch.from_numpy(np.ascontiguousarray(images.transpose(0, 3, 1, 2))),
+            IMAGE_MASK: torch.ones(len(self.cameras), dtype=torch.bool),
+            STATE: torch.from_numpy(np.ascontiguousarray(data["__state"][t], dtype=np.float32)),
+            ACTIONS: torch.from_numpy(np.ascontiguousarray(data["__actions"][rows], dtype=np.float32)),
+            ACTION_IS_PAD: torch.from_numpy(pad),
+            INSTRUCTION: self.dataset.tasks[int(data["task_index"][t])],
+            EMBODIMENT_ID: torch.tensor(self.embodiment_id, dtype=torch.int64),
+            EPISODE_INDEX: torch.tensor(episode, dtype=torch.int64),
+            FRAME_INDEX: torch.tensor(t, dtype=torch.int64),
         }
         for x in self.extra:
             rows, pad = self._window(t, np.asarray(x.offsets, dtype=np.int64), length)
@@ -399,9 +413,9 @@ class TrainingSamples(Dataset):
                 sample[x.name] = torch.from_numpy(np.ascontiguousarray(data[x.feature][rows]))
             sample[f"{x.name}_is_pad"] = torch.from_numpy(pad)
         if self.demo is not None:
-            sample["demo_frames"] = self._demo_frames(episode)
+            sample[DEMO_FRAMES] = self._demo_frames(episode)
         if self.robot_video is not None:
-            sample["robot_frames"] = self.robot_frames(episode)
+            sample[ROBOT_FRAMES] = self.robot_frames(episode)
         if self.demo_pair is not None:
-            sample["demo_pair"] = self.demo_pair_frames(episode, t)
+            sample[DEMO_PAIR] = self.demo_pair_frames(episode, t)
         return sample

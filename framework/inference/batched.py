@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from framework.core.keys import EMBODIMENT_ID, FRAME_INDEX, IMAGES, INSTRUCTION, STATE
 from framework.data.normalize import Normalizer
 from framework.policy import Policy
 
@@ -248,11 +249,11 @@ class BatchedPolicy:
     ) -> tuple[np.ndarray, dict[str, np.ndarray] | None]:
         state_n = self.normalizer.normalize(self.state_key, states)
         batch: dict[str, Any] = {
-            "images": images.to(self.device),
-            "instruction": [s.instruction for s in sessions],
-            "state": torch.as_tensor(state_n, dtype=torch.float32).to(self.device),
-            "embodiment_id": torch.full((len(sessions),), self.embodiment_id, device=self.device),
-            "frame_index": torch.tensor([s.step for s in sessions], device=self.device),
+            IMAGES: images.to(self.device),
+            INSTRUCTION: [s.instruction for s in sessions],
+            STATE: torch.as_tensor(state_n, dtype=torch.float32).to(self.device),
+            EMBODIMENT_ID: torch.full((len(sessions),), self.embodiment_id, device=self.device),
+            FRAME_INDEX: torch.tensor([s.step for s in sessions], device=self.device),
         }
         for key in sessions[0].demo:
             batch[key] = torch.cat([s.demo[key] for s in sessions])
