@@ -1,4 +1,4 @@
-"""The results commands: ``dcvla table`` and ``dcvla analyze tir`` (registered by ``framework.cli``)."""
+"""The results commands: ``dcvla table`` and ``dcvla analyze tir | learning | demo-use`` (docs/results.md)."""
 
 from __future__ import annotations
 
@@ -102,6 +102,19 @@ def _cmd_analyze_learning(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_analyze_demo_use(args: argparse.Namespace) -> int:
+    from framework.core.errors import InvalidInputError
+    from framework.results.demo_use import demo_use, dumps, format_demo_use
+
+    if args.episodes < 2:
+        raise InvalidInputError(
+            f"--episodes must be >= 2 (one episode's demo replaces another's), got {args.episodes}"
+        )
+    results = [demo_use(Path(p), args.episodes, args.device, args.seed) for p in args.run_dirs]
+    print(dumps(results) if args.json else format_demo_use(results), end="" if not args.json else "\n")
+    return 0
+
+
 def add_table_command(sub: Any) -> None:
     """``dcvla table FILE_OR_RUNS_DIR [--format md|latex|csv] [--out PATH] [--no-plots]``."""
     p = sub.add_parser(
@@ -121,7 +134,7 @@ def add_table_command(sub: Any) -> None:
 
 
 def add_analyze_command(sub: Any) -> None:
-    """``dcvla analyze tir RESULTS.csv --method NAME [--json]`` and ``dcvla analyze learning RUN_DIR ...``."""
+    """``dcvla analyze tir RESULTS.csv --method NAME``, ``learning RUN_DIR ...``, ``demo-use RUN_DIR ...``."""
     analyze = sub.add_parser("analyze", help="analyses of results tables").add_subparsers(
         dest="analysis", required=True, metavar="ANALYSIS"
     )
@@ -146,3 +159,16 @@ def add_analyze_command(sub: Any) -> None:
     p.add_argument("--out", help="write the plot here (PNG): one panel per split, one line per run")
     p.add_argument("--json", action="store_true", help="print the points as JSON (rates in percent)")
     p.set_defaults(func=_cmd_analyze_learning)
+    p = analyze.add_parser(
+        "demo-use",
+        help="how much a policy's actions change when its demo is swapped, against a new noise seed (~1: "
+        "the demo is ignored)",
+    )
+    p.add_argument(
+        "run_dirs", nargs="+", metavar="RUN_DIR", help="run directories (or checkpoint directories)"
+    )
+    p.add_argument("--episodes", type=int, default=16, help="held-out states probed, one per episode")
+    p.add_argument("--device", default="cpu", help="where the policy runs")
+    p.add_argument("--seed", type=int, default=0, help="seed of the probe frames and the demo swaps")
+    p.add_argument("--json", action="store_true", help="print the results as JSON (one object per run)")
+    p.set_defaults(func=_cmd_analyze_demo_use)

@@ -1,0 +1,265 @@
+"""Does a policy use its demonstration? An open-loop probe of its actions' sensitivity to the demo.
+
+For ``N`` held-out states (a frame of a robot episode, its instruction and its paired demo) the policy plans
+one action chunk three ways:
+
+* ``a_right``: with the episode's own demo and noise seed 0;
+* ``a_noise``: the same demo, noise seed 1;
+* ``a_swap``: another episode's demo (of the same instruction where there is one: the same task family,
+  another target) and noise seed 1.
+
+The **demo-use ratio** is ``mean ||a_right - a_swap|| / mean ||a_right - a_noise||`` (L2 over the chunk's
+``H x A`` values): swapping the demo changes the actions this many times more than resampling the noise
+does. A policy that ignores its demo scores ~1 (both changes are the noise's), one that follows it scores
+far above 1. The **same-noise demo effect** ``mean ||a_right - a_swap_seed0|| / mean ||a_right - a_noise||``
+isolates the demo (exactly 0 when it is ignored).
+
+The held-out states are the episodes of the run's dataset it did not train on (``data.episodes`` lists
+the trained ones), or, when it trained on all, its episodes themselves (the ratio then measures use of the
+demo on seen states).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+import torch
+
+from framework.core.errors import InvalidInputError
+
+
+class ChunkPolicy(Protocol):
+    """What the probe needs of a policy (:class:`framework.inference.BatchedPolicy` has it)."""
+
+    def start(
+        self,
+        instruction: str,
+        demo_frames: torch.Tensor | np.ndarray | None = None,
+        demo_episode: tuple[Path, int, str] | None = None,
+        episode_length: int | None = None,
+        seed: int | None = None,
+    ) -> Any:
+        """Start an episode with a demo and a noise seed; returns its session."""
+
+    def predict(self, sessions: list[Any], images: Any, states: Any) -> np.ndarray:
+        """``(B, H, A)`` chunks for ``B`` sessions' ``(B, V, 3, H, W)`` images and ``(B, S)`` states."""
+
+
+@dataclass(frozen=True)
+class Demo:
+    """A demonstration as the policy takes it at reset."""
+
+    frames: torch.Tensor | None  # (T, 3, h, w) uint8 (None: the method reads no demo)
+    source: tuple[Path, int, str] | None  # (dataset root, episode, camera) for the demo-feature cache
+    episode_length: int | None  # expected robot episode length (whole-demo methods), else None
+
+
+@dataclass(frozen=True)
+class ProbeState:
+    """One held-out state with its own demo and another episode's."""
+
+    episode: int  # robot episode
+    frame: int  # its step t
+    instruction: str
+    images: np.ndarray  # (V, 3, H, W) uint8, the training camera order
+    state: np.ndarray  # (S,) raw state
+    demo: Demo  # the episode's paired demo
+    swap: Demo  # another episode's demo
+    swap_episode: int  # the robot episode whose demo ``swap`` is
+    same_instruction: bool  # whether that episode has the same instruction
+
+
+@dataclass(frozen=True)
+class DemoUse:
+    """The probe's result for one run."""
+
+    run: str  # run name
+    method: str  # method.type
+    step: int  # checkpoint step
+    states: int  # probe states N
+    same_instruction_swaps: int  # swaps within the same instruction (the rest: another instruction)
+    noise_change: float  # mean ||a_right - a_noise||
+    demo_change: float  # mean ||a_right - a_swap|| (swapped demo and the other seed)
+    same_noise_demo_change: float  # mean ||a_right - a_swap_seed0||
+    ratio: float  # demo_change / noise_change (~1: the demo is ignored)
+    same_noise_ratio: float  # same_noise_demo_change / noise_change (0: the demo is ignored)
+
+    def to_json(self) -> dict[str, Any]:
+        """JSON-serializable fields."""
+        return asdict(self)
+
+
+def _chunk_norm(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``(N,)`` L2 distance of ``(N, H, A)`` chunks."""
+    return np.linalg.norm((a - b).reshape(len(a), -1), axis=1)
+
+
+def action_changes(policy: ChunkPolicy, probes: list[ProbeState]) -> dict[str, float]:
+    """Mean action changes caused by the noise seed, by swapping the demo, and by both.
+
+    Returns:
+        ``noise_change``, ``demo_change`` and ``same_noise_demo_change`` (see the module docstring).
+    """
+    if not probes:
+        raise InvalidInputError("the demo-use probe needs at least one state")
+
+    def plan(demo_of: str, seed: int) -> np.ndarray:
+        sessions = []
+        for p in probes:
+            demo = p.demo if demo_of == "right" else p.swap
+            sessions.append(
+                policy.start(
+                    p.instruction, demo.frames, demo.source, episode_length=demo.episode_length, seed=seed
+                )
+            )
+        images = np.stack([p.images for p in probes])
+        states = np.stack([p.state for p in probes])
+        return np.asarray(policy.predict(sessions, images, states), dtype=np.float64)
+
+    right, noise = plan("right", 0), plan("right", 1)
+    swap, swap_same_noise = plan("swap", 1), plan("swap", 0)
+    return {
+        "noise_change": float(_chunk_norm(right, noise).mean()),
+        "demo_change": float(_chunk_norm(right, swap).mean()),
+        "same_noise_demo_change": float(_chunk_norm(right, swap_same_noise).mean()),
+    }
+
+
+def choose_swaps(episodes: list[int], instructions: dict[int, str], seed: int) -> dict[int, int]:
+    """For each episode another one whose demo replaces its own: of the same instruction where possible.
+
+    Args:
+        episodes: The probe episodes (at least two).
+        instructions: Instruction of each episode.
+        seed: Seed of the choice.
+
+    Returns:
+        ``{episode: other episode}`` (never the episode itself).
+    """
+    if len(episodes) < 2:
+        raise InvalidInputError(
+            "the demo-use probe needs at least two episodes (one's demo replaces the other's)"
+        )
+    rng = np.random.default_rng(seed)
+    swaps = {}
+    for e in episodes:
+        same = [o for o in episodes if o != e and instructions[o] == instructions[e]]
+        pool = same or [o for o in episodes if o != e]
+        swaps[e] = int(pool[int(rng.integers(len(pool)))])
+    return swaps
+
+
+def probe_states(run_dir: Path, policy: Any, episodes: int, seed: int = 0) -> list[ProbeState]:
+    """``episodes`` held-out states of a run's dataset, one frame per episode, with their demos.
+
+    Args:
+        run_dir: The run directory (its ``config.yaml`` names the datasets).
+        policy: The run's :class:`~framework.inference.BatchedPolicy` (its method, cameras and keys).
+        episodes: How many episodes to probe (spread evenly over the held-out ones).
+        seed: Seed of the frames and swaps.
+    """
+    from framework.config.loader import load_experiment
+    from framework.data.dataset import open_dataset
+    from framework.data.demos import DemoProcessor
+    from framework.data.samples import pair_episodes
+    from framework.rundir.layout import CONFIG_FILE
+
+    (run,) = load_experiment(Path(run_dir) / CONFIG_FILE)
+    data = run.config.data
+    robot = open_dataset(Path(data.dataset))
+    own = not data.demo_dataset or Path(data.demo_dataset).resolve() == Path(data.dataset).resolve()
+    demo_dataset = None if own else open_dataset(Path(data.demo_dataset))
+    trained = set(range(robot.num_episodes)) if data.episodes is None else set(data.episodes)
+    held_out = [e for e in range(robot.num_episodes) if e not in trained] or sorted(trained)
+    picks = sorted(
+        {held_out[int(i)] for i in np.linspace(0, len(held_out) - 1, min(episodes, len(held_out)))}
+    )
+    processor = DemoProcessor.for_method(policy.policy.method.data_requirements())
+    pairs = pair_episodes(robot, demo_dataset, picks) if processor.needs_demo else {}
+    rng = np.random.default_rng(seed)
+    cameras = list(policy.meta["cameras"])
+    state_key = policy.meta["state_key"]
+
+    def demo_of(episode: int) -> Demo:
+        if not processor.needs_demo:
+            return Demo(None, None, None)
+        dataset, demo_episode = pairs[episode]
+        camera = processor.camera_of(dataset)
+        frames = processor.from_dataset(dataset, demo_episode, camera)
+        if processor.mode == "uniform":
+            return Demo(frames, (Path(dataset.root), demo_episode, camera), None)
+        return Demo(frames, None, robot.episode(episode).length)
+
+    instructions = {
+        e: robot.tasks[int(robot.read_columns(e, ["task_index"])["task_index"][0])] for e in picks
+    }
+    swaps = choose_swaps(picks, instructions, seed)
+    probes = []
+    for e in picks:
+        length = robot.episode(e).length
+        t = int(rng.integers(length))
+        images = np.concatenate([robot.read_frames(c, e, [t]) for c in cameras]).transpose(0, 3, 1, 2)
+        state = robot.read_columns(e, [state_key])[state_key][t].astype(np.float32)
+        probes.append(
+            ProbeState(
+                episode=e,
+                frame=t,
+                instruction=instructions[e],
+                images=np.ascontiguousarray(images),
+                state=state,
+                demo=demo_of(e),
+                swap=demo_of(swaps[e]),
+                swap_episode=swaps[e],
+                same_instruction=instructions[swaps[e]] == instructions[e],
+            )
+        )
+    return probes
+
+
+def demo_use(run_dir: Path, episodes: int = 16, device: str = "cpu", seed: int = 0) -> DemoUse:
+    """The demo-use probe of a run directory's latest checkpoint (or of a checkpoint directory).
+
+    Raises:
+        InvalidInputError: No checkpoint or config there; fewer than two probe episodes.
+    """
+    from framework.inference import BatchedPolicy
+
+    policy = BatchedPolicy.from_run(Path(run_dir), device=device, seed=seed)
+    run_dir = Path(policy.meta["checkpoint"]).parent.parent
+    probes = probe_states(run_dir, policy, episodes, seed)
+    changes = action_changes(policy, probes)
+    noise = changes["noise_change"]
+    return DemoUse(
+        run=str(policy.meta["run_name"]),
+        method=policy.policy.method.config.type,
+        step=int(policy.meta["step"]),
+        states=len(probes),
+        same_instruction_swaps=sum(p.same_instruction for p in probes),
+        noise_change=noise,
+        demo_change=changes["demo_change"],
+        same_noise_demo_change=changes["same_noise_demo_change"],
+        ratio=changes["demo_change"] / noise if noise > 0 else float("inf"),
+        same_noise_ratio=changes["same_noise_demo_change"] / noise if noise > 0 else float("inf"),
+    )
+
+
+def format_demo_use(results: list[DemoUse]) -> str:
+    """A readable table of probe results, one line per run."""
+    lines = [
+        "run | method | step | states (same-instruction swaps) | noise change | demo-use ratio | same-noise"
+    ]
+    for r in results:
+        lines.append(
+            f"{r.run} | {r.method} | {r.step} | {r.states} ({r.same_instruction_swaps}) | "
+            f"{r.noise_change:.4f} | {r.ratio:.2f} | {r.same_noise_ratio:.2f}"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def dumps(results: list[DemoUse]) -> str:
+    """JSON of the results (a list, one object per run)."""
+    return json.dumps([r.to_json() for r in results], indent=2)

@@ -1,0 +1,120 @@
+"""The demo-use probe: a toy policy that ignores its demo scores ~1, one that follows it scores >> 1."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from framework.core.errors import InvalidInputError
+from framework.results.demo_use import Demo, ProbeState, action_changes, choose_swaps
+
+H, A = 4, 3
+
+
+@dataclass
+class _Session:
+    demo: torch.Tensor | None
+    seed: int
+
+
+class _ToyPolicy:
+    """Actions = noise of the session's seed (unit scale) + ``follow`` x the demo's mean pixel."""
+
+    def __init__(self, follow: float) -> None:
+        self.follow = follow
+        self.started: list[tuple[str, int | None]] = []
+
+    def start(self, instruction, demo_frames=None, demo_episode=None, episode_length=None, seed=None):
+        self.started.append((instruction, seed))
+        return _Session(demo_frames, int(seed))
+
+    def predict(self, sessions, images, states):
+        out = []
+        for session, state in zip(sessions, states, strict=True):
+            noise = np.random.default_rng(session.seed).normal(size=(H, A))
+            demo = 0.0 if session.demo is None else float(session.demo.float().mean())
+            out.append(noise + self.follow * demo + state[:1])
+        return np.stack(out)
+
+
+def _probes(n: int = 6) -> list[ProbeState]:
+    rng = np.random.default_rng(0)
+    demos = [Demo(torch.full((2, 3, 4, 4), 40 * i, dtype=torch.uint8), None, None) for i in range(n)]
+    return [
+        ProbeState(
+            episode=i,
+            frame=0,
+            instruction="do what the demonstration shows",
+            images=np.zeros((1, 3, 8, 8), np.uint8),
+            state=rng.normal(size=2).astype(np.float32),
+            demo=demos[i],
+            swap=demos[(i + 1) % n],
+            swap_episode=(i + 1) % n,
+            same_instruction=True,
+        )
+        for i in range(n)
+    ]
+
+
+def test_a_policy_that_ignores_its_demo_scores_one() -> None:
+    changes = action_changes(_ToyPolicy(follow=0.0), _probes())
+    assert changes["noise_change"] > 0
+    # worked by hand: with the demo ignored, a_swap (seed 1) is a_noise exactly, a_swap_seed0 is a_right
+    assert changes["demo_change"] == pytest.approx(changes["noise_change"])
+    assert changes["same_noise_demo_change"] == 0.0
+
+
+def test_a_policy_that_follows_its_demo_scores_far_above_one() -> None:
+    policy = _ToyPolicy(follow=1.0)
+    changes = action_changes(policy, _probes())
+    assert changes["demo_change"] / changes["noise_change"] > 10
+    # the same-noise change is the demo's alone: demo i is 40 i, its swap demo i + 1 (the last wraps to 0),
+    # so |delta| per element is 40 five times and 200 once, over H x A elements
+    assert changes["same_noise_demo_change"] == pytest.approx((5 * 40 + 200) / 6 * np.sqrt(H * A), rel=1e-6)
+    assert {seed for _, seed in policy.started} == {0, 1}  # both noise seeds were used
+
+
+def test_swaps_stay_within_the_instruction_and_never_pick_the_episode_itself() -> None:
+    instructions = {0: "a", 1: "a", 2: "b", 3: "b", 4: "c"}
+    swaps = choose_swaps(list(instructions), instructions, seed=0)
+    assert swaps[0] == 1 and swaps[1] == 0 and swaps[2] == 3 and swaps[3] == 2
+    assert swaps[4] in (0, 1, 2, 3)  # the only "c": another instruction
+    with pytest.raises(InvalidInputError, match="at least two episodes"):
+        choose_swaps([0], {0: "a"}, seed=0)
+    with pytest.raises(InvalidInputError, match="at least one state"):
+        action_changes(_ToyPolicy(0.0), [])
+
+
+def test_the_command_probes_a_trained_run(tiny_datasets, tmp_path, capsys) -> None:
+    from framework.cli import main
+    from framework.config.loader import load_experiment
+    from framework.core import METHODS
+    from framework.training.loop import train
+    from tests.helpers import write_experiment
+
+    exp = write_experiment(tmp_path / "exp.yaml", tiny_datasets, steps=2, warmup_steps=0, checkpoint_every=2)
+    method = {"type": "seetraceact", **METHODS.get("seetraceact").tiny_overrides}
+    overrides = [f"method.{k}={v}" for k, v in method.items()] + [f"data.demo_cache_dir={tmp_path / 'c'}"]
+    (run,) = load_experiment(exp, overrides)
+    train(run, tmp_path / "sta", progress=False)
+    (plain,) = load_experiment(exp)
+    train(plain, tmp_path / "nd", progress=False)
+    assert (
+        main(
+            ["analyze", "demo-use", str(tmp_path / "sta"), str(tmp_path / "nd"), "--episodes", "4", "--json"]
+        )
+        == 0
+    )
+    sta, nd = json.loads(capsys.readouterr().out)
+    assert (sta["method"], nd["method"]) == ("seetraceact", "no_demo")
+    assert sta["states"] == nd["states"] == 4 and sta["step"] == 2
+    assert sta["same_instruction_swaps"] == 4  # 2 tasks x 2 episodes: each swap keeps the instruction
+    assert nd["ratio"] == pytest.approx(1.0) and nd["same_noise_ratio"] == 0.0  # no_demo reads no demo
+    assert sta["same_noise_ratio"] > 0  # an untrained SeeTraceAct's actions already depend on the demo
+    assert main(["analyze", "demo-use", str(tmp_path / "nd"), "--episodes", "1"]) == 2
+    assert Path(tmp_path / "sta" / "config.yaml").is_file()
