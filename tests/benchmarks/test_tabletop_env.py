@@ -27,15 +27,40 @@ EXPECTED = {
     "push_block": ("Push the red block onto the yellow square", "push"),
     "push_can": ("Push the coke can onto the yellow square", "push"),
     "place_block_on_plate": ("Put the red block on the plate", "pick_place"),
+    "which_button_pink": ("Press the button the demonstration presses", "articulated"),
+    "which_button_blue": ("Press the button the demonstration presses", "articulated"),
+    "which_push_block": ("Push the object the demonstration pushes onto the yellow square", "push"),
+    "which_push_can": ("Push the object the demonstration pushes onto the yellow square", "push"),
+    "which_block_blue": ("Lift the block the demonstration lifts", "pick_place"),
+    "which_block_green": ("Lift the block the demonstration lifts", "pick_place"),
 }
 
 
-def test_registry_has_the_twelve_tasks():
+def test_registry_has_the_twelve_tasks_and_the_demo_needed_families():
     assert {name: (t.instruction, t.category) for name, t in TASKS.items()} == EXPECTED
     for task in TASKS.values():
         assert task.demo_camera in ("front", "side")
         assert set(task.target) <= set(task.objects)
         assert len(task.objects) > len(task.target), f"{task.name} has no distractor"
+
+
+@pytest.mark.parametrize("family", ["which_button", "which_push", "which_block"])
+def test_a_family_s_tasks_differ_in_the_target_only(family):
+    """Same instruction, same objects, same layout at every seed: nothing but the demo tells the target."""
+    from framework.benchmarks.tabletop.tasks import FAMILIES
+
+    first, second = (TASKS[t] for t in FAMILIES[family])
+    assert first.instruction == second.instruction and first.placements == second.placements
+    assert first.target != second.target and first.split == second.split == "demo_needed"
+    envs = [TabletopEnv(t, cameras=()) for t in FAMILIES[family]]
+    for seed in (0, 7):
+        for env in envs:
+            env.reset(seed=seed)
+        poses = [{o: env.scene.object_pose(o) for o in first.objects} for env in envs]
+        for name in first.objects:
+            np.testing.assert_allclose(poses[0][name], poses[1][name], err_msg=f"{family} seed {seed} {name}")
+    for env in envs:
+        env.close()
 
 
 @pytest.fixture(scope="module")

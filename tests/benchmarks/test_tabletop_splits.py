@@ -7,7 +7,7 @@ import json
 import pytest
 
 from framework.benchmarks.tabletop.splits import SPLITS, get_split
-from framework.benchmarks.tabletop.tasks import TASKS
+from framework.benchmarks.tabletop.tasks import BASE_TASKS, FAMILIES, TASKS
 from framework.benchmarks.tabletop.tir import TIR_SEEDS, load_tir, measure_tir
 from framework.core.errors import InvalidInputError
 
@@ -22,14 +22,14 @@ def test_the_paper_real_world_split() -> None:
     assert instructions["press_button"] == "Press the pink button"
 
 
-def test_robocasa_style_splits_cover_every_task() -> None:
+def test_robocasa_style_splits_cover_every_base_task() -> None:
     for name in ("category_balanced", "precision_sensitive"):
         split = SPLITS[name]
-        assert set(split.seen) | set(split.unseen) == set(TASKS)
+        assert set(split.seen) | set(split.unseen) == set(BASE_TASKS)
         assert not set(split.seen) & set(split.unseen)
     balanced = SPLITS["category_balanced"]
     categories = [TASKS[t].category for t in balanced.unseen]
-    assert len(set(categories)) == len(categories) == len({s.category for s in TASKS.values()})
+    assert len(set(categories)) == len(categories) == len({TASKS[t].category for t in BASE_TASKS})
     with pytest.raises(InvalidInputError, match="unknown tabletop split"):
         get_split("kitchen")
 
@@ -39,9 +39,22 @@ def test_precision_split_holds_out_the_smallest_tir_tasks() -> None:
     assert set(tir) == set(TASKS)
     assert all(0.0 < v < 0.2 for v in tir.values())
     unseen = SPLITS["precision_sensitive"].unseen
-    smallest = sorted(tir, key=tir.get)[: len(unseen)]
+    base = {t: tir[t] for t in BASE_TASKS}
+    smallest = sorted(base, key=base.get)[: len(unseen)]
     assert set(unseen) == set(smallest)
-    assert max(tir[t] for t in unseen) < min(tir[t] for t in TASKS if t not in unseen)
+    assert max(tir[t] for t in unseen) < min(tir[t] for t in BASE_TASKS if t not in unseen)
+    for family in FAMILIES.values():  # a family's tasks are measured like the base task of their target
+        assert all(0.0 < tir[t] < 0.2 for t in family)
+
+
+def test_the_demo_needed_split_trains_every_family_and_evaluates_held_out_seeds() -> None:
+    split = get_split("demo_needed")
+    assert split.unseen == () and set(split.seen) == {t for f in FAMILIES.values() for t in f}
+    assert set(FAMILIES) == {"which_button", "which_push", "which_block"}
+    for tasks in FAMILIES.values():
+        assert len(tasks) == 2 and len({TASKS[t].instruction for t in tasks}) == 1
+        assert len({TASKS[t].target for t in tasks}) == 2
+    assert not set(split.seen) & {t for s in SPLITS.values() if s.name != "demo_needed" for t in s.seen}
 
 
 def test_stored_tir_matches_the_simulator() -> None:
@@ -70,8 +83,12 @@ def test_benchmark_info_cli(capsys) -> None:
         "real_world": "unseen",
         "category_balanced": "unseen",
         "precision_sensitive": "unseen",
+        "demo_needed": None,
     }
     assert set(info["splits"]) == set(SPLITS)
+    pink = next(t for t in info["tasks"] if t["name"] == "which_button_pink")
+    assert pink["family"] == "which_button" and pink["splits"]["demo_needed"] == "seen"
+    assert info["families"]["which_button"]["chance"] == 0.5
     assert main(["benchmark", "info", "tabletop"]) == 0
     assert "precision_sensitive" in capsys.readouterr().out
 
@@ -83,7 +100,8 @@ def test_generation_covers_a_split_with_eval_seeds_for_unseen_and_held_out_seen_
     tasks = generation_tasks("real_world", None)
     assert set(tasks) == set(SPLITS["real_world"].seen) | set(SPLITS["real_world"].unseen)
     assert generation_tasks(None, ["push_can"]) == ("push_can",)
-    assert generation_tasks(None, None) == tuple(TASKS)
+    assert generation_tasks(None, None) == BASE_TASKS
+    assert set(generation_tasks("demo_needed", None)) == set(SPLITS["demo_needed"].seen)
     made = slots(GenerationConfig(tasks=tasks, split="real_world", episodes=2, eval_seeds=1))
     assert {s.task for s in made if s.split == "train"} == set(SPLITS["real_world"].seen)
     # every task of the split gets evaluation seeds: the unseen tasks, and held-out seeds of the seen ones

@@ -9,7 +9,7 @@ import sys
 from typing import Any
 
 from framework.benchmarks.tabletop.splits import SPLITS
-from framework.benchmarks.tabletop.tasks import TASKS
+from framework.benchmarks.tabletop.tasks import FAMILIES, TASKS
 from framework.benchmarks.tabletop.tir import TIR_CAMERA, TIR_FILE, load_tir
 
 
@@ -18,8 +18,10 @@ def benchmark_info() -> dict[str, Any]:
 
     Returns:
         ``{"tasks": [{"name", "instruction", "category", "demo_camera", "demo_robot", "max_steps", "tir",
-        "splits": {split: "seen" | "unseen" | None}}], "splits": {name: {"description", "seen", "unseen"}},
-        "tir": {"camera", "file"}}``.
+        "family", "splits": {split: "seen" | "unseen" | None}}], "splits": {name: {"description", "seen",
+        "unseen"}}, "families": {name: {"tasks", "instruction", "chance"}}, "tir": {"camera", "file"}}``;
+        ``chance`` is the most a policy that ignores its demo can succeed on, as a share of its success on
+        the family's targets (one target of ``len(tasks)``).
     """
     tir = load_tir() if TIR_FILE.is_file() else {}
     tasks = []
@@ -38,6 +40,7 @@ def benchmark_info() -> dict[str, Any]:
                 "demo_robot": (spec.demo_robot or "gr1").lower(),
                 "max_steps": spec.max_steps,
                 "tir": tir.get(name),
+                "family": spec.family,
                 "splits": membership,
             }
         )
@@ -45,7 +48,20 @@ def benchmark_info() -> dict[str, Any]:
         s.name: {"description": s.description, "seen": list(s.seen), "unseen": list(s.unseen)}
         for s in SPLITS.values()
     }
-    return {"tasks": tasks, "splits": splits, "tir": {"camera": TIR_CAMERA, "file": str(TIR_FILE)}}
+    families = {
+        name: {
+            "tasks": list(members),
+            "instruction": TASKS[members[0]].instruction,
+            "chance": 1 / len(members),
+        }
+        for name, members in FAMILIES.items()
+    }
+    return {
+        "tasks": tasks,
+        "splits": splits,
+        "families": families,
+        "tir": {"camera": TIR_CAMERA, "file": str(TIR_FILE)},
+    }
 
 
 def print_benchmark_info(info: dict[str, Any]) -> None:
@@ -62,5 +78,12 @@ def print_benchmark_info(info: dict[str, Any]) -> None:
     console = Console(width=None if sys.stdout.isatty() else 160)
     console.print(table)
     for name, split in info["splits"].items():
-        console.print(f"[bold]{name}[/bold]: {split['description']}; unseen: {', '.join(split['unseen'])}")
+        unseen = ", ".join(split["unseen"]) or "none (held-out seeds of the seen tasks)"
+        console.print(f"[bold]{name}[/bold]: {split['description']}; unseen: {unseen}")
+    for name, family in info["families"].items():
+        tasks, instruction = ", ".join(family["tasks"]), family["instruction"]
+        console.print(
+            f"[bold]{name}[/bold] (demo-needed): {tasks} under {instruction!r}; a policy ignoring its "
+            f"demo: at most {family['chance']:.0%} of its success on the targets"
+        )
     console.print(f"TIR: share of the '{info['tir']['camera']}' view covered by the target region at reset")

@@ -176,15 +176,36 @@ def close_lid(body: np.ndarray, angle: float) -> list[Phase]:
     return phases
 
 
+# the object each pick-and-lift, press and push task acts on (the demo-needed families reuse these plans)
+LIFTED = {
+    "pick_coke": "coke",
+    "pick_block": "green_block",
+    "pick_cup": "blue_cup",
+    "which_block_blue": "blue_block",
+    "which_block_green": "green_block",
+}
+PRESSED = {
+    "press_button": "pink_button",
+    "press_blue_button": "blue_button",
+    "which_button_pink": "pink_button",
+    "which_button_blue": "blue_button",
+}
+PUSHED = {
+    "push_block": "red_block",
+    "push_can": "coke",
+    "which_push_block": "red_block",
+    "which_push_can": "coke",
+}
+
+
 def make_plan(task: str, scene: Any) -> list[Phase]:
     """The plan of ``task`` from the current (reset) state of ``scene`` (a TabletopScene)."""
 
     def pos(name: str) -> np.ndarray:
         return np.array(scene.object_pose(name)[:3])
 
-    if task in ("pick_coke", "pick_block", "pick_cup"):
-        obj = {"pick_coke": "coke", "pick_block": "green_block", "pick_cup": "blue_cup"}[task]
-        return pick_and_lift(obj, pos(obj))
+    if task in LIFTED:
+        return pick_and_lift(LIFTED[task], pos(LIFTED[task]))
     if task in ("stack_blocks", "stack_blocks_swapped", "stack_cups"):
         top, bottom = {
             "stack_blocks": ("blue_block", "green_block"),
@@ -197,12 +218,11 @@ def make_plan(task: str, scene: Any) -> list[Phase]:
         place = pos("plate")
         place[2] = place[2] + PLATE_HALF_HEIGHT + BLOCK_HALF
         return pick_and_place("red_block", pos("red_block"), place)
-    if task in ("press_button", "press_blue_button"):
-        button = "pink_button" if task == "press_button" else "blue_button"
-        cap_top = pos(button) + np.array([0.0, 0.0, BUTTON_BASE_HALF[2] + BUTTON_CAP_RISE])
+    if task in PRESSED:
+        cap_top = pos(PRESSED[task]) + np.array([0.0, 0.0, BUTTON_BASE_HALF[2] + BUTTON_CAP_RISE])
         return press(cap_top)
-    if task in ("push_block", "push_can"):
-        obj = "red_block" if task == "push_block" else "coke"
+    if task in PUSHED:
+        obj = PUSHED[task]
         p = pos(obj)
         p[2] = rest_height(obj)
         top = TABLE_TOP + CAN_HEIGHT  # travel above both pushable objects (the can is the taller)

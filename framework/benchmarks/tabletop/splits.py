@@ -1,6 +1,6 @@
 """Task splits of the tabletop benchmark: which tasks train a policy and which evaluate it, unseen.
 
-Three splits, in the paper's two styles:
+Four splits, three in the paper's two styles and one that needs the demo:
 
 - ``real_world``: the paper's real-world benchmark (App. A): four seen tasks (Pick Coke, Stack Blocks,
   Stack Cups, Close Laptop) and four unseen ones built by recombining their skills and objects (Pick
@@ -11,13 +11,17 @@ Three splits, in the paper's two styles:
 - ``precision_sensitive``: RoboCasa-DC's second style (after RVT-2, PartInstruct): the unseen tasks are
   those with the smallest target interaction ratio (TIR, :mod:`framework.benchmarks.tabletop.tir`);
   every other task trains. The list is fixed here and a test checks it against the measured TIRs.
+- ``demo_needed``: the demo-needed families (:data:`~framework.benchmarks.tabletop.tasks.FAMILIES`), all
+  trained, evaluated on held-out seeds: each family's instruction does not say the target, the demo does.
+
+The first three splits cover the twelve unambiguous tasks (:data:`BASE_TASKS`), the last the families.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-from framework.benchmarks.tabletop.tasks import TASKS
+from framework.benchmarks.tabletop.tasks import BASE_TASKS, FAMILIES, TASKS
 from framework.core.errors import InvalidInputError
 
 
@@ -38,7 +42,7 @@ class Split:
 
 
 def _rest(unseen: tuple[str, ...]) -> tuple[str, ...]:
-    return tuple(t for t in TASKS if t not in unseen)
+    return tuple(t for t in BASE_TASKS if t not in unseen)
 
 
 _REAL_WORLD_UNSEEN = ("pick_block", "pick_cup", "press_button", "stack_blocks_swapped")
@@ -63,6 +67,13 @@ SPLITS: dict[str, Split] = {
         _rest(PRECISION_UNSEEN),
         "the unseen tasks with the smallest target interaction ratio (TIR)",
     ),
+    "demo_needed": Split(
+        "demo_needed",
+        (),
+        tuple(t for family in FAMILIES.values() for t in family),
+        "three families of two targets under one instruction: only the demo says which; evaluated on "
+        "held-out seeds (a policy that ignores its demo: at most 1/2 of its success on the targets)",
+    ),
 }
 
 
@@ -78,13 +89,13 @@ def get_split(name: str) -> Split:
 
 
 def generation_tasks(split: str | None, tasks: list[str] | tuple[str, ...] | None) -> tuple[str, ...]:
-    """The tasks a generation covers: ``tasks`` if given, else every task of ``split``, else all tasks."""
+    """The tasks a generation covers: ``tasks`` if given, else every task of ``split``, else BASE_TASKS."""
     if tasks:
         return tuple(tasks)
     if split is not None:
         chosen = get_split(split)
         return tuple(t for t in TASKS if t in chosen.seen or t in chosen.unseen)
-    return tuple(TASKS)
+    return BASE_TASKS
 
 
 def trained_tasks(split: str | None, tasks: list[str] | tuple[str, ...]) -> tuple[str, ...]:

@@ -1,10 +1,18 @@
-"""The 12 tabletop tasks: instruction, category, scene objects and layout, target region, success predicate.
+"""The tabletop tasks: instruction, category, scene objects and layout, target region, success predicate.
 
-The first eight are the paper's real-world tasks (App. A, four seen and four unseen), the last four are
+The first eight are the paper's real-world tasks (App. A, four seen and four unseen), the next four are
 extra. Tasks that share objects share a scene family (blocks, cups, buttons, push, ...), and every relevant
 object of a family is laid out in the same region whichever task runs, so the instruction and the demo, not
-the layout, say which task it is. Predicates read the simulator state of a :class:`scene.TabletopScene`
-(duck-typed: nothing here imports robosuite).
+the layout, say which task it is.
+
+The last six form three **demo-needed families** (``TaskSpec.family``): two tasks each with the *same*
+instruction, the same scene and layout, and different targets (press the pink or the blue button; push
+the red block or the coke can; lift the blue or the green block). Only the demonstration says which target
+an episode has: a policy that ignores its demo succeeds on at most half of a family's episodes (its
+success on the unambiguous task, halved), which is the chance level of the ``demo_needed`` split.
+
+Predicates read the simulator state of a :class:`scene.TabletopScene` (duck-typed: nothing here imports
+robosuite).
 """
 
 from __future__ import annotations
@@ -45,6 +53,9 @@ class TaskSpec:
     max_steps: int  # step limit of an evaluation episode (about twice the slowest expert)
     success: Callable[[Any], bool]  # predicate on a TabletopScene
     demo_robot: str | None = None  # substitute cross-embodiment demonstrator (robosuite name), None: the GR1
+    family: str | None = (
+        None  # demo-needed family: tasks of one instruction and scene, told apart by the demo
+    )
 
     @property
     def objects(self) -> tuple[str, ...]:
@@ -172,6 +183,11 @@ PUSH = (
 )
 PLATE = (Placement("plate", (-0.12, -0.02, -0.26, -0.08)), _reach("red_block"), _table("blue_block"))
 
+# the instructions of the demo-needed families: they name the action, never the target
+WHICH_BUTTON = "Press the button the demonstration presses"
+WHICH_PUSH = "Push the object the demonstration pushes onto the yellow square"
+WHICH_BLOCK = "Lift the block the demonstration lifts"
+
 TASKS: dict[str, TaskSpec] = {
     spec.name: spec
     for spec in [
@@ -200,8 +216,25 @@ TASKS: dict[str, TaskSpec] = {
                  ("coke", "target_square"), "front", 300, in_square("coke")),
         TaskSpec("place_block_on_plate", "Put the red block on the plate", "pick_place", "extra", PLATE,
                  ("red_block", "plate"), "side", 700, on_plate("red_block")),
+        # the demo-needed families: one instruction per family, the demo shows the target
+        TaskSpec("which_button_pink", WHICH_BUTTON, "articulated", "demo_needed", BUTTONS,
+                 ("pink_button",), "front", 200, pressed("pink_button"), family="which_button"),
+        TaskSpec("which_button_blue", WHICH_BUTTON, "articulated", "demo_needed", BUTTONS,
+                 ("blue_button",), "front", 200, pressed("blue_button"), family="which_button"),
+        TaskSpec("which_push_block", WHICH_PUSH, "push", "demo_needed", PUSH,
+                 ("red_block", "target_square"), "front", 300, in_square("red_block"), family="which_push"),
+        TaskSpec("which_push_can", WHICH_PUSH, "push", "demo_needed", PUSH,
+                 ("coke", "target_square"), "front", 300, in_square("coke"), family="which_push"),
+        TaskSpec("which_block_blue", WHICH_BLOCK, "pick_place", "demo_needed", BLOCKS,
+                 ("blue_block",), "side", 300, lifted("blue_block"), family="which_block"),
+        TaskSpec("which_block_green", WHICH_BLOCK, "pick_place", "demo_needed", BLOCKS,
+                 ("green_block",), "side", 300, lifted("green_block"), family="which_block"),
     ]
 }  # fmt: skip
+BASE_TASKS = tuple(name for name, spec in TASKS.items() if spec.family is None)  # the 12 unambiguous tasks
+_FAMILY_NAMES = dict.fromkeys(spec.family for spec in TASKS.values() if spec.family is not None)
+# demo-needed family -> its tasks (one instruction, one scene, one target each)
+FAMILIES = {f: tuple(n for n, spec in TASKS.items() if spec.family == f) for f in _FAMILY_NAMES}
 
 
 def get_task(name: str) -> TaskSpec:

@@ -84,12 +84,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Measure TIR for every task; print it, and with ``--write`` update ``tir.json``."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--write", action="store_true", help=f"rewrite {TIR_FILE.name}")
-    parser.add_argument("--tasks", nargs="*", help="only these tasks (default: all)")
+    parser.add_argument(
+        "--tasks", nargs="*", help="only these tasks (default: all; --write keeps the others)"
+    )
     args = parser.parse_args(argv)
     data = measure_all(args.tasks)
     for task, value in sorted(data["tir"].items(), key=lambda kv: kv[1]):
         print(f"{task:24s} {100 * value:6.2f} %")
     if args.write:
+        if args.tasks and TIR_FILE.is_file():  # a subset updates its tasks and keeps the others
+            data["tir"] = {**load_tir(), **data["tir"]}
         atomic_write_text(TIR_FILE, json.dumps(data, indent=2) + "\n")
         print(f"wrote {TIR_FILE}")
     return 0
