@@ -98,3 +98,37 @@ def test_method_contract(name: str, tiny_datasets, tmp_path) -> None:
     assert all(p.dtype == torch.bfloat16 for p in fresh.parameters()) and torch.isfinite(low).all()
     scale = actions.abs().max()
     assert (low.float() - actions).abs().max() <= 0.05 * scale, f"{name}: bf16 weights moved the actions"
+
+
+DEMO_KEYS = ("demo_frames", "demo_features", "demo_pair")  # the batch entries that carry the demo
+
+
+@pytest.mark.parametrize("name", METHODS.names())
+def test_a_method_that_declares_a_demo_acts_on_it(name: str, tiny_datasets, tmp_path) -> None:
+    """The cheap demo-use probe: after a few training steps, two samples' demos swapped (same states, same
+    noise) change the actions of every method that reads a demo, and of no other."""
+    policy, batch, _ = _batch(name, tiny_datasets, tmp_path)
+    requirements = policy.method.data_requirements()
+    reads_demo = requirements.demo is not None or requirements.demo_pair is not None
+    optimizer = torch.optim.AdamW([p for p in policy.parameters() if p.requires_grad], lr=1e-3)
+    policy.train()
+    for step in range(3):
+        optimizer.zero_grad()
+        policy(batch, generator=torch.Generator().manual_seed(step)).total.backward()
+        optimizer.step()
+    policy.eval()
+    infer = {
+        k: v for k, v in batch.items() if k not in {"actions", "action_is_pad", *requirements.training_only}
+    }
+    swapped = {k: v.flip(0) if k in DEMO_KEYS else v for k, v in infer.items()}  # sample 0 gets 1's demo
+    assert reads_demo == any(k in infer for k in DEMO_KEYS), f"{name}: demo request and batch disagree"
+    with torch.no_grad():
+        right = policy.predict_actions(infer, generator=torch.Generator().manual_seed(1))
+        other = policy.predict_actions(swapped, generator=torch.Generator().manual_seed(1))
+    change = (right - other).abs().max().item()
+    if reads_demo:
+        assert change > 1e-4 * right.abs().max().item(), (
+            f"{name}: swapping the demos left the actions as they were"
+        )
+    else:
+        assert change == 0.0
