@@ -41,10 +41,11 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         progress=not args.no_progress,
         overwrite=args.overwrite,
         checkpoint=args.checkpoint,
+        swapped_demos=args.swapped_demos,
     )
     from framework.evaluation.records import eval_dir_of
 
-    print_summary(summary, eval_dir_of(Path(args.run_dir), args.checkpoint))
+    print_summary(summary, eval_dir_of(Path(args.run_dir), args.checkpoint, args.swapped_demos))
     return 0
 
 
@@ -121,6 +122,12 @@ def add_eval_command(sub: Any) -> None:
         metavar="STEP",
         help="evaluate this step's checkpoint into RUN_DIR/eval_checkpoints/step_XXXXXXXX (default: the "
         "latest, into RUN_DIR/eval)",
+    )
+    p.add_argument(
+        "--swapped-demos",
+        action="store_true",
+        help="condition every episode on another episode's demo (the same instruction's other task, else "
+        "the same task's other seed) into RUN_DIR/eval_swapped_demos (dcvla analyze demo-use compares)",
     )
     p.add_argument("--overwrite", action="store_true", help="discard an evaluation with other settings")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")

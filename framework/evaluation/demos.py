@@ -14,13 +14,14 @@ from __future__ import annotations
 
 import json
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
+from framework.core.benchmark import EvalEpisode
 from framework.core.errors import InvalidInputError
 from framework.core.method import DataRequirements
 from framework.data.dataset import open_dataset
@@ -97,3 +98,31 @@ def _length_ratio(robot_root: Path, demo_root: Path) -> float:
         )
         return 1.0
     return float(np.median(ratios)) if ratios else 1.0
+
+
+def swap_demos(episodes: list[EvalEpisode], seed: int = 0) -> list[EvalEpisode]:
+    """The episodes, each conditioned on another episode's demo (the closed-loop demo-use probe).
+
+    The other episode has the same instruction and another task where there is one (a demo-needed
+    family's other target: the demo now shows the wrong object), else the same task and another seed
+    (the right task from another initial state). An episode alone in its task keeps its demo.
+
+    Args:
+        episodes: The evaluation episodes.
+        seed: Seed of the choice among the candidates.
+
+    Returns:
+        The episodes in the same order with ``demo_episode`` replaced.
+    """
+    rng = np.random.default_rng(seed)
+    swapped = []
+    for episode in episodes:
+        family = [o for o in episodes if o.instruction == episode.instruction and o.task != episode.task]
+        same_task = [o for o in episodes if o.task == episode.task and o.seed_index != episode.seed_index]
+        pool = family or same_task
+        if not pool:
+            swapped.append(episode)
+            continue
+        other = pool[int(rng.integers(len(pool)))]
+        swapped.append(replace(episode, demo_episode=other.demo_episode))
+    return swapped

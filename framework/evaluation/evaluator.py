@@ -56,6 +56,7 @@ def evaluate(
     on_record: Callable[[dict[str, Any]], None] | None = None,
     policy: BatchedPolicy | None = None,
     checkpoint: int | None = None,
+    swapped_demos: bool = False,
 ) -> dict[str, Any]:
     """Evaluate the latest checkpoint of ``run_dir`` on the evaluation episodes of its benchmark.
 
@@ -73,6 +74,9 @@ def evaluate(
         checkpoint: Evaluate this step's checkpoint (``checkpoints/step_XXXXXXXX``) into
             ``RUN_DIR/eval_checkpoints/step_XXXXXXXX`` instead of the latest into ``RUN_DIR/eval`` (learning
             curves; the tables read ``eval``).
+        swapped_demos: Condition every episode on another episode's demo
+            (:func:`framework.evaluation.demos.swap_demos`) and record into ``eval_swapped_demos``
+            (``dcvla analyze demo-use`` compares it with ``eval``).
 
     Returns:
         The summary (also ``RUN_DIR/eval/summary.json``).
@@ -112,7 +116,7 @@ def evaluate(
         else None
     )
     source_path = run_dir if checkpoint is None else _checkpoint_path(run_dir, checkpoint)
-    eval_dir = rec.eval_dir_of(run_dir, checkpoint)
+    eval_dir = rec.eval_dir_of(run_dir, checkpoint, swapped_demos)
     if policy is None:
         policy = BatchedPolicy.from_run(source_path, _device(cfg.device), seed=cfg.seed, demo_cache_dir=cache)
     meta = policy.meta
@@ -126,6 +130,10 @@ def evaluate(
     episodes = bench.eval_episodes(
         demos, cfg.tasks, cfg.episodes, cfg.max_steps, cfg.seed, cfg.videos_per_task, cfg.split
     )
+    if swapped_demos:
+        from framework.evaluation.demos import swap_demos
+
+        episodes = swap_demos(episodes, cfg.seed)
     tasks = list(dict.fromkeys(e.task for e in episodes))
     splits = {e.task: e.split for e in episodes}
     settings = {
@@ -137,6 +145,7 @@ def evaluate(
         "executed_steps": cfg.executed_steps,
         "max_steps": cfg.max_steps,
         "seed": cfg.seed,
+        **({"swapped_demos": True} if swapped_demos else {}),
     }
     source = DemoSource(
         policy.policy.method.data_requirements(), bench.eval_demo_root(demos), bench.training_pairs(demos)

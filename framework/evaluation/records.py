@@ -29,6 +29,7 @@ from framework.core.errors import InvalidInputError
 log = logging.getLogger(__name__)
 
 EVAL_DIR = "eval"
+SWAPPED_SUFFIX = "_swapped_demos"  # RUN_DIR/eval_swapped_demos: the same episodes with other episodes' demos
 CHECKPOINT_EVALS = "eval_checkpoints"  # RUN_DIR/eval_checkpoints/step_XXXXXXXX: evaluations of one checkpoint
 EPISODES = "episodes.jsonl"
 SETTINGS = "settings.json"
@@ -37,11 +38,15 @@ VIDEOS = "videos"
 RECORD_KEYS = ("task", "seed", "seed_index", "demos", "success", "steps", "wall_s", "failure")
 
 
-def eval_dir_of(run_dir: Path, checkpoint: int | None = None) -> Path:
-    """Where an evaluation of ``run_dir`` lives: ``eval/`` (latest checkpoint) or its checkpoint's folder."""
+def eval_dir_of(run_dir: Path, checkpoint: int | None = None, swapped_demos: bool = False) -> Path:
+    """Where an evaluation of ``run_dir`` lives: ``eval/`` (latest checkpoint) or its checkpoint's folder.
+
+    With ``swapped_demos`` the folder's name ends in ``_swapped_demos`` (the tables never read it).
+    """
+    suffix = SWAPPED_SUFFIX if swapped_demos else ""
     if checkpoint is None:
-        return Path(run_dir) / EVAL_DIR
-    return Path(run_dir) / CHECKPOINT_EVALS / f"step_{int(checkpoint):08d}"
+        return Path(run_dir) / f"{EVAL_DIR}{suffix}"
+    return Path(run_dir) / CHECKPOINT_EVALS / f"step_{int(checkpoint):08d}{suffix}"
 
 
 def read_records(path: Path) -> list[dict[str, Any]]:

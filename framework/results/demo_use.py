@@ -14,6 +14,10 @@ does. A policy that ignores its demo scores ~1 (both changes are the noise's), o
 far above 1. The **same-noise demo effect** ``mean ||a_right - a_swap_seed0|| / mean ||a_right - a_noise||``
 isolates the demo (exactly 0 when it is ignored).
 
+In closed loop, ``dcvla eval RUN --swapped-demos`` evaluates the run's episodes again, each with another
+episode's demo (:func:`framework.evaluation.demos.swap_demos`), and :func:`closed_loop_use` compares the
+success with the right and with the swapped demos.
+
 The held-out states are the episodes of the run's dataset it did not train on (``data.episodes`` lists
 the trained ones), or, when it trained on all, its episodes themselves (the ratio then measures use of the
 demo on seen states).
@@ -87,6 +91,7 @@ class DemoUse:
     same_noise_demo_change: float  # mean ||a_right - a_swap_seed0||
     ratio: float  # demo_change / noise_change (~1: the demo is ignored)
     same_noise_ratio: float  # same_noise_demo_change / noise_change (0: the demo is ignored)
+    closed_loop: dict[str, Any] | None = None  # success with the right vs swapped demos (closed_loop_use)
 
     def to_json(self) -> dict[str, Any]:
         """JSON-serializable fields."""
@@ -244,7 +249,40 @@ def demo_use(run_dir: Path, episodes: int = 16, device: str = "cpu", seed: int =
         same_noise_demo_change=changes["same_noise_demo_change"],
         ratio=changes["demo_change"] / noise if noise > 0 else float("inf"),
         same_noise_ratio=changes["same_noise_demo_change"] / noise if noise > 0 else float("inf"),
+        closed_loop=closed_loop_use(run_dir),
     )
+
+
+def closed_loop_use(run_dir: Path) -> dict[str, Any] | None:
+    """Success with the right demos (``eval``) against swapped ones (``eval_swapped_demos``), if both exist.
+
+    Returns:
+        ``{"right": {"successes", "episodes", "rate", "interval"}, "swapped": {...}, "difference"}`` (rates
+        as fractions, 95% Wilson intervals), pooled over the episodes both evaluations share; None when
+        either evaluation is missing.
+    """
+    from framework.evaluation import records as rec
+    from framework.evaluation.stats import wilson_interval
+
+    right_dir, swapped_dir = rec.eval_dir_of(run_dir), rec.eval_dir_of(run_dir, swapped_demos=True)
+    right = {(r["task"], r["seed_index"]): r for r in rec.read_records(right_dir / rec.EPISODES)}
+    swapped = {(r["task"], r["seed_index"]): r for r in rec.read_records(swapped_dir / rec.EPISODES)}
+    shared = sorted(set(right) & set(swapped))
+    if not shared:
+        return None
+
+    def pooled(records: dict) -> dict[str, Any]:
+        k = sum(bool(records[key]["success"]) for key in shared)
+        return {
+            "successes": k,
+            "episodes": len(shared),
+            "rate": k / len(shared),
+            "interval": wilson_interval(k, len(shared)),
+        }
+
+    out = {"right": pooled(right), "swapped": pooled(swapped)}
+    out["difference"] = out["right"]["rate"] - out["swapped"]["rate"]
+    return out
 
 
 def format_demo_use(results: list[DemoUse]) -> str:
@@ -256,6 +294,21 @@ def format_demo_use(results: list[DemoUse]) -> str:
         lines.append(
             f"{r.run} | {r.method} | {r.step} | {r.states} ({r.same_instruction_swaps}) | "
             f"{r.noise_change:.4f} | {r.ratio:.2f} | {r.same_noise_ratio:.2f}"
+        )
+    for r in results:
+        loop = r.closed_loop
+        if loop is None:
+            lines.append(f"{r.run}: closed loop: no eval and eval_swapped_demos to compare")
+            continue
+        cells = []
+        for name in ("right", "swapped"):
+            e = loop[name]
+            low, high = e["interval"]
+            cells.append(
+                f"{name} demos {100 * e['rate']:.1f}% [{100 * low:.1f}, {100 * high:.1f}] n={e['episodes']}"
+            )
+        lines.append(
+            f"{r.run}: closed loop: {'; '.join(cells)}; difference {100 * loop['difference']:+.1f} points"
         )
     return "\n".join(lines) + "\n"
 

@@ -190,6 +190,20 @@ def test_a_benchmark_registered_from_a_test_module_trains_and_evaluates_through_
     assert summary["episodes"] == len(SEEDS)
     assert summary["successes"] == sum(e["success"] for e in logged.values())
 
+    # the closed-loop demo-use probe: the same episodes with swapped demos, into their own folder; a policy
+    # without a demo (same noise seeds) does exactly what it did with the right ones
+    assert main(["eval", str(run), "--swapped-demos", "--no-progress"]) == 0
+    swapped = json.loads((run / "eval_swapped_demos" / "summary.json").read_text())
+    assert swapped["settings"]["swapped_demos"] is True and "swapped_demos" not in summary["settings"]
+    assert json.loads((run / "eval" / "summary.json").read_text()) == summary  # the tables' eval is untouched
+    capsys.readouterr()
+    assert main(["analyze", "demo-use", str(run), "--episodes", "2", "--json"]) == 0
+    (use,) = json.loads(capsys.readouterr().out)
+    loop = use["closed_loop"]
+    assert loop["right"]["episodes"] == loop["swapped"]["episodes"] == len(SEEDS)
+    assert loop["right"]["successes"] == summary["successes"] == loop["swapped"]["successes"]
+    assert loop["difference"] == 0.0
+
 
 def test_a_run_saved_with_the_old_tabletop_key_is_the_same_finished_run(
     no_demo_run: Path, tmp_path: Path

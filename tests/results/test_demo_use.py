@@ -118,3 +118,57 @@ def test_the_command_probes_a_trained_run(tiny_datasets, tmp_path, capsys) -> No
     assert sta["same_noise_ratio"] > 0  # an untrained SeeTraceAct's actions already depend on the demo
     assert main(["analyze", "demo-use", str(tmp_path / "nd"), "--episodes", "1"]) == 2
     assert Path(tmp_path / "sta" / "config.yaml").is_file()
+
+
+def _episode(task: str, seed_index: int, instruction: str, demo: int):
+    from framework.core.benchmark import EvalEpisode
+
+    return EvalEpisode(
+        task, 100 + seed_index, seed_index, instruction, {}, demo, 50, seed_index, False, "seen"
+    )
+
+
+def test_swapped_demos_show_the_family_s_other_target_else_another_seed() -> None:
+    from framework.evaluation.demos import swap_demos
+
+    episodes = [
+        _episode("which_button_pink", 0, "press the one shown", 0),
+        _episode("which_button_pink", 1, "press the one shown", 1),
+        _episode("which_button_blue", 0, "press the one shown", 2),
+        _episode("pick_coke", 0, "grab the coke", 3),
+        _episode("pick_coke", 1, "grab the coke", 4),
+        _episode("close_laptop", 0, "close the laptop", 5),
+    ]
+    swapped = swap_demos(episodes, seed=0)
+    assert [e.task for e in swapped] == [e.task for e in episodes]  # the episodes stay, their demos change
+    assert [(e.seed, e.noise_seed) for e in swapped] == [(e.seed, e.noise_seed) for e in episodes]
+    assert swapped[0].demo_episode == swapped[1].demo_episode == 2  # the blue button's demo
+    assert swapped[2].demo_episode in (0, 1)  # a pink button's
+    assert (swapped[3].demo_episode, swapped[4].demo_episode) == (4, 3)  # no family: the other seed's demo
+    assert swapped[5].demo_episode == 5  # alone in its task: kept
+
+
+def test_closed_loop_use_pools_the_episodes_both_evaluations_share(tmp_path) -> None:
+    from framework.evaluation.records import EPISODES
+    from framework.results.demo_use import closed_loop_use
+
+    def write(folder: str, outcomes: dict[int, bool]) -> None:
+        (tmp_path / folder).mkdir()
+        common = {"task": "t", "demos": "cross", "steps": 10, "wall_s": 1.0}
+        lines = [
+            json.dumps({**common, "seed": 100 + i, "seed_index": i, "success": ok, "failure": None})
+            for i, ok in outcomes.items()
+        ]
+        (tmp_path / folder / EPISODES).write_text("\n".join(lines) + "\n")
+
+    assert closed_loop_use(tmp_path) is None
+    write("eval", {0: True, 1: True, 2: True, 3: False, 4: True})
+    write("eval_swapped_demos", {0: True, 1: False, 2: False, 3: False})  # episode 4 not run yet
+    loop = closed_loop_use(tmp_path)
+    assert loop["right"]["successes"] == 3 and loop["right"]["episodes"] == 4
+    assert loop["swapped"]["successes"] == 1 and loop["difference"] == pytest.approx(0.5)
+    # Wilson 95% for 3 of 4 worked by hand: (p + z^2/2n -/+ z sqrt(p(1-p)/n + z^2/4n^2)) / (1 + z^2/n)
+    z, n, p = 1.959963984540054, 4, 0.75
+    centre, half = p + z * z / (2 * n), z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    expected = ((centre - half) / (1 + z * z / n), (centre + half) / (1 + z * z / n))
+    assert loop["right"]["interval"] == pytest.approx(expected)
