@@ -62,7 +62,9 @@ def check_oracle(summary: dict, episodes: list, oracle: ExpertOracle) -> None:
     assert sum(e.success for e in episodes) >= 0.8 * len(episodes)  # the experts solve these seeds
 
 
-# every task, two seeds each, with two env worker processes (the default run)
+# every base task, two seeds each, with two env worker processes (the default run). The demo-needed family
+# tasks are left out: the oracle finds an episode's expert by its instruction, which a family shares (their
+# experts are the base tasks' plans, checked by tests/benchmarks/test_tabletop_experts.py).
 EVERY_TASK = [
     "pick_coke",
     "stack_blocks",
@@ -83,9 +85,9 @@ def test_expert_oracle_succeeds_through_the_whole_action_path(tmp_path: Path) ->
     pytest.importorskip("robosuite")
     import os
 
-    from framework.benchmarks.tabletop.tasks import TASKS
+    from framework.benchmarks.tabletop.tasks import BASE_TASKS
 
-    assert sorted(EVERY_TASK) == sorted(TASKS)
+    assert sorted(EVERY_TASK) == sorted(BASE_TASKS)
     tasks = os.environ.get("ORACLE_TASKS", ",".join(EVERY_TASK)).split(",")
     summary, episodes, oracle = run_oracle(tmp_path, {task: [0, 1] for task in tasks})
     check_oracle(summary, episodes, oracle)
