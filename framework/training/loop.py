@@ -4,9 +4,9 @@ Single process: ``dcvla train FILE``. Several GPUs or nodes: ``accelerate launch
 (or ``torchrun``); each process reads its own shard of the deterministic sample order, accelerate wraps
 the model for DDP and reduces gradients.
 
-What a run directory receives (see :mod:`framework.rundir.checkpoint` for the checkpoint layout)::
-
-    config.yaml  run.json  normalizer.json  status.json  metrics.jsonl  checkpoints/
+What a run directory receives, and who owns each file's name and format: :mod:`framework.rundir.layout`
+(``config.yaml  run.json  normalizer.json  status.json  metrics.jsonl``) and
+:mod:`framework.rundir.checkpoint` (``checkpoints/``).
 """
 
 from __future__ import annotations
