@@ -8,8 +8,4 @@ Import-light: importing the package loads only the config; ``backbones.video.enc
 
 from backbones.video.config import VideoEncoderConfig
 
-# State-dict key prefixes of a method's demo encoder and resampler before both moved into its
-# ``demo_tokens`` component (checkpoints up to commit eb2b560): a method's ``checkpoint_renames``.
-DEMO_TOKENS_RENAMES = {"demo_encoder.": "demo_tokens.encoder.", "resampler.": "demo_tokens.resampler."}
-
-__all__ = ["DEMO_TOKENS_RENAMES", "VideoEncoderConfig"]
+__all__ = ["VideoEncoderConfig"]

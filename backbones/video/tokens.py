@@ -16,10 +16,13 @@ from typing import Any, ClassVar, Protocol
 import torch
 from torch import nn
 
-from backbones.video import DEMO_TOKENS_RENAMES
 from backbones.video.config import VideoEncoderConfig
 from backbones.video.perceiver import PerceiverResampler
 from framework.core.keys import DEMO_FEATURES, DEMO_FRAMES, DEMO_VIDEO_TOKENS
+
+# State-dict key prefixes of a method's demo encoder and resampler before both moved into its
+# ``demo_tokens`` component (checkpoints up to commit eb2b560): DemoTokensMixin's ``checkpoint_renames``.
+DEMO_TOKENS_RENAMES = {"demo_encoder.": "demo_tokens.encoder.", "resampler.": "demo_tokens.resampler."}
 
 
 class VideoFeatureEncoder(Protocol):
@@ -191,8 +194,7 @@ class DemoTokensMixin:
 
         The encoder's extra rows (ViVLA's LAQ labels) are training-only, so rollouts skip them.
         """
-        with torch.no_grad():
-            return self.prepare_demo_features(self.demo_tokens.encoder.video_features(demo_frames))
+        return self.prepare_demo_features(self.demo_tokens.video_features(frames=demo_frames))
 
     def prepare_demo_features(self, features: torch.Tensor) -> dict[str, torch.Tensor]:
         """The resampled video tokens ``(B, Nv, D)`` once per episode (they depend on the demo alone)."""

@@ -62,7 +62,6 @@ _EXPORTS = {
         "ROBOT_FEATURES",
         "DEMO_PAIR",
         "DEMO_VIDEO_TOKENS",
-        "is_pad_key",
     ),
     "benchmark": ("Benchmark", "BenchmarkConfig", "EvalEpisode", "EnvFactory", "noise_seed", "benchmark_for"),
 }
@@ -113,7 +112,6 @@ __all__ = [  # = the names of _EXPORTS (tests/framework/test_core.py checks)
     "TrainingInterrupted",
     "benchmark_for",
     "did_you_mean",
-    "is_pad_key",
     "noise_seed",
 ]
 
@@ -154,7 +152,6 @@ if TYPE_CHECKING:
         ROBOT_FEATURES,
         ROBOT_FRAMES,
         STATE,
-        is_pad_key,
     )
     from framework.core.method import (
         DataRequirements,

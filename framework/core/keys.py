@@ -23,8 +23,3 @@ ROBOT_FEATURES = "robot_features"  # (B, N, C) its cached features, instead of f
 DEMO_PAIR = "demo_pair"  # (B, 2, 3, h, w) uint8 two demo frames mapped from t (DemoFramePair request)
 # (B, Nv, D) demo video tokens computed once per episode at inference (Method.prepare_demo_features)
 DEMO_VIDEO_TOKENS = "demo_video_tokens"
-
-
-def is_pad_key(name: str) -> str:
-    """The batch key of the padding flags of request ``name`` (``name + "_is_pad"``)."""
-    return f"{name}_is_pad"

@@ -63,6 +63,24 @@ def resize_frames(frames: np.ndarray, size: int | tuple[int, int] | None) -> tor
     return scaled.round().clamp(0, 255).to(torch.uint8)
 
 
+def pick_camera(dataset: LeRobotV3Dataset, camera: str | None, default: str | None = None) -> str:
+    """``camera``, else ``default``, else the dataset's first camera, checked against ``dataset``.
+
+    Raises:
+        InvalidInputError: The dataset has no such camera (the message lists its cameras).
+    """
+    cameras = list(dataset.camera_keys)
+    camera = camera if camera is not None else default
+    if camera is None:
+        camera = next(iter(cameras), None)
+    if camera not in cameras:
+        raise InvalidInputError(
+            f"{dataset.root}: no demo camera {camera!r}{did_you_mean(str(camera), cameras)}; "
+            f"cameras: {', '.join(cameras) or 'none'}"
+        )
+    return camera
+
+
 @dataclass(frozen=True)
 class DemoProcessor:
     """A demo request, resolved: which frames of a demonstration a method reads, and at which size.
@@ -124,16 +142,7 @@ class DemoProcessor:
         Raises:
             InvalidInputError: The dataset has no such camera (the message lists its cameras).
         """
-        cameras = list(dataset.camera_keys)
-        camera = self.camera if self.camera is not None else default
-        if camera is None:
-            camera = next(iter(cameras), None)
-        if camera not in cameras:
-            raise InvalidInputError(
-                f"{dataset.root}: no demo camera {camera!r}{did_you_mean(str(camera), cameras)}; "
-                f"cameras: {', '.join(cameras) or 'none'}"
-            )
-        return camera
+        return pick_camera(dataset, self.camera, default)
 
     def from_video(self, video: np.ndarray) -> torch.Tensor:
         """The method's frames of a whole demo video.

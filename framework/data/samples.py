@@ -50,7 +50,7 @@ from framework.core.keys import (
     STATE,
 )
 from framework.core.method import DemoFramePair, DemoVideo, ExtraFeature
-from framework.data.demos import DemoProcessor, resize_frames
+from framework.data.demos import DemoProcessor, pick_camera, resize_frames
 from framework.data.lerobot_v3 import LeRobotV3Dataset
 from framework.data.normalize import Normalizer
 
@@ -261,7 +261,7 @@ class TrainingSamples(Dataset):
         """The demo camera and ``{robot episode: (demo dataset, demo episode)}`` of a demo request."""
         demo_dataset = self.demo_dataset
         source = demo_dataset if demo_dataset is not None else self.dataset
-        camera = DemoProcessor(camera=camera).camera_of(source)
+        camera = pick_camera(source, camera)
         return camera, pair_episodes(self.dataset, demo_dataset, self.episode_indices)
 
     def _setup_robot_video(self, request: DemoVideo) -> None:

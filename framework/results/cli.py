@@ -111,7 +111,7 @@ def _cmd_analyze_demo_use(args: argparse.Namespace) -> int:
             f"--episodes must be >= 2 (one episode's demo replaces another's), got {args.episodes}"
         )
     results = [demo_use(Path(p), args.episodes, args.device, args.seed) for p in args.run_dirs]
-    print(dumps(results) if args.json else format_demo_use(results), end="" if not args.json else "\n")
+    sys.stdout.write(dumps(results) + "\n" if args.json else format_demo_use(results))
     return 0
 
 

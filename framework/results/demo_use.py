@@ -168,16 +168,14 @@ def probe_states(run_dir: Path, policy: Any, episodes: int, seed: int = 0) -> li
         seed: Seed of the frames and swaps.
     """
     from framework.config.loader import load_experiment
-    from framework.data.dataset import open_dataset
     from framework.data.demos import DemoProcessor
     from framework.data.samples import pair_episodes
     from framework.rundir.layout import CONFIG_FILE
+    from framework.training.data import open_datasets
 
     (run,) = load_experiment(Path(run_dir) / CONFIG_FILE)
     data = run.config.data
-    robot = open_dataset(Path(data.dataset))
-    own = not data.demo_dataset or Path(data.demo_dataset).resolve() == Path(data.dataset).resolve()
-    demo_dataset = None if own else open_dataset(Path(data.demo_dataset))
+    robot, demo_dataset = open_datasets(data)
     trained = set(range(robot.num_episodes)) if data.episodes is None else set(data.episodes)
     held_out = [e for e in range(robot.num_episodes) if e not in trained] or sorted(trained)
     picks = sorted(
@@ -199,16 +197,15 @@ def probe_states(run_dir: Path, policy: Any, episodes: int, seed: int = 0) -> li
             return Demo(frames, (Path(dataset.root), demo_episode, camera), None)
         return Demo(frames, None, robot.episode(episode).length)
 
-    instructions = {
-        e: robot.tasks[int(robot.read_columns(e, ["task_index"])["task_index"][0])] for e in picks
-    }
+    columns = {e: robot.read_columns(e, ["task_index", state_key]) for e in picks}
+    instructions = {e: robot.tasks[int(columns[e]["task_index"][0])] for e in picks}
     swaps = choose_swaps(picks, instructions, seed)
+    demos = {e: demo_of(e) for e in picks}  # each demo decoded once: it is one episode's and another's swap
     probes = []
     for e in picks:
-        length = robot.episode(e).length
-        t = int(rng.integers(length))
+        t = int(rng.integers(robot.episode(e).length))
         images = np.concatenate([robot.read_frames(c, e, [t]) for c in cameras]).transpose(0, 3, 1, 2)
-        state = robot.read_columns(e, [state_key])[state_key][t].astype(np.float32)
+        state = columns[e][state_key][t].astype(np.float32)
         probes.append(
             ProbeState(
                 episode=e,
@@ -216,8 +213,8 @@ def probe_states(run_dir: Path, policy: Any, episodes: int, seed: int = 0) -> li
                 instruction=instructions[e],
                 images=np.ascontiguousarray(images),
                 state=state,
-                demo=demo_of(e),
-                swap=demo_of(swaps[e]),
+                demo=demos[e],
+                swap=demos[swaps[e]],
                 swap_episode=swaps[e],
                 same_instruction=instructions[swaps[e]] == instructions[e],
             )

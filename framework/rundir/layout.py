@@ -43,11 +43,6 @@ RUN_FILES = (CONFIG_FILE, RUN_INFO_FILE)  # the files that make a folder a run d
 NOT_TRAINING_KEYS = ("eval", "table", "description")
 
 
-def is_run_dir(path: str | Path) -> bool:
-    """Whether ``path`` holds a run directory's :data:`RUN_FILES`."""
-    return all((Path(path) / name).is_file() for name in RUN_FILES)
-
-
 def write_status(run_dir: Path, state: str, step: int, message: str = "") -> None:
     """Record the run state (running / finished / interrupted / failed) in ``status.json`` atomically."""
     payload = {

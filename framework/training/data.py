@@ -191,13 +191,26 @@ def _vector_dim(dataset: Dataset, key: str, field_name: str) -> int:
     return int(shape[0])
 
 
+def open_datasets(data: Any) -> tuple[Dataset, Dataset | None]:
+    """The robot dataset of a ``data:`` section and its paired demo dataset.
+
+    Returns:
+        ``(dataset, demo_dataset)``; ``demo_dataset`` is None when there is none or it is the robot
+        dataset itself (each episode is then its own demo).
+    """
+    from framework.data.dataset import open_dataset
+
+    dataset = open_dataset(Path(data.dataset))
+    own = not data.demo_dataset or Path(data.demo_dataset).resolve() == Path(data.dataset).resolve()
+    return dataset, None if own else open_dataset(Path(data.demo_dataset))
+
+
 def build_training_data(config: ExperimentConfig) -> TrainingData:
     """Open the datasets of ``config.data`` (writing the synthetic one first if asked) and fit dimensions.
 
     Raises:
         InvalidInputError: A missing dataset, feature or camera; a state/action too wide for the backbone.
     """
-    from framework.data.dataset import open_dataset
     from framework.data.normalize import Normalizer
 
     data = config.data
@@ -209,9 +222,7 @@ def build_training_data(config: ExperimentConfig) -> TrainingData:
             "set data.dataset to a dataset root "
             "or add a data.synthetic section to generate one"
         )
-    dataset = open_dataset(root)
-    own = not data.demo_dataset or Path(data.demo_dataset).resolve() == Path(data.dataset).resolve()
-    demo_dataset = None if own else open_dataset(Path(data.demo_dataset))  # the same path: its own episodes
+    dataset, demo_dataset = open_datasets(data)
     cameras = list(data.cameras) if data.cameras is not None else sorted(dataset.camera_keys)
     missing = [c for c in cameras if c not in dataset.camera_keys]
     if missing or not cameras:
