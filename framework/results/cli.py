@@ -1,4 +1,7 @@
-"""The results commands: ``dcvla table`` and ``dcvla analyze tir | learning | demo-use`` (docs/results.md)."""
+"""The results commands: ``dcvla table`` and ``dcvla analyze tir | learning | demo-use | demo-features``.
+
+See docs/results.md.
+"""
 
 from __future__ import annotations
 
@@ -115,6 +118,17 @@ def _cmd_analyze_demo_use(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_analyze_demo_features(args: argparse.Namespace) -> int:
+    from framework.results.demo_features import format_demo_features, probe_demo_features
+
+    results = [probe_demo_features(Path(p), args.device) for p in args.run_dirs]
+    if args.json:
+        print(json.dumps([r.to_json() for r in results], indent=2))
+    else:
+        sys.stdout.write(format_demo_features(results))
+    return 0
+
+
 def add_table_command(sub: Any) -> None:
     """``dcvla table FILE_OR_RUNS_DIR [--format md|latex|csv] [--out PATH] [--no-plots]``."""
     p = sub.add_parser(
@@ -134,7 +148,7 @@ def add_table_command(sub: Any) -> None:
 
 
 def add_analyze_command(sub: Any) -> None:
-    """``dcvla analyze tir RESULTS.csv --method NAME``, ``learning RUN_DIR ...``, ``demo-use RUN_DIR ...``."""
+    """``dcvla analyze tir RESULTS.csv --method NAME``; ``learning | demo-use | demo-features RUN_DIR``."""
     analyze = sub.add_parser("analyze", help="analyses of results tables").add_subparsers(
         dest="analysis", required=True, metavar="ANALYSIS"
     )
@@ -172,3 +186,14 @@ def add_analyze_command(sub: Any) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the probe frames and the demo swaps")
     p.add_argument("--json", action="store_true", help="print the results as JSON (one object per run)")
     p.set_defaults(func=_cmd_analyze_demo_use)
+    p = analyze.add_parser(
+        "demo-features",
+        help="a linear probe: do a run's demo features (frozen encoder, video tokens) tell a family's "
+        "targets apart? (chance: 1 / targets)",
+    )
+    p.add_argument(
+        "run_dirs", nargs="+", metavar="RUN_DIR", help="run directories (or checkpoint directories)"
+    )
+    p.add_argument("--device", default="cpu", help="where the encoder runs")
+    p.add_argument("--json", action="store_true", help="print the results as JSON (one object per run)")
+    p.set_defaults(func=_cmd_analyze_demo_features)
