@@ -1,7 +1,11 @@
 r"""The GR00T / Eagle 2.5 prompt: chat prefix, image placeholders, language, generation prompt.
 
-One user turn holds every camera view, then the instruction, as the GR00T Eagle processor renders it::
+The official Eagle 2.5 chat template (``chat_template.json`` of GR00T N1.5's ``eagle2_hg_model``) opens
+with a default system turn when the conversation has none; then one user turn holds every camera view and
+the instruction, and the Eagle processor expands each ``<image-k>`` placeholder to
+``<image k><img><IMG_CONTEXT>*N</img>``::
 
+    <|im_start|>system\nYou are a helpful assistant.<|im_end|>\n
     <|im_start|>user\n<image 1><img><IMG_CONTEXT>*N</img>...<image V><img>...</img>['instr']<|im_end|>\n
     <|im_start|>assistant\n
 
@@ -19,6 +23,9 @@ from transformers import PreTrainedTokenizerBase
 
 from backbones.gr00t_n15.tokenizer import IM_END, IM_START, IMAGE_CONTEXT, IMAGE_END, IMAGE_START
 from framework.core.errors import InvalidInputError
+
+# The system turn the official chat template inserts before a conversation that has none.
+DEFAULT_SYSTEM_PROMPT = "You are a helpful assistant."
 
 
 @dataclass
@@ -59,7 +66,8 @@ class PromptBuilder:
         self.image_token_id = int(vocab[IMAGE_CONTEXT])
         pad = tokenizer.pad_token_id
         self.pad_token_id = int(pad if pad is not None else tokenizer.eos_token_id or 0)
-        self._prefix = self._ids(f"{IM_START}user\n")
+        system = f"{IM_START}system\n{DEFAULT_SYSTEM_PROMPT}{IM_END}\n"
+        self._prefix = self._ids(f"{system}{IM_START}user\n")
         self._suffix = self._ids(f"{IM_END}\n{IM_START}assistant\n")
         self._image_end = self._ids(IMAGE_END)
 

@@ -196,6 +196,7 @@ def test_prompt_layout_and_left_padding():
     row = prompt.input_ids[1].tolist()
     text = tokenizer.decode(row).replace(IMAGE_CONTEXT, "#")
     assert text == (
+        "<|im_start|>system\nYou are a helpful assistant.<|im_end|>\n"
         "<|im_start|>user\n<image 1><img>###</img><image 2><img>###</img>"
         "['a longer one']<|im_end|>\n<|im_start|>assistant\n"
     )
