@@ -211,19 +211,25 @@ class EagleBackbone(nn.Module):
 
 
 def preprocess_images(images: torch.Tensor, image_size: int, dtype: torch.dtype) -> torch.Tensor:
-    """uint8 camera images to SigLIP input.
+    """uint8 camera images to SigLIP input, as the official Eagle 2.5 image processor makes them.
+
+    The official processor (GR00T N1.5 ``Eagle2_5_VLImageProcessorFast`` with one tile per image, as
+    lerobot's collate asks) resizes the uint8 image with torchvision's bicubic, antialiased resize, which
+    computes in float and rounds back to uint8; then ``x / 255``, mean = std = 0.5. An image already at
+    ``(S, S)`` is not resized.
 
     Args:
         images: ``(N, 3, H, W)`` uint8 (or float in [0, 255]).
-        image_size: Target square size ``S`` (bilinear, antialiased resize when ``(H, W) != (S, S)``).
+        image_size: Target square size ``S``.
         dtype: Output dtype.
 
     Returns:
         ``(N, 3, S, S)`` normalized with mean = std = 0.5 (values in [-1, 1]).
     """
-    x = images.to(torch.float32) / 255.0
+    x = images.to(torch.float32)
     if x.shape[-2:] != (image_size, image_size):
         x = F.interpolate(
-            x, size=(image_size, image_size), mode="bilinear", align_corners=False, antialias=True
+            x, size=(image_size, image_size), mode="bicubic", align_corners=False, antialias=True
         )
-    return ((x - 0.5) / 0.5).to(dtype)
+        x = x.clamp(0.0, 255.0).round()  # back to uint8 levels, as the official resize returns uint8
+    return ((x / 255.0 - 0.5) / 0.5).to(dtype)

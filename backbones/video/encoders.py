@@ -358,7 +358,7 @@ class SiglipFrameEncoder(DemoVideoEncoder):
         vc = self.encoder_module().config
         return {
             **{name: getattr(vc, name) for name in _SIGLIP_KEY_FIELDS},
-            "preprocessing": "bilinear antialias resize to image_size; (x/255 - 0.5) / 0.5",
+            "preprocessing": "bicubic antialias uint8 resize to image_size; (x/255 - 0.5) / 0.5",
         }
 
     def _encode(self, frames: torch.Tensor) -> torch.Tensor:
