@@ -52,7 +52,7 @@ class Gr00tN15(nn.Module):
         self.tokens_per_image = self.dims.tokens_per_image
         self.backbone = EagleBackbone(self.dims, config.attn_implementation)
         self.action_head = FlowmatchingActionHead(
-            self.dims, config.max_state_dim, config.max_action_dim, config.mask_vl_padding
+            self.dims, config.max_state_dim, config.max_action_dim, config.vl_padding_masked()
         )
         self.set_trainable_parameters()
 
@@ -206,12 +206,13 @@ class Gr00tN15(nn.Module):
             vl: Output of :meth:`encode`.
             state: ``(B, S)`` normalized state, ``S <= max_state_dim`` (zero-padded inside).
             actions: ``(B, H, A)`` normalized actions, ``H = action_horizon``, ``A <= max_action_dim``.
-            action_is_pad: ``(B, H)`` bool, True past the episode end (excluded from the loss).
+            action_is_pad: ``(B, H)`` bool, True past the episode end (excluded from the loss unless
+                ``config.padded_steps_masked()`` is False, the official behaviour with ``pretrained``).
             embodiment_id: ``(B,)`` long projector slot in ``[0, 32)``.
             generator: Source of the noise and flow times (None: the global torch RNG).
 
         Returns:
-            Scalar ``sum(sq_err * mask) / mask.sum()`` over real steps and real action dims.
+            Scalar ``sum(sq_err * mask) / mask.sum()`` over real action dims (and real steps, see above).
         """
         horizon, max_action = self.config.action_horizon, self.config.max_action_dim
         if actions.ndim != 3 or actions.shape[1] != horizon or actions.shape[2] > max_action:
@@ -224,7 +225,10 @@ class Gr00tN15(nn.Module):
         dims = actions.shape[2]
         padded = F.pad(actions.float(), (0, max_action - dims))
         dim_ok = torch.arange(max_action, device=actions.device) < dims
-        loss_mask = (~action_is_pad.to(torch.bool))[..., None] & dim_ok
+        step_ok = ~action_is_pad.to(torch.bool)
+        if not self.config.padded_steps_masked():
+            step_ok = torch.ones_like(step_ok)  # official: the action mask covers the whole horizon
+        loss_mask = step_ok[..., None] & dim_ok
         return self.action_head.loss(
             vl.tokens,
             vl.mask,

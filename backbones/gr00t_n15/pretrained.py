@@ -5,6 +5,10 @@ A checkpoint directory holds ``config.json`` (``model_type: gr00t_n1_5`` with ``
 ``model.safetensors.index.json`` or a single ``model.safetensors``. Our module names equal the official
 ones, so keys map by identity; keys GR00T never uses (the LLM's ``lm_head``, LLM layers at or beyond
 ``select_layer``, the SigLIP pooling head) are skipped and reported as *ignored*.
+
+Qwen3-1.7B ties its input embeddings to ``lm_head``. A checkpoint saved by lerobot (safetensors drops one
+tensor of a tied pair) keeps only ``language_model.lm_head.weight``; when ``embed_tokens`` is absent,
+``lm_head`` fills it.
 """
 
 from __future__ import annotations
@@ -33,6 +37,8 @@ INDEX_FILE = "model.safetensors.index.json"
 SINGLE_FILE = "model.safetensors"
 EAGLE_PATH = "NVEagle/eagle_er-qwen3_1_7B-Siglip2_400M_stage1_5_128gpu_er_v7_1mlp_nops"
 KEY_PREFIXES_STRIPPED = ("_groot_model.",)  # LeRobot's GrootPolicy wrapper prefix
+EMBED_KEY = "backbone.eagle_model.language_model.model.embed_tokens.weight"
+LM_HEAD_KEY = "backbone.eagle_model.language_model.lm_head.weight"  # tied to EMBED_KEY in Qwen3-1.7B
 
 
 def official_config(model: Gr00tN15) -> dict[str, Any]:
@@ -236,8 +242,16 @@ def _shard_map(directory: Path) -> dict[Path, list[str]]:
     )
 
 
+def _strip(key: str) -> str:
+    for prefix in KEY_PREFIXES_STRIPPED:
+        key = key.removeprefix(prefix)
+    return key
+
+
 def load_official_weights(model: Gr00tN15, directory: str | Path, strict: bool = False) -> LoadReport:
     """Load a local official-layout checkpoint into ``model`` (in place), tensor by tensor.
+
+    ``lm_head`` is used for the token embeddings when the checkpoint has no ``embed_tokens`` (tied pair).
 
     Args:
         model: The model to fill; its dimensions must match the checkpoint's ``config.json``.
@@ -258,14 +272,17 @@ def load_official_weights(model: Gr00tN15, directory: str | Path, strict: bool =
     targets = model.state_dict()
     report = LoadReport(missing=[], unexpected=[], loaded=0)
     seen: set[str] = set()
+    shards = _shard_map(directory)
+    stored_keys = {_strip(k) for keys in shards.values() for k in keys}
+    tied_embeddings = EMBED_KEY not in stored_keys and LM_HEAD_KEY in stored_keys
     with torch.no_grad():
-        for shard, keys in _shard_map(directory).items():
+        for shard, keys in shards.items():
             with safe_open(str(shard), framework="pt") as handle:
                 for stored in keys:
-                    key = stored
-                    for prefix in KEY_PREFIXES_STRIPPED:
-                        key = key.removeprefix(prefix)
-                    if is_ignored(key, model.dims.llm_layers):
+                    key = _strip(stored)
+                    if tied_embeddings and key == LM_HEAD_KEY:
+                        key = EMBED_KEY  # the tied pair's surviving tensor
+                    elif is_ignored(key, model.dims.llm_layers):
                         report.ignored.append(stored)
                         continue
                     if key not in targets:

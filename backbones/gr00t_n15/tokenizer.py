@@ -12,6 +12,7 @@ import functools
 from tokenizers import Tokenizer, decoders, models, pre_tokenizers
 from transformers import AutoTokenizer, PreTrainedTokenizerBase, PreTrainedTokenizerFast
 
+from backbones.hub import resolve_pretrained
 from framework.core.errors import InvalidInputError
 
 PAD_TOKEN = "<|endoftext|>"  # Qwen's pad token
@@ -53,10 +54,11 @@ def build_offline_tokenizer() -> PreTrainedTokenizerFast:
 
 
 def load_tokenizer(directory: str | None) -> PreTrainedTokenizerBase:
-    """The tokenizer of ``directory`` (a local Hugging Face tokenizer dir), or the offline one for None.
+    """The tokenizer of ``directory`` (a local Hugging Face tokenizer dir or Hub id), or the offline one.
 
     Args:
-        directory: Local directory with ``tokenizer.json`` / ``vocab.json`` + ``merges.txt`` etc., or None.
+        directory: Local directory with ``tokenizer.json`` / ``vocab.json`` + ``merges.txt`` etc., a Hub id
+            in the local Hugging Face cache (``backbones.hub.resolve_pretrained``), or None.
 
     Returns:
         A tokenizer with left padding and a pad token.
@@ -66,6 +68,7 @@ def load_tokenizer(directory: str | None) -> PreTrainedTokenizerBase:
     """
     if directory is None:
         return build_offline_tokenizer()
+    directory = str(resolve_pretrained(directory, "backbone.tokenizer"))
     try:
         tokenizer = AutoTokenizer.from_pretrained(directory, local_files_only=True, trust_remote_code=False)
     except (OSError, ValueError) as exc:

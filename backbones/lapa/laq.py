@@ -653,9 +653,10 @@ class LatentActionQuantizer(nn.Module):
         Raises:
             InvalidInputError: Missing file, foreign format, other size, missing or mis-shaped tensors.
         """
+        from backbones.hub import resolve_pretrained
         from backbones.lapa import official
 
-        path = Path(path)
+        path = resolve_pretrained(path, "LAQ weights")
         if not path.is_file():
             raise InvalidInputError(f"LAQ weights not found: {path}")
         if path.suffix != ".safetensors" or self._is_official_safetensors(path):

@@ -34,7 +34,9 @@ _WEIGHTS = ("model.safetensors", "model.safetensors.index.json", "pytorch_model.
 
 
 def _checkpoint_dir(path: str) -> Path:
-    root = Path(path).expanduser()
+    from backbones.hub import resolve_pretrained
+
+    root = resolve_pretrained(path, "text encoder pretrained")
     if not (root / "config.json").is_file() or not any((root / name).is_file() for name in _WEIGHTS):
         raise InvalidInputError(
             f"text encoder dir {root} must hold config.json and model.safetensors (the Hugging Face layout "
@@ -52,6 +54,9 @@ def _load_tokenizer(directory: str | None) -> Any:
     else:
         from transformers import AutoTokenizer
 
+        from backbones.hub import resolve_pretrained
+
+        directory = str(resolve_pretrained(directory, "text encoder tokenizer"))
         try:
             tokenizer = AutoTokenizer.from_pretrained(directory, local_files_only=True)
         except (OSError, ValueError, ImportError) as exc:

@@ -20,6 +20,7 @@ from safetensors import SafetensorError
 from safetensors.torch import load_file
 from torch import nn
 
+from backbones.hub import resolve_pretrained
 from backbones.uniskill.config import ISDConfig
 from backbones.weights import LoadReport
 from framework.core.errors import InvalidInputError
@@ -153,11 +154,15 @@ class InverseSkillDynamics(nn.Module):
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(INIT_SEED)
             if config.rgb_pretrained:
-                self.rgb = ResNetModel.from_pretrained(config.rgb_pretrained)
+                self.rgb = ResNetModel.from_pretrained(
+                    resolve_pretrained(config.rgb_pretrained, "rgb_pretrained")
+                )
             else:
                 self.rgb = ResNetModel(_resnet_config(config.size))
             if config.depth_pretrained:
-                self.depth_model = DepthAnythingForDepthEstimation.from_pretrained(config.depth_pretrained)
+                self.depth_model = DepthAnythingForDepthEstimation.from_pretrained(
+                    resolve_pretrained(config.depth_pretrained, "depth_pretrained")
+                )
             else:
                 self.depth_model = DepthAnythingForDepthEstimation(_depth_config(config.size))
             self.rgb_dim = self.rgb.config.hidden_sizes[-1]  # 512 for ResNet-18
@@ -339,7 +344,8 @@ def load_isd_weights(model: InverseSkillDynamics, path: str | Path) -> LoadRepor
 
     Args:
         model: The ISD to fill.
-        path: A ``.pt``/``.pth``/``.safetensors`` file.
+        path: A ``.pt``/``.pth``/``.safetensors`` file, or ``owner/name/file`` of a cached Hub repository
+            (:func:`backbones.hub.resolve_pretrained`).
 
     Returns:
         The :class:`LoadReport`.
@@ -349,7 +355,7 @@ def load_isd_weights(model: InverseSkillDynamics, path: str | Path) -> LoadRepor
     """
     from backbones.uniskill import official
 
-    state = read_isd_state_dict(path)
+    state = read_isd_state_dict(resolve_pretrained(path, "ISD weights"))
     if official.is_official_state_dict(state):
         state = official.convert_official_state_dict(state, model)
     own = model.state_dict()

@@ -239,7 +239,9 @@ def vjepa2_config(config: VideoEncoderConfig) -> VJEPA2Config:
 
 
 def _checkpoint_dir(path: str) -> Path:
-    root = Path(path).expanduser()
+    from backbones.hub import resolve_pretrained
+
+    root = resolve_pretrained(path, "video encoder pretrained")
     weights = ("model.safetensors", "model.safetensors.index.json", "pytorch_model.bin")
     if not (root / "config.json").is_file() or not any((root / name).is_file() for name in weights):
         raise InvalidInputError(

@@ -14,8 +14,8 @@ backbone:
   size: n1.5
   pretrained: /models/GR00T-N1.5-3B          # local copy of nvidia/GR00T-N1.5-3B (config.json + safetensors)
   tokenizer: /models/eagle2hg-processor-groot-n1p5  # the Eagle tokenizer directory
-  tune_llm: false          # N1.5 fine-tuning defaults: LLM frozen, vision tower + projector + DiT trained
-  tune_visual: true
+  tune_llm: false          # N1.5 fine-tuning defaults (NVIDIA gr00t_finetune.py, lerobot): LLM and
+  tune_visual: false       # vision tower (SigLIP + mlp1) frozen; projector and DiT trained
   tune_projector: true
   tune_diffusion_model: true
 

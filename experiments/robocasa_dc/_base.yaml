@@ -19,8 +19,8 @@ backbone:
   size: n1.5
   pretrained: /models/GR00T-N1.5-3B
   tokenizer: /models/eagle2hg-processor-groot-n1p5
-  tune_llm: false          # N1.5 fine-tuning defaults: LLM frozen; vision tower, projector and DiT trained
-  tune_visual: true
+  tune_llm: false          # N1.5 fine-tuning defaults (NVIDIA gr00t_finetune.py, lerobot): LLM and
+  tune_visual: false       # vision tower (SigLIP + mlp1) frozen; projector and DiT trained
   tune_projector: true
   tune_diffusion_model: true
 

@@ -183,3 +183,51 @@ def test_config_build_loads_pretrained(saved):
     state = model.state_dict()
     assert all(torch.equal(state[k], v) for k, v in source.state_dict().items())
     assert not any(p.requires_grad for p in model.backbone.eagle_model.language_model.parameters())
+
+
+def test_lerobot_checkpoint_with_only_lm_head_fills_the_token_embeddings(tmp_path, build_tiny):
+    # LeRobot saves GrootPolicy under `_groot_model.` and safetensors keeps one tensor of the tied
+    # embed_tokens / lm_head pair of Qwen3-1.7B: here only lm_head, holding the embedding rows.
+    source = build_tiny(seed=4)
+    embed = "backbone.eagle_model.language_model.model.embed_tokens.weight"
+    state = {f"_groot_model.{k}": v.clone() for k, v in source.state_dict().items() if k != embed}
+    state["_groot_model.backbone.eagle_model.language_model.lm_head.weight"] = source.state_dict()[
+        embed
+    ].clone()
+    directory = tmp_path / "lerobot"
+    directory.mkdir()
+    save_file(state, str(directory / "model.safetensors"))
+    save_official_checkpoint(source, tmp_path / "official")
+    (directory / "config.json").write_text((tmp_path / "official" / "config.json").read_text())
+    target = build_tiny(seed=5)
+    report = load_official_weights(target, directory, strict=True)
+    assert report.ok and not report.missing
+    assert torch.equal(target.state_dict()[embed], source.state_dict()[embed])
+
+
+def test_official_weights_without_their_tokenizer_are_a_config_error(tmp_path):
+    with pytest.raises(ValueError, match="backbone.tokenizer"):
+        Gr00tN15Config(size="n1.5", pretrained=str(tmp_path))
+    Gr00tN15Config(size="n1.5", pretrained=str(tmp_path), tokenizer=str(tmp_path))  # with it: fine
+
+
+def test_missing_keys_fail_the_n15_preset_by_default_and_are_reported_otherwise(saved):
+    _, directory = saved
+    official = Gr00tN15Config(size="n1.5", pretrained=str(directory), tokenizer=str(directory))
+    assert official.load_is_strict()
+    assert not Gr00tN15Config(
+        size="n1.5", pretrained=str(directory), tokenizer="t", strict_load=False
+    ).load_is_strict()
+    # The CPU presets (our own checkpoints) load non-strictly unless asked.
+    assert not Gr00tN15Config(size="tiny", pretrained=str(directory)).load_is_strict()
+    shard = sorted(directory.glob("model-*.safetensors"))[0]
+    kept = dict(list(load_file(str(shard)).items())[1:])
+    save_file(kept, str(shard))
+    index = _index(directory)
+    dropped = next(k for k, f in index["weight_map"].items() if f == shard.name and k not in kept)
+    index["weight_map"].pop(dropped)
+    (directory / INDEX_FILE).write_text(json.dumps(index))
+    with pytest.raises(DatasetError, match="strict load"):
+        Gr00tN15Config(size="tiny", pretrained=str(directory), strict_load=True).build()
+    model = Gr00tN15Config(size="tiny", pretrained=str(directory)).build()
+    assert model is not None
