@@ -337,8 +337,12 @@ def run_head(
     mask: torch.Tensor,
     inputs: dict[str, torch.Tensor],
     outputs: dict[str, torch.Tensor],
+    prefix: str = "",
 ) -> None:
-    """Training forward (fixed noise and time) and ``get_action`` (fixed initial noise) of the head."""
+    """Training forward (fixed noise and time) and ``get_action`` (fixed initial noise) of the head.
+
+    Output names are ``{prefix}train/...`` and ``{prefix}sample/...``.
+    """
     head: FlowmatchingActionHead = model.action_head
     names = head_module_names(cfg)
     batch, horizon, action_dim = inputs["actions"].shape
@@ -351,16 +355,19 @@ def run_head(
         "embodiment_id": inputs["embodiment_id"],
     }
     head.sample_time = lambda *_args, **_kwargs: tau.clone()  # type: ignore[method-assign]
-    with torch.no_grad(), fixed_randn(noise), capture(model, names, outputs, lambda: "train"):
+    with torch.no_grad(), fixed_randn(noise), capture(model, names, outputs, lambda: f"{prefix}train"):
         result = head(
             BatchFeature(data={"backbone_features": features, "backbone_attention_mask": mask}),
             BatchFeature(data=dict(action_input)),
         )
-    outputs["train/loss"] = result["loss"].detach().reshape(1)
-    outputs["train/t_discretized"] = (tau * head.num_timestep_buckets).long()
-    outputs["train/noisy_actions"] = (1 - tau[:, None, None]) * noise + tau[:, None, None] * inputs["actions"]
-    outputs["train/velocity_target"] = inputs["actions"] - noise
-    outputs["train/pred_velocity"] = outputs["train/action_head.action_decoder"][:, -horizon:]
+    outputs[f"{prefix}train/loss"] = result["loss"].detach().reshape(1)
+    outputs[f"{prefix}train/t_discretized"] = (tau * head.num_timestep_buckets).long()
+    noisy = (1 - tau[:, None, None]) * noise + tau[:, None, None] * inputs["actions"]
+    outputs[f"{prefix}train/noisy_actions"] = noisy
+    outputs[f"{prefix}train/velocity_target"] = inputs["actions"] - noise
+    outputs[f"{prefix}train/pred_velocity"] = outputs[f"{prefix}train/action_head.action_decoder"][
+        :, -horizon:
+    ]
 
     init = torch.randn(
         (batch, horizon, action_dim), generator=torch.Generator().manual_seed(SAMPLE_NOISE_SEED)
@@ -369,7 +376,7 @@ def run_head(
     calls = {"n": 0}
 
     def step_tag() -> str:
-        return f"sample/step{calls['n']}"
+        return f"{prefix}sample/step{calls['n']}"
 
     def count(*_args: Any) -> None:
         calls["n"] += 1
@@ -384,7 +391,7 @@ def run_head(
             )
         finally:
             counter.remove()
-    outputs["sample/action_pred"] = sampled["action_pred"]
+    outputs[f"{prefix}sample/action_pred"] = sampled["action_pred"]
 
 
 def tiny_case(seed: int) -> tuple[Gr00tLike, dict[str, torch.Tensor], dict[str, torch.Tensor]]:
@@ -467,6 +474,20 @@ def tiny_case(seed: int) -> tuple[Gr00tLike, dict[str, torch.Tensor], dict[str, 
         action_dim=torch.tensor([action_dim]),
     )
     run_head(model, TINY_HEAD, vl["backbone_features"], vl["backbone_attention_mask"], inputs, outputs)
+    # A padded batch as the official pipeline trains on it: row 1's prompt left-padded (the head sees the
+    # LLM's states at the padding, unmasked) and row 2's last 4 steps past the episode end, kept in the loss
+    # (GR00T's action_mask covers the whole horizon; only the padded action dims are masked).
+    official_mask = (torch.arange(TINY_HEAD["max_action_dim"]) < action_dim).expand(batch, horizon, -1)
+    padded_inputs = {**inputs, "action_mask": official_mask.float()}
+    run_head(
+        model,
+        TINY_HEAD,
+        vl_padded["backbone_features"],
+        vl_padded["backbone_attention_mask"],
+        padded_inputs,
+        outputs,
+        prefix="padded/",
+    )
     return model, inputs, outputs
 
 

@@ -371,6 +371,61 @@ def test_tiny_euler_sampling(reference: Reference, mask_vl_padding: bool) -> Non
     )
 
 
+def test_tiny_padded_batch_with_the_official_defaults(reference: Reference) -> None:
+    """A left-padded prompt and padded horizon steps: with ``pretrained`` our defaults train as the official.
+
+    The reference head gets the LLM states of the padded prompt (padding included, unmasked) and an
+    action mask over the whole horizon; ours gets the same features, ``action_is_pad`` with row 2's last
+    steps flagged, and the defaults that ``pretrained`` selects (no VL mask, padded steps kept).
+    """
+    cfg = reference.meta["cases"]["tiny"]["action_head_cfg"]
+    config = Gr00tN15Config(
+        size="tiny",
+        pretrained=str(reference.out / "checkpoint"),
+        strict_load=True,
+        max_state_dim=cfg["max_state_dim"],
+        max_action_dim=cfg["max_action_dim"],
+        action_horizon=cfg["action_horizon"],
+        num_inference_steps=reference.meta["num_steps"],
+    )
+    assert not config.vl_padding_masked() and not config.padded_steps_masked()
+    model = config.build().eval()
+    get = lambda name: reference.get("tiny", "inputs", name)  # noqa: E731
+    features = reference.get("tiny", "outputs", "backbone_padded/features")
+    vl = empty_vl(features, get("attention_mask_padded"))
+    assert get("action_is_pad").any() and not vl.mask.all()
+    state_dim, action_dim = int(get("state_dim")), int(get("action_dim"))
+    ours: dict[str, torch.Tensor] = {}
+    names = reference.meta["cases"]["tiny"]["head_modules"]
+    with torch.no_grad(), capture(model, names, ours, lambda: "padded/train"):
+        loss = model.action_loss(
+            vl,
+            get("state")[:, 0, :state_dim],
+            get("actions")[..., :action_dim],
+            get("action_is_pad"),
+            get("embodiment_id"),
+            generator=torch.Generator().manual_seed(reference.meta["noise_seed"]),
+        )
+    compare_modules("tiny[padded]", ours, reference.outputs("tiny", "padded/train"), "padded/train")
+    assert_match(
+        "tiny[padded] train/loss", loss.reshape(1), reference.get("tiny", "outputs", "padded/train/loss")
+    )
+    with torch.no_grad():
+        actions = model.sample_actions(
+            vl,
+            get("state")[:, 0, :state_dim],
+            get("embodiment_id"),
+            action_dim=model.config.max_action_dim,
+            num_steps=reference.meta["num_steps"],
+            noise=get("sample_noise"),
+        )
+    assert_match(
+        "tiny[padded] sample/action_pred",
+        actions,
+        reference.get("tiny", "outputs", "padded/sample/action_pred"),
+    )
+
+
 def test_end_to_end_from_images(reference: Reference) -> None:
     """Our own VLM features feed our action expert: the sampled chunk equals the reference's."""
     model = tiny_model(reference, mask_vl_padding=False)

@@ -206,7 +206,7 @@ def test_lerobot_checkpoint_with_only_lm_head_fills_the_token_embeddings(tmp_pat
 
 
 def test_official_weights_without_their_tokenizer_are_a_config_error(tmp_path):
-    with pytest.raises(ValueError, match="backbone.tokenizer"):
+    with pytest.raises(ValueError, match=r"backbone\.tokenizer"):
         Gr00tN15Config(size="n1.5", pretrained=str(tmp_path))
     Gr00tN15Config(size="n1.5", pretrained=str(tmp_path), tokenizer=str(tmp_path))  # with it: fine
 

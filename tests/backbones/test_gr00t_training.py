@@ -80,6 +80,34 @@ def test_loss_is_the_mse_over_real_steps_and_real_dims(build_tiny, make_batch, m
     assert mask.sum() == (16 + 10) * 7
 
 
+def test_official_loss_keeps_padded_steps(build_tiny, make_batch, monkeypatch):
+    # The official N1.5 action_mask covers the whole horizon (padded steps repeat the last action).
+    model, batch = build_tiny(mask_padded_steps=False), make_batch()
+    is_pad = torch.zeros(2, 16, dtype=torch.bool)
+    is_pad[0, 10:] = True
+    monkeypatch.setattr(model.action_head, "velocity", lambda *args: torch.zeros(2, 16, 32))
+    with torch.no_grad():
+        vl = model.encode(batch.images, batch.instructions)
+        loss = _loss(model, batch, torch.Generator().manual_seed(3), action_is_pad=is_pad, vl=vl)
+    noise = torch.randn(2, 16, 32, generator=torch.Generator().manual_seed(3))
+    padded = torch.nn.functional.pad(batch.actions, (0, 32 - 7))
+    expected = ((padded - noise)[..., :7] ** 2).mean()  # every step, real dims only
+    torch.testing.assert_close(loss, expected)
+
+
+def test_pretrained_weights_default_to_the_official_masking(tmp_path):
+    from backbones.gr00t_n15.config import Gr00tN15Config
+
+    ours = Gr00tN15Config(size="tiny")
+    assert ours.vl_padding_masked() and ours.padded_steps_masked()
+    official = Gr00tN15Config(size="tiny", pretrained=str(tmp_path))
+    assert not official.vl_padding_masked() and not official.padded_steps_masked()
+    chosen = Gr00tN15Config(
+        size="tiny", pretrained=str(tmp_path), mask_vl_padding=True, mask_padded_steps=True
+    )
+    assert chosen.vl_padding_masked() and chosen.padded_steps_masked()
+
+
 def test_category_specific_fast_path_matches_the_gather_path():
     layer = CategorySpecificLinear(32, 5, 3, init_std=None)
     with torch.no_grad():

@@ -73,7 +73,8 @@ def test_vjepa2_siglip_text_depth_anything_and_lapa_resolve_hub_ids(hub_cache):
     laq = _snapshot(hub_cache, "someone/lapa-laq") / "laq.safetensors"
     laq.write_bytes(b"")
     assert resolve_pretrained("someone/lapa-laq/laq.safetensors", "LAQ weights") == laq
-    with pytest.raises(InvalidInputError, match=r"LAQ weights: 'someone/lapa-laq/other.pt'.* has no 'other.pt'"):
+    missing = r"LAQ weights: 'someone/lapa-laq/other\.pt'.* has no 'other\.pt'"
+    with pytest.raises(InvalidInputError, match=missing):
         resolve_pretrained("someone/lapa-laq/other.pt", "LAQ weights")
     with pytest.raises(InvalidInputError, match=r"video encoder pretrained: 'facebook/absent'"):
         encoders._checkpoint_dir("facebook/absent")
