@@ -65,7 +65,7 @@ def resolve_pretrained(value: str | Path, field: str) -> Path:
         The existing local path (a snapshot directory of the Hugging Face cache for a Hub id).
 
     Raises:
-        InvalidInputError: The path does not exist and ``value`` is no Hub id; the id is not cached and
+        InvalidInputError: The path is not found and ``value`` is no Hub id; the id is not cached and
             cannot be downloaded (offline); or the named file is not in the snapshot.
     """
     path = Path(value).expanduser()
@@ -85,5 +85,5 @@ def resolve_pretrained(value: str | Path, field: str) -> Path:
             )
         return target
     raise InvalidInputError(
-        f"{field}: {text!r} does not exist (expected a local path or a Hub id owner/name)"
+        f"{field}: {text!r} not found (expected an existing local path or a Hub id owner/name)"
     )

@@ -56,7 +56,7 @@ def test_an_uncached_id_offline_names_the_id_and_the_download(hub_cache):
 
 def test_local_paths_win_and_missing_local_paths_are_not_hub_ids(hub_cache, tmp_path):
     assert resolve_pretrained(tmp_path, "x") == tmp_path
-    with pytest.raises(InvalidInputError, match=r"x: '/models/nothing' does not exist"):
+    with pytest.raises(InvalidInputError, match=r"x: '/models/nothing' not found"):
         resolve_pretrained("/models/nothing", "x")
 
 

@@ -19,7 +19,12 @@ def test_paper_scale_runs_freeze_the_llm_and_the_vision_tower(name):
     for run in load_experiment(EXPERIMENTS / name):
         backbone = run.config.backbone
         assert backbone.size == "n1.5" and backbone.pretrained is not None, run.name
-        flags = (backbone.tune_llm, backbone.tune_visual, backbone.tune_projector, backbone.tune_diffusion_model)
+        flags = (
+            backbone.tune_llm,
+            backbone.tune_visual,
+            backbone.tune_projector,
+            backbone.tune_diffusion_model,
+        )
         assert flags == (False, False, True, True), run.name
         assert backbone.tokenizer is not None and backbone.load_is_strict(), run.name
         assert not backbone.vl_padding_masked() and not backbone.padded_steps_masked(), run.name
