@@ -7,7 +7,8 @@
 # seeds per unseen task). One run is about a day on 8 GPUs; on a CPU use experiments/quickstart.yaml.
 # The /models/... paths are local copies of the public checkpoints (nothing is downloaded at run time):
 #   nvidia/GR00T-N1.5-3B, its Eagle tokenizer, facebook/vjepa2-vitl-fpc64-256,
-#   google/siglip-so400m-patch14-224, and the LAQ / ISD weights of `dcvla pretrain laq|uniskill-isd`.
+#   google/siglip-so400m-patch14-224, LAPA's laq_openx.pt (latent-action-pretraining/LAPA-7B-openx), UniSkill's
+#   idm.pth (HanjungKim/UniSkill) and depth-anything/Depth-Anything-V2-Small-hf (the ISD's depth model).
 output_dir: outputs
 
 backbone:

@@ -19,14 +19,15 @@ grid:
         text_encoder: /models/siglip-so400m-patch14-224
       - type: uniskill
         isd_size: full
-        isd_pretrained: /models/uniskill_isd_full.safetensors   # `dcvla pretrain uniskill-isd ... --size full`
+        isd_pretrained: /models/UniSkill/UniSkill_final_weight/idm.pth   # the official ISD (HF HanjungKim/UniSkill)
+        depth_pretrained: /models/Depth-Anything-V2-Small-hf   # its frozen depth model (idm.pth has none)
         skill_interval: 20
       - type: vivla
         encoder_size: vitl
         encoder_pretrained: /models/vjepa2-vitl-fpc64-256
         num_frames: 64
         laq_size: full
-        laq_pretrained: /models/lapa_laq_full.safetensors      # `dcvla pretrain laq ... --size full`
+        laq_pretrained: /models/LAPA/laq_openx.pt              # the open-sourced LAPA LAQ (HF latent-action-pretraining/LAPA-7B-openx)
         lact_camera: observation.images.front
       - type: seetraceact
         encoder_size: vitl

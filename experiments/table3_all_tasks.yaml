@@ -17,8 +17,8 @@ grid:
   method:
     method:
       - {type: vid2robot, num_frames: 64, text_encoder: /models/siglip-so400m-patch14-224}
-      - {type: uniskill, isd_size: full, isd_pretrained: /models/uniskill_isd_full.safetensors, skill_interval: 20}
-      - {type: vivla, encoder_size: vitl, encoder_pretrained: /models/vjepa2-vitl-fpc64-256, num_frames: 64, laq_size: full, laq_pretrained: /models/lapa_laq_full.safetensors, lact_camera: observation.images.front}
+      - {type: uniskill, isd_size: full, isd_pretrained: /models/UniSkill/UniSkill_final_weight/idm.pth, depth_pretrained: /models/Depth-Anything-V2-Small-hf, skill_interval: 20}
+      - {type: vivla, encoder_size: vitl, encoder_pretrained: /models/vjepa2-vitl-fpc64-256, num_frames: 64, laq_size: full, laq_pretrained: /models/LAPA/laq_openx.pt, lact_camera: observation.images.front}
       - {type: seetraceact, encoder_size: vitl, encoder_pretrained: /models/vjepa2-vitl-fpc64-256, num_frames: 64, trace_cameras: [front, side]}
 
 table:

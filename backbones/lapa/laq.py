@@ -28,7 +28,7 @@ from torch import nn
 from backbones.attention import scaled_dot_product_attention
 from backbones.lapa.config import LAQConfig, LAQDims
 from backbones.weights import LoadReport
-from framework.core.errors import InvalidInputError
+from framework.core.errors import InvalidInputError, warn_random_frozen
 
 FORMAT = "dcvla-laq-v1"  # safetensors metadata "format" of files written by LatentActionQuantizer.save
 NSVQ_EPS = 1e-12  # added to the noise scale (as NSVQ does) and inside the perplexity log
@@ -478,6 +478,8 @@ class LatentActionQuantizer(nn.Module):
         model = cls(config.dims, frozen=config.frozen, discarding_threshold=config.discarding_threshold)
         if config.pretrained is not None:
             model.load(config.pretrained, expected_size=config.size)
+        elif config.frozen and config.size == "full":
+            warn_random_frozen("LAPA LAQ (full)", "laq_pretrained")
         return model
 
     def train(self, mode: bool = True) -> LatentActionQuantizer:

@@ -22,7 +22,7 @@ from torch import nn
 
 from backbones.uniskill.config import ISDConfig
 from backbones.weights import LoadReport
-from framework.core.errors import InvalidInputError
+from framework.core.errors import InvalidInputError, warn_random_frozen
 
 log = logging.getLogger(__name__)
 
@@ -34,6 +34,16 @@ MLP_RATIO = 4  # MLP hidden width / hidden_dim in every block
 WEIGHT_SUFFIXES = (".pt", ".pth", ".safetensors")
 KEY_PREFIXES_STRIPPED = ("module.",)  # DistributedDataParallel / accelerate wrapper prefix
 NESTED_STATE_KEYS = ("state_dict", "model", "idm")  # training checkpoints that wrap the state dict
+
+
+def _hf_dir(path: str, field: str) -> str:
+    """``path`` if it is a local HF model directory (``config.json``), else a clear error naming ``field``."""
+    if not (Path(path) / "config.json").is_file():
+        raise InvalidInputError(
+            f"ISD {field}: {path} is not a local Hugging Face model directory (expected {path}/config.json "
+            "and its weights; nothing is downloaded)"
+        )
+    return path
 
 
 def _resnet_config(size: str):
@@ -153,11 +163,15 @@ class InverseSkillDynamics(nn.Module):
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(INIT_SEED)
             if config.rgb_pretrained:
-                self.rgb = ResNetModel.from_pretrained(config.rgb_pretrained)
+                self.rgb = ResNetModel.from_pretrained(
+                    _hf_dir(config.rgb_pretrained, "rgb_pretrained"), local_files_only=True
+                )
             else:
                 self.rgb = ResNetModel(_resnet_config(config.size))
             if config.depth_pretrained:
-                self.depth_model = DepthAnythingForDepthEstimation.from_pretrained(config.depth_pretrained)
+                self.depth_model = DepthAnythingForDepthEstimation.from_pretrained(
+                    _hf_dir(config.depth_pretrained, "depth_pretrained"), local_files_only=True
+                )
             else:
                 self.depth_model = DepthAnythingForDepthEstimation(_depth_config(config.size))
             self.rgb_dim = self.rgb.config.hidden_sizes[-1]  # 512 for ResNet-18
@@ -380,15 +394,31 @@ def build_isd(config: ISDConfig) -> InverseSkillDynamics:
     Raises:
         InvalidInputError: When the weights file is unreadable, or leaves ISD tensors outside the depth
             model missing or mis-shaped (a half-loaded skill extractor gives meaningless skills). Depth
-            model keys may be absent from the file (it is loaded from ``depth_pretrained``); unexpected
-            keys are logged.
+            model keys may be absent from the file only with ``depth_pretrained`` set (the official
+            ``idm.pth`` has none; without it the depth model would be random); unexpected keys are logged.
+            A ``full`` ISD built frozen without weights, or without depth weights, warns
+            (:class:`~framework.core.errors.RandomFrozenWeightsWarning`).
     """
     model = InverseSkillDynamics(config)
+    depth_loaded = config.depth_pretrained is not None
     if config.pretrained:
         report = load_isd_weights(model, config.pretrained)
         missing = [k for k in report.missing if not k.startswith("depth_model.")]
         if missing or report.mismatched:
             raise InvalidInputError(f"ISD weights file {config.pretrained} does not fit the ISD: {report}")
+        depth_in_file = not any(k.startswith("depth_model.") for k in report.missing)
+        if not depth_in_file and not depth_loaded:
+            raise InvalidInputError(
+                f"ISD weights file {config.pretrained} holds no depth-model weights (the official idm.pth "
+                "takes depth maps as input and has none): set depth_pretrained to a local "
+                "Depth-Anything-V2-Small-hf directory, or the ISD would see the depth of a random network"
+            )
+        depth_loaded = depth_loaded or depth_in_file
         if report.unexpected:
             log.warning("ISD weights file %s: %s", config.pretrained, report)
+    if config.size == "full":
+        if config.frozen and not config.pretrained:
+            warn_random_frozen("UniSkill ISD (full)", "isd_pretrained")
+        elif not depth_loaded:  # e.g. `dcvla pretrain uniskill-isd` without --depth-pretrained
+            warn_random_frozen("Depth-Anything-V2-Small depth model of the ISD", "depth_pretrained")
     return model

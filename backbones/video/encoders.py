@@ -23,7 +23,7 @@ from torch import nn
 
 from backbones.video.config import VideoEncoderConfig
 from backbones.video.preprocess import FRAME_SAMPLING, VJEPA2_PREPROCESSING, preprocess_vjepa2
-from framework.core.errors import InvalidInputError
+from framework.core.errors import InvalidInputError, warn_random_frozen
 
 if TYPE_CHECKING:
     from transformers import VJEPA2Config
@@ -275,6 +275,8 @@ class VJepa2Encoder(DemoVideoEncoder):
                     f"{missing[:5]}, mismatched {info['mismatched_keys'][:5]}"
                 )
         else:
+            if config.frozen and config.size == "vitl":
+                warn_random_frozen("V-JEPA 2 ViT-L demo encoder", "encoder_pretrained")
             with torch.random.fork_rng(devices=[]):
                 torch.manual_seed(INIT_SEED)
                 model = VJEPA2Model(hf)

@@ -8,6 +8,7 @@ was expected, so that a user can fix the input without reading a traceback.
 from __future__ import annotations
 
 import difflib
+import warnings
 from collections.abc import Iterable
 
 
@@ -85,6 +86,26 @@ class TrainingInterrupted(DcvlaError):
         super().__init__(
             f"interrupted by {signal.Signals(signum).name} at step {step}; checkpoint {checkpoint}"
         )
+
+
+class RandomFrozenWeightsWarning(UserWarning):
+    """A full-size frozen encoder was built without weights: its features are random and stay random."""
+
+
+def warn_random_frozen(network: str, field: str) -> None:
+    """Warn loudly that a full-size frozen network has random weights (it is never trained).
+
+    Args:
+        network: What was built, e.g. ``"V-JEPA 2 ViT-L demo encoder"``.
+        field: The config field that takes its weights, e.g. ``"encoder_pretrained"``.
+    """
+    warnings.warn(
+        f"RANDOM WEIGHTS: the frozen {network} was built without weights ({field} is not set); its "
+        "outputs are meaningless and never trained. Set the weights, or `allow_random_frozen: true` to run "
+        "such a file anyway.",
+        RandomFrozenWeightsWarning,
+        stacklevel=3,
+    )
 
 
 def did_you_mean(name: str, candidates: Iterable[str]) -> str:

@@ -142,7 +142,15 @@ def _cmd_pretrain_isd(args: argparse.Namespace) -> int:
         samplers.append(FramePairSampler(dataset, camera, args.interval, args.batch_size, args.seed + i))
     out = Path(args.out) if args.out else Path("outputs") / f"uniskill_isd_{args.size}"
     torch.manual_seed(args.seed)
-    isd = build_isd(ISDConfig(size=args.size, frozen=False))
+    isd = build_isd(
+        ISDConfig(
+            size=args.size,
+            pretrained=args.isd_pretrained,
+            depth_pretrained=args.depth_pretrained,
+            rgb_pretrained=args.rgb_pretrained,
+            frozen=False,
+        )
+    )
     predictor = FuturePredictor(isd.out_dim, resolution=args.resolution)
     optimizer = fsd_optimizer(isd, predictor, args.lr)
     options = {
@@ -251,6 +259,21 @@ def add_pretrain_command(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--batch-size", type=int, default=32, help="frame pairs per step (official: 32)")
     p.add_argument("--lr", type=float, default=1e-4, help="AdamW learning rate (official: 1e-4)")
     p.add_argument("--resolution", type=int, default=64, help="predictor frame side (multiple of 8)")
+    p.add_argument(
+        "--depth-pretrained",
+        metavar="DIR",
+        help="local HF dir of depth-anything/Depth-Anything-V2-Small-hf (frozen depth model; default: random)",
+    )
+    p.add_argument(
+        "--rgb-pretrained",
+        metavar="DIR",
+        help="local HF dir of an ImageNet ResNet-18, e.g. microsoft/resnet-18 (RGB trunk; default: random)",
+    )
+    p.add_argument(
+        "--isd-pretrained",
+        metavar="FILE",
+        help="start from these ISD weights (the official idm.pth or an earlier run's model.safetensors)",
+    )
     p.add_argument("--seed", type=int, default=0, help="initialization and pair-sampling seed")
     _add_run_dir_args(p, "outputs/uniskill_isd_SIZE")
     p.set_defaults(func=_cmd_pretrain_isd)

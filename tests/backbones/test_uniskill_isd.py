@@ -129,12 +129,52 @@ def test_missing_unexpected_and_mismatched_report(isd: InverseSkillDynamics, tmp
         build_isd(TINY.model_copy(update={"pretrained": str(path)}))
 
 
-def test_depth_keys_may_be_absent_from_the_file(isd: InverseSkillDynamics, tmp_path) -> None:
+def _depth_dir(tmp_path, seed: int = 3):
+    """A local HF directory of a tiny Depth Anything model whose weights differ from the ISD's random init."""
+    from transformers import DepthAnythingForDepthEstimation
+
+    from backbones.uniskill.isd import _depth_config
+
+    torch.manual_seed(seed)
+    model = DepthAnythingForDepthEstimation(_depth_config("tiny"))
+    with torch.no_grad():
+        for value in model.parameters():
+            value.add_(0.05)
+    model.save_pretrained(tmp_path / "depth")
+    return tmp_path / "depth", model.state_dict()
+
+
+def test_depth_keys_may_be_absent_from_the_file_with_depth_pretrained(isd, tmp_path) -> None:
     state = {k: v for k, v in _perturbed_state(isd).items() if not k.startswith("depth_model.")}
     path = tmp_path / "no_depth.pt"
     torch.save(state, path)
-    model = build_isd(TINY.model_copy(update={"pretrained": str(path)}))
+    depth_dir, depth_state = _depth_dir(tmp_path)
+    config = TINY.model_copy(update={"pretrained": str(path), "depth_pretrained": str(depth_dir)})
+    model = build_isd(config)
     assert torch.equal(model.state_dict()["skill_head.1.weight"], state["skill_head.1.weight"])
+    for key, value in depth_state.items():  # the depth model is the directory's, not a random one
+        assert torch.equal(model.depth_model.state_dict()[key], value), key
+
+
+def test_a_file_without_depth_weights_and_no_depth_pretrained_is_refused(isd, tmp_path) -> None:
+    state = {k: v for k, v in _perturbed_state(isd).items() if not k.startswith("depth_model.")}
+    path = tmp_path / "no_depth.pt"
+    torch.save(state, path)
+    with pytest.raises(InvalidInputError, match=r"no_depth\.pt holds no depth-model weights.*depth_pretrained"):
+        build_isd(TINY.model_copy(update={"pretrained": str(path)}))
+
+
+def test_depth_pretrained_must_be_a_local_model_dir(tmp_path) -> None:
+    with pytest.raises(InvalidInputError, match=r"depth_pretrained: .*nowhere is not a local"):
+        build_isd(TINY.model_copy(update={"depth_pretrained": str(tmp_path / "nowhere")}))
+
+
+def test_a_full_isd_without_weights_warns_at_build() -> None:
+    from framework.core.errors import RandomFrozenWeightsWarning
+
+    # the full ISD is 45 M parameters; build it on the meta device (the warning comes before any compute)
+    with torch.device("meta"), pytest.warns(RandomFrozenWeightsWarning, match="UniSkill ISD.*isd_pretrained"):
+        build_isd(ISDConfig(size="full"))
 
 
 @pytest.mark.parametrize(

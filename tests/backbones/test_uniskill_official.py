@@ -7,6 +7,7 @@ import torch
 
 from backbones.uniskill.config import ISDConfig
 from backbones.uniskill.isd import InverseSkillDynamics, build_isd, load_isd_weights
+from framework.core.errors import InvalidInputError
 from backbones.uniskill.official import is_official_state_dict, official_key, to_official_state_dict
 
 TINY = ISDConfig(size="tiny", frozen=False)
@@ -62,8 +63,14 @@ def test_synthetic_official_checkpoint_loads_every_isd_tensor(tmp_path, suffix) 
     assert report.loaded == len(official)
     src, tgt = source.state_dict(), target.state_dict()
     assert all(torch.equal(tgt[k], src[k]) for k in tgt if not k.startswith("depth_model."))
-    built = build_isd(TINY.model_copy(update={"pretrained": str(path)}))  # strict about non-depth keys
+    depth_dir = tmp_path / "depth"
+    source.depth_model.save_pretrained(depth_dir)  # the official file has no depth model: a local HF dir
+    config = TINY.model_copy(update={"pretrained": str(path), "depth_pretrained": str(depth_dir)})
+    built = build_isd(config)  # strict about non-depth keys
     assert torch.equal(built.state_dict()["skill_head.2.weight"], src["skill_head.2.weight"])
+    assert all(torch.equal(v, src[k]) for k, v in built.state_dict().items())
+    with pytest.raises(InvalidInputError, match=rf"{path.name} holds no depth-model weights"):
+        build_isd(TINY.model_copy(update={"pretrained": str(path)}))  # official file, no depth weights
     frames = torch.randint(0, 256, (2, 3, 48, 48), dtype=torch.uint8)
     target.depth_model.load_state_dict(source.depth_model.state_dict())
     source.eval(), target.eval()

@@ -185,6 +185,29 @@ def test_pretrain_uniskill_isd_resume_matches_an_uninterrupted_run(tiny_datasets
     assert all(torch.equal(straight[k], halves[k]) for k in straight)
 
 
+def test_pretrain_uniskill_isd_takes_the_depth_and_rgb_weights(tiny_datasets, tmp_path) -> None:
+    from transformers import DepthAnythingForDepthEstimation, ResNetModel
+
+    from backbones.uniskill.isd import _depth_config, _resnet_config
+
+    torch.manual_seed(5)  # weights that differ from the ISD's own random init (seed 0)
+    depth, rgb = DepthAnythingForDepthEstimation(_depth_config("tiny")), ResNetModel(_resnet_config("tiny"))
+    depth.save_pretrained(tmp_path / "depth")
+    rgb.save_pretrained(tmp_path / "rgb")
+    robot, demo = tiny_datasets
+    args = ["pretrain", "uniskill-isd", str(robot), "--out", str(tmp_path / "isd"), "--interval", "4"]
+    args += ["--steps", "1", "--size", "tiny", "--batch-size", "2", "--lr", "1e-12", "--no-progress"]
+    args += ["--depth-pretrained", str(tmp_path / "depth"), "--rgb-pretrained", str(tmp_path / "rgb")]
+    assert main(args) == 0
+    saved = load_file(str(tmp_path / "isd" / "model.safetensors"))
+    for key, value in depth.state_dict().items():  # frozen: exactly the directory's
+        assert torch.equal(saved[f"depth_model.{key}"], value), key
+    for key, value in rgb.state_dict().items():  # trained one step at lr 1e-12: the directory's
+        if value.is_floating_point() and "running" not in key:
+            torch.testing.assert_close(saved[f"rgb.{key}"], value, atol=1e-6, rtol=0), key
+    assert main([*args[:-4], "--depth-pretrained", str(tmp_path / "none")]) == 2  # not a model dir
+
+
 def test_fsd_loss_falls(tiny_datasets) -> None:
     torch.manual_seed(0)
     dataset = LeRobotV3Dataset(tiny_datasets[0])
