@@ -12,13 +12,15 @@ base: _paper_scale.yaml
 data:
   benchmark: {type: tabletop, demos: cross}
 
+# no_validity_head: the paper's reading (in_front: points in front of the camera regressed, targets
+# unclipped); set no_validity_targets: clipped in that row for the clipped-target variant (methods/seetraceact/README.md).
 grid:
   row:
     description: [no_demo, no_trace, no_validity_head, siglip_encoder, trace_3d, full]   # Table 2 rows
     method:
       - {type: no_demo}
       - {type: seetraceact, trace: none, encoder_size: vitl, encoder_pretrained: /models/vjepa2-vitl-fpc64-256, num_frames: 64, trace_cameras: [front, side]}
-      - {type: seetraceact, validity_head: false, encoder_size: vitl, encoder_pretrained: /models/vjepa2-vitl-fpc64-256, num_frames: 64, trace_cameras: [front, side]}
+      - {type: seetraceact, validity_head: false, no_validity_targets: in_front, encoder_size: vitl, encoder_pretrained: /models/vjepa2-vitl-fpc64-256, num_frames: 64, trace_cameras: [front, side]}
       - {type: seetraceact, video_encoder: siglip, num_frames: 64, trace_cameras: [front, side]}
       - {type: seetraceact, trace: 3d, encoder_size: vitl, encoder_pretrained: /models/vjepa2-vitl-fpc64-256, num_frames: 64, trace_cameras: [front, side]}
       - {type: seetraceact, encoder_size: vitl, encoder_pretrained: /models/vjepa2-vitl-fpc64-256, num_frames: 64, trace_cameras: [front, side]}

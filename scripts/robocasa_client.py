@@ -273,7 +273,9 @@ def run_episode(
         ``(success, steps)``.
     """
     obs, prompt = sim.reset(task, seed)
-    policy.infer({"reset": True, "prompt": prompt, "demo": demo, "episode_length": max_steps, "seed": seed})
+    # no episode_length: the step limit (the task horizon) is not the expected episode length, and a
+    # progress-mapped demo index would advance about 2x slower than in training (UniSkill, issue 17)
+    policy.infer({"reset": True, "prompt": prompt, "demo": demo, "seed": seed})
     steps, success = 0, False
     while steps < max_steps and not success:
         n = min(executed, max_steps - steps)

@@ -132,6 +132,9 @@ class ExperimentConfig(StrictModel):
     train: TrainConfig = Field(default_factory=TrainConfig)
     eval: EvalConfig = Field(default_factory=EvalConfig)  # evaluation of the trained policy
     table: TableConfig | None = None  # how `dcvla table` arranges this file's grid (None: a flat list)
+    # run although a full-size frozen encoder (V-JEPA 2 ViT-L, LAPA LAQ, UniSkill ISD) has no weights
+    # (`dcvla run` refuses such runs otherwise: their frozen features are random and never trained)
+    allow_random_frozen: bool = False
 
     @model_validator(mode="after")
     def _method_for_data(self) -> ExperimentConfig:

@@ -129,6 +129,15 @@ class MethodConfig(RegisteredConfig):
     def build(self, backbone: Backbone) -> Method:
         """Create the method for ``backbone`` (its ``hidden_size`` is the width of hook tokens)."""
 
+    def random_frozen_encoders(self) -> list[str]:
+        """The full-size frozen networks this config builds without weights (default: none).
+
+        Each entry names the field that takes the weights and the network, e.g.
+        ``"encoder_pretrained (V-JEPA 2 ViT-L)"``. ``dcvla run`` refuses a run with any unless the
+        experiment sets ``allow_random_frozen: true``; tiny / small presets (tests) are never listed.
+        """
+        return []
+
     def resolve_for(self, data: DataConfig) -> MethodConfig:
         """This config with its data-dependent ``None`` defaults filled in (default: unchanged).
 

@@ -35,25 +35,31 @@ def add_run_command(sub: argparse._SubParsersAction) -> None:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from framework.runs.plan import job_state, plan_runs
+    from framework.runs.plan import check_frozen_weights, job_state, plan_runs, random_frozen
 
     if args.jobs < 1:
         raise InvalidInputError(f"--jobs: must be >= 1, got {args.jobs}")
-    _, jobs = plan_runs(args.file, args.set)
+    runs, jobs = plan_runs(args.file, args.set)
     if args.only:
         unknown = sorted(set(args.only) - {j.name for j in jobs})
         if unknown:
             raise InvalidInputError(f"--only: {args.file} has no run(s) {unknown}")
         jobs = [j for j in jobs if j.name in args.only]
+        runs = [r for r in runs if r.name in args.only]
     states = {job.name: job_state(job) for job in jobs}
+    unweighted = random_frozen(runs)
     print(f"{args.file}: {len(jobs)} run(s)")
     for job in jobs:
         print(f"  [{states[job.name]:>7}] {job.name}")
+        if job.name in unweighted:
+            fields = ", method.".join(unweighted[job.name])
+            print(f"            RANDOM FROZEN ENCODER (refused): method.{fields}")
         if args.dry_run:
             for command in job.commands():
                 print(f"            {command}")
     if args.dry_run:
         return 0
+    check_frozen_weights(args.file, [r for r in runs if states[r.name] != "done"])
     todo = [job for job in jobs if states[job.name] != "done"]
     skipped = len(jobs) - len(todo)
     if args.executor == "slurm":

@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from framework.config.loader import Run, load_experiment
+from framework.core.errors import InvalidInputError
 from framework.rundir.layout import LOG_FILE, STATUS_FILE
 
 SUMMARY_FILE = "eval/summary.json"  # written by `dcvla eval` when an evaluation is complete
@@ -70,6 +71,35 @@ def plan_runs(file: str | Path, overrides: Sequence[str] = ()) -> tuple[list[Run
         eval_argv = ("eval", str(run_dir), "--no-progress")
         jobs.append(RunJob(run.name, run_dir, train_argv, eval_argv, tuple(expected.items())))
     return runs, jobs
+
+
+def random_frozen(runs: Sequence[Run]) -> dict[str, list[str]]:
+    """Per run name, the full-size frozen encoders built without weights (runs without any are left out).
+
+    Runs of a file with ``allow_random_frozen: true`` are left out too.
+    """
+    out = {}
+    for run in runs:
+        listed = run.config.method.random_frozen_encoders()
+        if listed and not run.config.allow_random_frozen:
+            out[run.name] = listed
+    return out
+
+
+def check_frozen_weights(file: str | Path, runs: Sequence[Run]) -> None:
+    """Refuse runs whose full-size frozen encoders have no weights (see :func:`random_frozen`).
+
+    Raises:
+        InvalidInputError: Naming the file, each such run and the ``method.*`` field to set.
+    """
+    missing = random_frozen(runs)
+    if missing:
+        lines = "\n  ".join(f"{name}: method.{', method.'.join(fields)}" for name, fields in missing.items())
+        raise InvalidInputError(
+            f"{file}: {len(missing)} run(s) would train with a randomly initialised frozen encoder (its "
+            f"features never learn); set the weights field(s):\n  {lines}\n"
+            "or `allow_random_frozen: true` in the file to run them anyway"
+        )
 
 
 def job_state(job: RunJob) -> str:

@@ -262,7 +262,7 @@ def add_pretrain_command(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--depth-pretrained",
         metavar="DIR",
-        help="local HF dir of depth-anything/Depth-Anything-V2-Small-hf (frozen depth model; default: random)",
+        help="local HF dir of depth-anything/Depth-Anything-V2-Small-hf (frozen depth model; default random)",
     )
     p.add_argument(
         "--rgb-pretrained",

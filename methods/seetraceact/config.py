@@ -44,7 +44,10 @@ class SeeTraceActConfig(MethodConfig):
     num_trace_points: int = Field(5, ge=1)  # N: query tokens, one per future trace point
     trace_stride: int = Field(5, ge=1)  # Delta: frames between trace points (targets at t + n*Delta)
     trace: Literal["2d", "3d", "none"] = "2d"  # ablations: 3d = world-frame eef points, none = no L_trace
-    validity_head: bool = True  # ablation: False regresses every point (targets clipped to [0, 1])
+    validity_head: bool = True  # ablation: False drops the validity head and L_valid (see the next field)
+    # w/o validity head: regress the points in front of the camera, targets unclipped (in_front, the
+    # paper's reading), or every point with its target clipped to [0, 1] (clipped)
+    no_validity_targets: Literal["in_front", "clipped"] = "in_front"
     trace_cameras: list[str] = Field(default_factory=lambda: ["front", "side"], min_length=1)  # static views
     decoder_hidden: int | None = Field(None, ge=1)  # trace-head MLP width (None: the VLM width)
     lambda_trace: float = Field(0.2, ge=0)  # weight of L_trace in L_total
@@ -64,6 +67,13 @@ class SeeTraceActConfig(MethodConfig):
     def trace_offsets(self) -> tuple[int, ...]:
         """Frame offsets of the trace targets: ``(Delta, 2 Delta, ..., N Delta)``."""
         return tuple(self.trace_stride * n for n in range(1, self.num_trace_points + 1))
+
+    def random_frozen_encoders(self) -> list[str]:
+        """``encoder_pretrained`` when a V-JEPA 2 ViT-L is built without weights (SigLIP: the backbone's)."""
+        random = (
+            self.video_encoder == "vjepa2" and self.encoder_size == "vitl" and not self.encoder_pretrained
+        )
+        return ["encoder_pretrained (V-JEPA 2 ViT-L)"] if random else []
 
     def build(self, backbone: Gr00tN15) -> SeeTraceActMethod:
         """Create the method (demo encoder, resampler, query tokens, trace decoder)."""

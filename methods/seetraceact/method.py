@@ -132,7 +132,7 @@ class SeeTraceActMethod(DemoTokensMixin, Method):
         valid = torch.stack(
             [batch[f"trace_valid_{c}"].float().reshape(target.shape[:2]) for c in cams], dim=2
         )
-        return trace_losses_2d(points, target, valid, logits)
+        return trace_losses_2d(points, target, valid, logits, self.config.no_validity_targets)
 
     def loss_weights(self) -> dict[str, float]:
         """``L_total = L_act + lambda_trace (L_reg + lambda_valid L_valid)`` (or ``lambda_trace L_3d``)."""

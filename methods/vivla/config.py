@@ -69,6 +69,15 @@ class ViVLAConfig(MethodConfig):
         t, s = self.num_frames, self.num_demo_segments
         return tuple(i * (t - 1) // s for i in range(s + 1))
 
+    def random_frozen_encoders(self) -> list[str]:
+        """The V-JEPA 2 ViT-L (``encoder_pretrained``) and full LAQ (``laq_pretrained``) without weights."""
+        out = []
+        if self.encoder_size == "vitl" and not self.encoder_pretrained:
+            out.append("encoder_pretrained (V-JEPA 2 ViT-L)")
+        if self.laq_size == "full" and not self.laq_pretrained:
+            out.append("laq_pretrained (LAPA LAQ, full)")
+        return out
+
     def build(self, backbone: Gr00tN15) -> ViVLAMethod:
         """Create the method (demo encoder + frozen LAQ, resampler, LACT queries, LACT head)."""
         from methods.vivla.method import ViVLAMethod

@@ -160,7 +160,9 @@ def test_a_file_without_depth_weights_and_no_depth_pretrained_is_refused(isd, tm
     state = {k: v for k, v in _perturbed_state(isd).items() if not k.startswith("depth_model.")}
     path = tmp_path / "no_depth.pt"
     torch.save(state, path)
-    with pytest.raises(InvalidInputError, match=r"no_depth\.pt holds no depth-model weights.*depth_pretrained"):
+    with pytest.raises(
+        InvalidInputError, match=r"no_depth\.pt holds no depth-model weights.*depth_pretrained"
+    ):
         build_isd(TINY.model_copy(update={"pretrained": str(path)}))
 
 

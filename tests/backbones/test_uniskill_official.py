@@ -7,8 +7,8 @@ import torch
 
 from backbones.uniskill.config import ISDConfig
 from backbones.uniskill.isd import InverseSkillDynamics, build_isd, load_isd_weights
-from framework.core.errors import InvalidInputError
 from backbones.uniskill.official import is_official_state_dict, official_key, to_official_state_dict
+from framework.core.errors import InvalidInputError
 
 TINY = ISDConfig(size="tiny", frozen=False)
 

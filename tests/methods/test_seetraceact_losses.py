@@ -82,13 +82,30 @@ def test_one_view_entirely_invalid_contributes_zero_regression_and_full_validity
     assert out["trace_valid"].item() == pytest.approx(math.log(2.0))
 
 
-def test_without_validity_head_every_point_is_regressed_against_clipped_targets() -> None:
+def test_clipped_variant_regresses_every_point_against_clipped_targets() -> None:
     pred, target, valid, _ = _two_views()
-    out = trace_losses_2d(pred, target, valid, None)
+    out = trace_losses_2d(pred, target, valid, None, "clipped")
     assert set(out) == {"trace_reg"}
     # view 0 as before: (0.1 + 0.2) / 2; view 1: point 0 exact, point 1 target clipped to (0, 1):
     # |0.9 - 0| + |0.9 - 1| = 1.0 -> (0 + 1.0) / 2
     assert out["trace_reg"].item() == pytest.approx(((0.1 + 0.2) / 2 + 0.5) / 2)
+
+
+def test_without_validity_head_the_default_regresses_unclipped_targets_in_front_of_the_camera() -> None:
+    pred, target, valid, _ = _two_views()
+    out = trace_losses_2d(pred, target, valid, None)  # the paper's reading is the default
+    assert set(out) == {"trace_reg"}
+    # view 1, point 1 is off-screen but in front (target (-0.4, 1.7), unclipped):
+    # |0.9 + 0.4| + |0.9 - 1.7| = 1.3 + 0.8 = 2.1 -> view 1: (0 + 2.1) / 2
+    assert out["trace_reg"].item() == pytest.approx(((0.1 + 0.2) / 2 + 2.1 / 2) / 2)
+    # a behind-camera label (invalid, divided by DEPTH_EPS: far beyond the image) and an invalid label
+    # inside the image (only possible behind the camera) are not regressed: view 1 keeps point 0 only
+    for behind in ([3.0e4, -2.0e4], [0.4, 0.6]):
+        far = target.clone()
+        far[0, 1, 1] = t(behind)
+        out = trace_losses_2d(pred, far, valid, None)
+        assert out["trace_reg"].item() == pytest.approx(((0.1 + 0.2) / 2 + 0.0) / 2)
+    assert SeeTraceActConfig().no_validity_targets == "in_front"
 
 
 def test_defaults_follow_the_paper() -> None:
@@ -97,3 +114,9 @@ def test_defaults_follow_the_paper() -> None:
     assert (cfg.trace, cfg.validity_head) == ("2d", True)
     assert (cfg.lambda_trace, cfg.lambda_valid, cfg.num_trace_points, cfg.trace_stride) == (0.2, 1.0, 5, 5)
     assert cfg.trace_offsets == (5, 10, 15, 20, 25)
+    # the paper's frozen V-JEPA 2 ViT-L has no default weights path (local copies only): flagged as random
+    assert (cfg.encoder_size, cfg.encoder_pretrained) == ("vitl", None)
+    assert cfg.random_frozen_encoders() == ["encoder_pretrained (V-JEPA 2 ViT-L)"]
+    weighted = SeeTraceActConfig(encoder_pretrained="/models/vjepa2-vitl-fpc64-256")
+    assert weighted.random_frozen_encoders() == []
+    assert SeeTraceActConfig(video_encoder="siglip").random_frozen_encoders() == []  # the backbone's SigLIP

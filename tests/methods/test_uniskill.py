@@ -104,7 +104,7 @@ def test_isd_is_frozen_and_the_projection_trains(tiny_datasets, tmp_path) -> Non
 
 
 def test_rollout_computes_the_skill_table_once_and_indexes_it_by_step(tiny_datasets, tmp_path) -> None:
-    policy, batch, data = _build(tiny_datasets, tmp_path)
+    policy, batch, data = _build(tiny_datasets, tmp_path, index_mapping="progress")
     method = policy.method
     runner = PolicyRunner(policy, data.normalizer, "observation.state", "action", 0)
     calls: list[int] = []
@@ -194,7 +194,7 @@ def test_pretrain_uniskill_isd_takes_the_depth_and_rgb_weights(tiny_datasets, tm
     depth, rgb = DepthAnythingForDepthEstimation(_depth_config("tiny")), ResNetModel(_resnet_config("tiny"))
     depth.save_pretrained(tmp_path / "depth")
     rgb.save_pretrained(tmp_path / "rgb")
-    robot, demo = tiny_datasets
+    robot, _ = tiny_datasets
     args = ["pretrain", "uniskill-isd", str(robot), "--out", str(tmp_path / "isd"), "--interval", "4"]
     args += ["--steps", "1", "--size", "tiny", "--batch-size", "2", "--lr", "1e-12", "--no-progress"]
     args += ["--depth-pretrained", str(tmp_path / "depth"), "--rgb-pretrained", str(tmp_path / "rgb")]
@@ -231,3 +231,61 @@ def test_hindsight_skills_come_from_the_robot_video_in_training_only(tiny_datase
     demo = batch["demo_pair"]
     torch.testing.assert_close(method.skill(batch, training=False), method.isd(demo[:, 0], demo[:, 1]))
     assert not torch.equal(method.skill(batch, training=True), method.skill(batch, training=False))
+
+
+def test_defaults_flag_the_full_isd_built_without_weights() -> None:
+    cfg = UniSkillConfig()
+    assert (cfg.isd_size, cfg.isd_pretrained, cfg.depth_pretrained) == ("full", None, None)
+    assert cfg.random_frozen_encoders() == ["isd_pretrained (UniSkill ISD, full)"]
+    assert UniSkillConfig(isd_pretrained="idm.pth", depth_pretrained="da").random_frozen_encoders() == []
+    assert UniSkillConfig(isd_size="tiny").random_frozen_encoders() == []
+
+
+def test_the_robocasa_client_path_picks_the_demo_rows_training_used() -> None:
+    """The client's reset + executed steps, through the method's row pick, against the training rule."""
+    import importlib.util
+    from types import SimpleNamespace
+
+    from methods.uniskill.method import UniSkillMethod
+    from tests.helpers import REPO
+
+    spec = importlib.util.spec_from_file_location("robocasa_client", REPO / "scripts/robocasa_client.py")
+    client = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(client)
+    messages: list[dict] = []
+
+    class Policy:
+        def infer(self, message: dict) -> dict:
+            messages.append(message)
+            return {"actions": np.zeros((16, 12), np.float32)}
+
+    class Sim:
+        def reset(self, task: str, seed: int) -> tuple[dict, str]:
+            return {"images": {}, "state": np.zeros(16, np.float32)}, "open the drawer"
+
+        def step(self, action: np.ndarray) -> tuple[dict, bool]:
+            return {"images": {}, "state": np.zeros(16, np.float32)}, False
+
+    horizon, executed, robot_length, demo_length = 500, 8, 250, 240  # RoboCasa: episodes ~ horizon / 2
+    client.run_episode(
+        Policy(), Sim(), "OpenDrawer", 0, np.zeros((demo_length, 8, 8, 3), np.uint8), horizon, executed
+    )
+    reset, steps = messages[0], messages[1:]
+    assert reset["reset"] and len(steps) == math.ceil(horizon / executed)  # 62 chunks of 8, one of 4
+    cfg = UniSkillConfig(isd_size="tiny")
+    # the server gives the method episode_length only when the client sent one (framework.serving.requests)
+    sent = reset.get("episode_length")
+    frame_index = torch.arange(len(steps)) * executed  # t of each chunk: the executed actions so far
+    served = UniSkillMethod.demo_indices(
+        SimpleNamespace(config=cfg),
+        frame_index,
+        demo_length,
+        None if sent is None else torch.full_like(frame_index, sent),
+    )
+    trained = [
+        demo_pair_indices(int(t), robot_length, demo_length, cfg.skill_interval, cfg.index_mapping)[0]
+        for t in frame_index
+    ]
+    assert served.tolist() == trained
+    # the paper's rule (raw t, t + k): by hand, row j = t until the demo's last frame
+    assert trained[:3] == [0, 8, 16] and trained[-1] == demo_length - 1

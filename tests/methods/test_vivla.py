@@ -366,3 +366,22 @@ def test_robot_label_cache_key_follows_the_laq_weights_horizon_camera_and_size(
     data.attach_method(method)  # relabels into new files, the old ones untouched
     added = {p for p in (tmp_path / "cache").rglob("*.safetensors")} - before
     assert {p.parent.name for p in added} >= {changed[:16]}
+
+
+def test_defaults_flag_the_paper_encoders_built_without_weights() -> None:
+    from methods.vivla.config import ViVLAConfig
+
+    cfg = ViVLAConfig()
+    assert (cfg.encoder_size, cfg.laq_size, cfg.encoder_pretrained, cfg.laq_pretrained) == (
+        "vitl",
+        "full",
+        None,
+        None,
+    )
+    assert cfg.random_frozen_encoders() == [
+        "encoder_pretrained (V-JEPA 2 ViT-L)",
+        "laq_pretrained (LAPA LAQ, full)",
+    ]
+    weighted = ViVLAConfig(encoder_pretrained="/models/vjepa2", laq_pretrained="/models/LAPA/laq_openx.pt")
+    assert weighted.random_frozen_encoders() == []
+    assert ViVLAConfig(**ViVLAConfig.tiny_overrides).random_frozen_encoders() == []

@@ -128,3 +128,55 @@ def test_slurm_submission_runs_the_data_job_then_the_array(tmp_path, tiny_datase
     results = [job.result() for job in array]
     assert [r.name for r in results] == [j.name for j in jobs] and all(r.ok for r in results)
     assert "\ntrain\n" in (log := (jobs[0].run_dir / "run.log").read_text()) and "\neval\n" in log
+
+
+PAPER_SCALE_FILES = [
+    "table1.yaml",
+    "table2_ablations.yaml",
+    "table3_all_tasks.yaml",
+    "robocasa_dc/table1.yaml",
+    "robocasa_dc/table2_ablations.yaml",
+    "robocasa_dc/table3_all_tasks.yaml",
+]
+
+
+@pytest.mark.parametrize("name", PAPER_SCALE_FILES)
+def test_paper_scale_files_give_every_frozen_encoder_its_official_weights(name) -> None:
+    from framework.runs.plan import random_frozen
+
+    runs, _ = plan_runs(EXPERIMENTS / name)
+    assert random_frozen(runs) == {}
+    assert not any(run.config.allow_random_frozen for run in runs)
+    for run in runs:
+        method = run.config.method
+        if method.type == "vivla":  # the paper's "open-sourced LAPA" (App. B): LAPA's released LAQ
+            assert Path(method.laq_pretrained).name == "laq_openx.pt"
+        if method.type == "uniskill":  # the official ISD (App. B), with its depth model
+            assert Path(method.isd_pretrained).name == "idm.pth" and method.depth_pretrained
+
+
+def _unweighted_file(tmp_path: Path, allow: bool) -> Path:
+    path = tmp_path / "unweighted.yaml"
+    path.write_text(
+        f"name: unweighted\nbase: {EXPERIMENTS / '_paper_scale.yaml'}\n"
+        f"allow_random_frozen: {str(allow).lower()}\n"
+        "method: {type: vivla, laq_pretrained: /models/LAPA/laq_openx.pt}\n"
+    )
+    return path
+
+
+def test_run_refuses_a_full_frozen_encoder_without_weights(tmp_path, capsys) -> None:
+    from framework.runs.plan import check_frozen_weights
+
+    path = _unweighted_file(tmp_path, allow=False)
+    assert main(["run", str(path), "--dry-run"]) == 0  # listed, marked
+    assert (
+        "RANDOM FROZEN ENCODER (refused): method.encoder_pretrained (V-JEPA 2 ViT-L)"
+        in capsys.readouterr().out
+    )
+    assert main(["run", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert str(path) in err and "unweighted: method.encoder_pretrained" in err and "laq_pretrained" not in err
+    assert "allow_random_frozen: true" in err
+    runs, _ = plan_runs(_unweighted_file(tmp_path, allow=True))
+    check_frozen_weights(path, runs)  # allowed: no error
