@@ -58,7 +58,8 @@ class Simulator(Protocol):
         """Release the env."""
 
 
-DemoSource = Callable[[str, int], np.ndarray]  # (task, seed) -> demo video (T, H, W, 3) uint8
+# (task, seed) -> demo video (T, H, W, 3) uint8, or {camera key: video} (the server keeps the task's view)
+DemoSource = Callable[[str, int], "np.ndarray | dict[str, np.ndarray]"]
 
 
 # ------------------------------------------------------------------------------------------ RoboCasa
@@ -154,17 +155,29 @@ class RoboCasaSimulator:
 
 
 def video_demo_source(root: Path) -> DemoSource:
-    """Demos as mp4 files ``ROOT/<task>/seed_<seed>.mp4`` (read with imageio, which RoboCasa installs)."""
+    """Demos as mp4 files (read with imageio, which RoboCasa installs).
 
-    def load(task: str, seed: int) -> np.ndarray:
-        path = root / task / f"seed_{seed:03d}.mp4"
-        if not path.is_file():
-            raise SystemExit(
-                f"robocasa_client: {path}: no demo video for task {task}, seed {seed} (docs/robocasa.md)"
-            )
+    ``ROOT/<task>/seed_<seed:03d>.mp4``: one view, sent as it is; else ``ROOT/<task>/seed_<seed:03d>/<camera
+    key>.mp4``: every view, sent as ``{camera key: video}``, and the server keeps the one training read for
+    the task (the run's ``data.demo_cameras``, else its default demo camera).
+    """
+
+    def read(path: Path) -> np.ndarray:
         import imageio.v2 as imageio
 
         return np.stack(list(imageio.get_reader(path)))
+
+    def load(task: str, seed: int) -> np.ndarray | dict[str, np.ndarray]:
+        path = root / task / f"seed_{seed:03d}.mp4"
+        if path.is_file():
+            return read(path)
+        views = sorted(path.with_suffix("").glob("*.mp4"))
+        if not views:
+            raise SystemExit(
+                f"robocasa_client: {path}: no demo video for task {task}, seed {seed}, nor views "
+                f"{path.with_suffix('')}/<camera>.mp4 (docs/robocasa.md)"
+            )
+        return {view.stem: read(view) for view in views}
 
     return load
 
@@ -265,9 +278,17 @@ def summarize(
 
 
 def run_episode(
-    policy: Any, sim: Simulator, task: str, seed: int, demo: np.ndarray, max_steps: int, executed: int
+    policy: Any,
+    sim: Simulator,
+    task: str,
+    seed: int,
+    demo: np.ndarray | dict[str, np.ndarray],
+    max_steps: int,
+    executed: int,
 ) -> tuple[bool, int]:
-    """One episode: a reset with prompt and demo, then chunks of ``executed`` actions until success or limit.
+    """One episode: a reset with prompt, task and demo, then chunks of ``executed`` actions until the end.
+
+    The task name travels with the reset: with a multi-view demo it picks the view (``data.demo_cameras``).
 
     Returns:
         ``(success, steps)``.
@@ -275,7 +296,7 @@ def run_episode(
     obs, prompt = sim.reset(task, seed)
     # no episode_length: the step limit (the task horizon) is not the expected episode length, and a
     # progress-mapped demo index would advance about 2x slower than in training (UniSkill, issue 17)
-    policy.infer({"reset": True, "prompt": prompt, "demo": demo, "seed": seed})
+    policy.infer({"reset": True, "prompt": prompt, "task": task, "demo": demo, "seed": seed})
     steps, success = 0, False
     while steps < max_steps and not success:
         n = min(executed, max_steps - steps)

@@ -34,6 +34,10 @@ class DataConfig(StrictModel):
     # and gives `dcvla eval` its evaluation episodes and environment (None: a dataset of no benchmark)
     benchmark: SerializeAsAny[BenchmarkConfig] | None = None
     cameras: list[str] | None = None  # image feature keys fed to the VLM, in order (None: all, sorted)
+    # per-task demo camera {task name or instruction: camera key of the demo dataset} (paper §4: the view
+    # that best shows the task); unmapped tasks read the method's demo camera, else the demo dataset's first.
+    # Used by training, dcvla eval, dcvla serve, the MCAP export and the benches (docs/robocasa.md)
+    demo_cameras: dict[str, str] = Field(default_factory=dict)
     state_key: str = "observation.state"  # proprioceptive state feature
     action_key: str = "action"  # action feature
     episodes: list[int] | None = None  # restrict training to these episode indices (None: all)
@@ -50,6 +54,10 @@ class DataConfig(StrictModel):
             raise ValueError("dataset: required unless data.benchmark generates the benchmark")
         if self.synthetic is not None and self.benchmark is not None:
             raise ValueError("set at most one of data.synthetic and data.benchmark (both generate `dataset`)")
+        for key, camera in self.demo_cameras.items():
+            if not key.strip() or not camera.strip():
+                expected = "{task name or instruction: camera key}"
+                raise ValueError(f"demo_cameras: expected {expected}, got {key!r}: {camera!r}")
         return self
 
 

@@ -12,11 +12,14 @@ demo comes from (a dataset episode or a video sent by a client):
 * ``none``: the method reads no demo.
 
 Frames are resized to ``image_size`` with :func:`resize_frames` (bilinear, antialiased; None keeps the
-size) and come out ``(T, 3, h, w)`` uint8.
+size) and come out ``(T, 3, h, w)`` uint8. The camera is :meth:`DemoProcessor.camera_of`'s: the per-task
+camera of ``data.demo_cameras`` (:mod:`framework.data.demo_cameras`), else the request's, else the demo
+dataset's first.
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Literal
 
@@ -25,6 +28,7 @@ import torch
 import torch.nn.functional as F
 
 from framework.core.errors import InvalidInputError, did_you_mean
+from framework.data.demo_cameras import check_demo_cameras, mapped_camera
 
 if TYPE_CHECKING:
     from framework.core.method import DataRequirements, DemoVideo
@@ -90,12 +94,15 @@ class DemoProcessor:
         num_frames: ``T`` frames of ``uniform`` (None otherwise).
         image_size: Square side the frames are resized to (None: as recorded).
         camera: The demo camera asked for (None: the demo dataset's first camera, or the caller's default).
+        demo_cameras: ``((task or instruction, camera), ...)``: ``data.demo_cameras``, the per-task camera
+            that wins over ``camera`` for an episode it names.
     """
 
     mode: DemoMode = "none"
     num_frames: int | None = None
     image_size: int | None = None
     camera: str | None = None
+    demo_cameras: tuple[tuple[str, str], ...] = ()
 
     def __post_init__(self) -> None:
         if self.mode not in DEMO_MODES:
@@ -104,19 +111,28 @@ class DemoProcessor:
             raise ValueError(f"a uniform demo needs num_frames >= 1, got {self.num_frames}")
 
     @classmethod
-    def for_method(cls, requirements: DataRequirements) -> DemoProcessor:
-        """A method's demo processor: its ``demo`` video, else its ``demo_pair`` (whole demo), else none."""
+    def for_method(
+        cls, requirements: DataRequirements, demo_cameras: Mapping[str, str] | None = None
+    ) -> DemoProcessor:
+        """A method's demo processor: its ``demo`` video, else its ``demo_pair`` (whole demo), else none.
+
+        Args:
+            requirements: The method's data requirements.
+            demo_cameras: ``data.demo_cameras`` (``{task or instruction: camera}``; None: none).
+        """
+        cameras = tuple(sorted((demo_cameras or {}).items()))
         if requirements.demo is not None:
-            return cls.for_video(requirements.demo)
+            return cls.for_video(requirements.demo, demo_cameras)
         pair = requirements.demo_pair
         if pair is not None:
-            return cls("all", None, pair.image_size, pair.camera)
+            return cls("all", None, pair.image_size, pair.camera, cameras)
         return cls()
 
     @classmethod
-    def for_video(cls, request: DemoVideo) -> DemoProcessor:
-        """The processor of one video request (a demo, or the robot episode's own video)."""
-        return cls("uniform", int(request.num_frames), request.image_size, request.camera)
+    def for_video(cls, request: DemoVideo, demo_cameras: Mapping[str, str] | None = None) -> DemoProcessor:
+        """The processor of one video request (a demo with ``data.demo_cameras``, or a robot's own video)."""
+        cameras = tuple(sorted((demo_cameras or {}).items()))
+        return cls("uniform", int(request.num_frames), request.image_size, request.camera, cameras)
 
     @property
     def needs_demo(self) -> bool:
@@ -132,17 +148,28 @@ class DemoProcessor:
             return np.arange(length, dtype=np.int64)
         raise ValueError("this method reads no demo")
 
-    def camera_of(self, dataset: LeRobotV3Dataset, default: str | None = None) -> str:
-        """The camera of ``dataset`` the demo frames come from.
+    def camera_of(
+        self, dataset: LeRobotV3Dataset, default: str | None = None, names: Iterable[str] = ()
+    ) -> str:
+        """The camera of ``dataset`` the demo frames of an episode come from.
+
+        The ``demo_cameras`` camera of the first of ``names`` it maps, else the request's camera, else
+        ``default``, else the dataset's first camera.
 
         Args:
             dataset: The demo dataset (or the robot dataset, for a robot video).
             default: The camera when the request names none (None: the dataset's first camera).
+            names: The episode's task name(s) and instruction, most specific first
+                (:func:`framework.data.demo_cameras.episode_names`).
 
         Raises:
-            InvalidInputError: The dataset has no such camera (the message lists its cameras).
+            InvalidInputError: ``data.demo_cameras`` names a camera the dataset does not have; the dataset
+                has no such camera (both messages list its cameras).
         """
-        return pick_camera(dataset, self.camera, default)
+        if self.demo_cameras:
+            check_demo_cameras(dict(self.demo_cameras), dataset.root, list(dataset.camera_keys))
+        mapped = mapped_camera(dict(self.demo_cameras), names)
+        return pick_camera(dataset, mapped if mapped is not None else self.camera, default)
 
     def from_video(self, video: np.ndarray) -> torch.Tensor:
         """The method's frames of a whole demo video.

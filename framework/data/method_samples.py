@@ -13,8 +13,8 @@ from __future__ import annotations
 import logging
 import time
 from collections import OrderedDict
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -51,6 +51,7 @@ class SampleSource:
         episodes: Robot episodes to use (None: all).
         cache_demo_features: Cache frozen-encoder features and frame labels on disk.
         cache_dir: The feature cache root.
+        demo_cameras: ``data.demo_cameras``: ``{task or instruction: demo camera}`` (empty: none).
     """
 
     dataset: LeRobotV3Dataset
@@ -65,6 +66,7 @@ class SampleSource:
     episodes: Sequence[int] | None
     cache_demo_features: bool
     cache_dir: Path
+    demo_cameras: Mapping[str, str] = field(default_factory=dict)
 
 
 class MethodSamples(Dataset):
@@ -204,16 +206,22 @@ def _encode_once(
 def _precompute_demo_features(
     samples: TrainingSamples, encoder: torch.nn.Module, cache_dir: Path, device: torch.device | str
 ) -> dict[int, Path]:
-    """Encode every demo paired with ``samples``' episodes once (skipping cached ones)."""
+    """Encode every demo paired with ``samples``' episodes once (skipping cached ones).
+
+    The cache key folds in each episode's demo camera (``data.demo_cameras`` may give tasks other views).
+    """
     from framework.data.demo_cache import demo_feature_key
 
     assert samples.demo is not None
-    key = demo_feature_key(encoder.cache_key(), samples.demo_camera, samples.demo.image_size)
-    sources = {}
+    by_camera: dict[str, dict[int, tuple[Path, int]]] = {}
     for episode in samples.episode_indices:
         source, demo_episode = samples.demo_source(episode)
-        sources[episode] = (source.root, demo_episode)
-    return _encode_once(encoder, cache_dir, key, sources, samples.demo_frames, device, "demo")
+        by_camera.setdefault(samples.demo_camera_of(episode), {})[episode] = (source.root, demo_episode)
+    files: dict[int, Path] = {}
+    for camera, sources in by_camera.items():
+        key = demo_feature_key(encoder.cache_key(), camera, samples.demo.image_size)
+        files.update(_encode_once(encoder, cache_dir, key, sources, samples.demo_frames, device, "demo"))
+    return files
 
 
 def _precompute_robot_features(
@@ -406,6 +414,7 @@ def method_samples(
                 robot_video=robot_request,
                 demo_pair=pair,
                 demo_dataset=source.demo_dataset,
+                demo_cameras=source.demo_cameras,
             )
         except (KeyError, ValueError) as exc:
             message = exc.args[0] if exc.args else str(exc)

@@ -27,7 +27,7 @@ the ``*_is_pad`` mask: padded action rows repeat the last action and losses shou
 from __future__ import annotations
 
 from collections import OrderedDict
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -49,8 +49,9 @@ from framework.core.keys import (
     ROBOT_FRAMES,
     STATE,
 )
-from framework.core.method import DemoFramePair, DemoVideo, ExtraFeature
-from framework.data.demos import DemoProcessor, pick_camera, resize_frames
+from framework.core.method import DataRequirements, DemoFramePair, DemoVideo, ExtraFeature
+from framework.data.demo_cameras import dataset_episode_names
+from framework.data.demos import DemoProcessor, resize_frames
 from framework.data.lerobot_v3 import LeRobotV3Dataset
 from framework.data.normalize import Normalizer
 
@@ -176,6 +177,9 @@ class TrainingSamples(Dataset):
         demo_pair: Demo frame-pair request (None: no ``demo_pair``).
         demo_dataset: The paired demo dataset, paired through its ``meta/pairing.json`` (None: each robot
             episode is its own demo).
+        demo_cameras: ``data.demo_cameras``: ``{task or instruction: demo camera}``; a robot episode whose
+            names (:func:`framework.data.demo_cameras.episode_names`) it maps reads its demo (and demo
+            pairs) from that camera, the others from the request's camera or the demo dataset's first.
     """
 
     def __init__(
@@ -194,8 +198,10 @@ class TrainingSamples(Dataset):
         cache_episodes: int = 256,
         demo_pair: DemoFramePair | None = None,
         demo_dataset: LeRobotV3Dataset | None = None,
+        demo_cameras: Mapping[str, str] | None = None,
     ) -> None:
         self.dataset = dataset
+        self.demo_cameras = dict(demo_cameras or {})
         self.cameras = list(cameras)
         self.state_key, self.action_key = state_key, action_key
         self.action_horizon = int(action_horizon)
@@ -222,12 +228,15 @@ class TrainingSamples(Dataset):
         if demo is not None:
             if demo.num_frames < 1:
                 raise ValueError(f"DemoVideo.num_frames must be >= 1, got {demo.num_frames}")
-            self._demo_processor = DemoProcessor.for_video(demo)
-            self._demo_camera, self._demo_of = self._pair_demos(demo.camera)
+            self._demo_processor = DemoProcessor.for_video(demo, self.demo_cameras)
+            self._demo_camera, self._demo_of = self._pair_demos(self._demo_processor)
         if demo_pair is not None:
             if demo_pair.interval < 0:
                 raise ValueError(f"DemoFramePair.interval must be >= 0, got {demo_pair.interval}")
-            self._pair_camera, self._pair_of = self._pair_demos(demo_pair.camera)
+            pair_processor = DemoProcessor.for_method(
+                DataRequirements(demo_pair=demo_pair), self.demo_cameras
+            )
+            self._pair_camera, self._pair_of = self._pair_demos(pair_processor)
         if robot_video is not None:
             self._setup_robot_video(robot_video)
         self._cache: OrderedDict[int, dict[str, np.ndarray]] = OrderedDict()
@@ -257,12 +266,22 @@ class TrainingSamples(Dataset):
         if clash:
             raise ValueError(f"extra sample keys {clash} collide with other sample keys")
 
-    def _pair_demos(self, camera: str | None) -> tuple[str, dict[int, tuple[LeRobotV3Dataset, int]]]:
-        """The demo camera and ``{robot episode: (demo dataset, demo episode)}`` of a demo request."""
+    def _pair_demos(
+        self, processor: DemoProcessor
+    ) -> tuple[dict[int, str], dict[int, tuple[LeRobotV3Dataset, int]]]:
+        """``{robot episode: demo camera}`` and ``{robot episode: (demo dataset, demo episode)}``.
+
+        Each robot episode's camera is ``processor.camera_of`` the robot episode's names (its paired demo
+        shows the same task).
+        """
         demo_dataset = self.demo_dataset
         source = demo_dataset if demo_dataset is not None else self.dataset
-        camera = pick_camera(source, camera)
-        return camera, pair_episodes(self.dataset, demo_dataset, self.episode_indices)
+        names = dataset_episode_names(self.dataset) if self.demo_cameras else None
+        cameras = {
+            e: processor.camera_of(source, names=names[e] if names is not None else ())
+            for e in self.episode_indices
+        }
+        return cameras, pair_episodes(self.dataset, demo_dataset, self.episode_indices)
 
     def _setup_robot_video(self, request: DemoVideo) -> None:
         if request.num_frames < 1:
@@ -314,12 +333,11 @@ class TrainingSamples(Dataset):
             self._cache.popitem(last=False)
         return cached
 
-    @property
-    def demo_camera(self) -> str:
-        """The demo dataset's camera the demo frames come from (needs a demo request)."""
+    def demo_camera_of(self, episode: int) -> str:
+        """The demo dataset's camera robot ``episode``'s demo frames come from (needs a demo request)."""
         if self.demo is None:
             raise RuntimeError("these samples were built without a demo request")
-        return self._demo_camera
+        return self._demo_camera[episode]
 
     def demo_source(self, episode: int) -> tuple[LeRobotV3Dataset, int]:
         """The dataset and episode index of the demo paired with robot ``episode`` (needs a demo request)."""
@@ -337,7 +355,7 @@ class TrainingSamples(Dataset):
         cached = self._demo_cache.get(episode)
         if cached is None:
             source, demo_ep = self._demo_of[episode]
-            cached = self._demo_processor.from_dataset(source, demo_ep, self._demo_camera)
+            cached = self._demo_processor.from_dataset(source, demo_ep, self._demo_camera[episode])
             self._demo_cache[episode] = cached
             while len(self._demo_cache) > 32:
                 self._demo_cache.popitem(last=False)
@@ -377,7 +395,7 @@ class TrainingSamples(Dataset):
         )
         unique, inverse = np.unique(np.asarray(idx, dtype=np.int64), return_inverse=True)
         return resize_frames(
-            source.read_frames(self._pair_camera, demo_ep, unique)[inverse], request.image_size
+            source.read_frames(self._pair_camera[episode], demo_ep, unique)[inverse], request.image_size
         )
 
     @staticmethod

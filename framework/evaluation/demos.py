@@ -6,7 +6,9 @@ processor training uses (:class:`framework.data.demos.DemoProcessor`): ``num_fra
 episode length its progress mapping needs: ``L_demo`` times the median robot / demo length ratio of the
 training pairs of the same demo kind), nothing for neither (``no_demo``).
 
-The camera is the request's or the demo dataset's first camera, as in training; ``Demo.episode`` lets
+The camera is chosen as in training (:meth:`framework.data.demos.DemoProcessor.camera_of`): the
+``data.demo_cameras`` camera of the evaluation episode's task or instruction (:func:`episode_names`), else
+the request's, else the demo dataset's first; ``Demo.episode`` lets
 :meth:`framework.inference.BatchedPolicy.start` reuse the training demo-feature cache.
 """
 
@@ -14,6 +16,7 @@ from __future__ import annotations
 
 import json
 import logging
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -47,26 +50,46 @@ class DemoSource:
         root: The evaluation demo dataset (e.g. the tabletop's ``<benchmark>/eval/demos_gr1``).
         training_pairs: ``(robot dataset, demo dataset)`` of the training pairs of the same demo kind (they
             give the length ratio of demo pairs; :meth:`~framework.core.benchmark.Benchmark.training_pairs`).
+        demo_cameras: The run's ``data.demo_cameras`` (``{task or instruction: camera}``; None: none).
+
+    Raises:
+        InvalidInputError: ``demo_cameras`` names a camera the evaluation demo dataset does not have.
     """
 
-    def __init__(self, requirements: DataRequirements, root: Path, training_pairs: tuple[Path, Path]) -> None:
+    def __init__(
+        self,
+        requirements: DataRequirements,
+        root: Path,
+        training_pairs: tuple[Path, Path],
+        demo_cameras: Mapping[str, str] | None = None,
+    ) -> None:
         self.root = Path(root)
-        self.processor = DemoProcessor.for_method(requirements)
-        self.camera: str | None = None
+        self.processor = DemoProcessor.for_method(requirements, demo_cameras)
+        self.camera: str | None = None  # the default camera (of an episode no demo_cameras key names)
         self._dataset = None
         if self.processor.needs_demo:  # a method without a demo opens no demo dataset (until a video does)
             self.camera = self.processor.camera_of(self.dataset)
         pairs = self.processor.mode == "all"  # progress-mapped demo pairs need the expected robot length
         self.length_ratio = _length_ratio(*map(Path, training_pairs)) if pairs else None
 
-    def demo(self, episode: int) -> Demo:
-        """The demo of evaluation-demo ``episode`` as the method consumes it."""
+    def camera_for(self, names: Sequence[str] = ()) -> str:
+        """The demo camera of an evaluation episode named ``names`` (:func:`episode_names`)."""
+        return self.processor.camera_of(self.dataset, names=names)
+
+    def demo(self, episode: int, names: Sequence[str] = ()) -> Demo:
+        """The demo of evaluation-demo ``episode`` as the method consumes it.
+
+        Args:
+            episode: The episode of the evaluation demo dataset.
+            names: The evaluation episode's task and instruction (:func:`episode_names`), which pick its
+                ``data.demo_cameras`` camera.
+        """
         if not self.processor.needs_demo:
             return Demo(None, None, None)
-        assert self.camera is not None
-        frames = self.processor.from_dataset(self.dataset, episode, self.camera)
+        camera = self.camera_for(names)
+        frames = self.processor.from_dataset(self.dataset, episode, camera)
         if self.processor.mode == "uniform":
-            return Demo(frames, (self.root, episode, self.camera), None)
+            return Demo(frames, (self.root, episode, camera), None)
         assert self.length_ratio is not None
         return Demo(frames, None, max(1, round(len(frames) * self.length_ratio)))
 
@@ -79,11 +102,19 @@ class DemoSource:
             self._dataset = open_dataset(self.root)
         return self._dataset
 
-    def raw_frames(self, episode: int) -> np.ndarray:
+    def raw_frames(self, episode: int, names: Sequence[str] = ()) -> np.ndarray:
         """The whole demo at its native size, ``(L, H, W, 3)`` uint8 (for rollout videos)."""
-        camera = self.camera or next(iter(self.dataset.camera_keys))
+        camera = self.camera_for(names) if self.processor.needs_demo else next(iter(self.dataset.camera_keys))
         length = self.dataset.episode(episode).length
         return self.dataset.read_frames(camera, episode, np.arange(length))
+
+
+def episode_names(episode: EvalEpisode) -> tuple[str, ...]:
+    """``(task, instruction)`` of an evaluation episode: the names ``data.demo_cameras`` may map.
+
+    After :func:`swap_demos` the camera still follows the evaluated episode's task.
+    """
+    return tuple(name for name in (episode.task, episode.instruction) if name)
 
 
 def _length_ratio(robot_root: Path, demo_root: Path) -> float:

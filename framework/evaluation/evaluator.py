@@ -148,7 +148,10 @@ def evaluate(
         **({"swapped_demos": True} if swapped_demos else {}),
     }
     source = DemoSource(
-        policy.policy.method.data_requirements(), bench.eval_demo_root(demos), bench.training_pairs(demos)
+        policy.policy.method.data_requirements(),
+        bench.eval_demo_root(demos),
+        bench.training_pairs(demos),
+        data.demo_cameras,
     )
     rec.check_settings(eval_dir, settings, overwrite)
     wanted = {e.key for e in episodes}
@@ -238,9 +241,10 @@ def _write_video(
     eval_dir: Path, result: EpisodeResult, cameras: tuple[str, ...], source: DemoSource, fps: int
 ) -> None:
     """``videos/<task>_seed<seed>.mp4`` of a recorded episode (written before its record)."""
+    from framework.evaluation.demos import episode_names
     from framework.evaluation.videos import compose_frames, write_video
 
-    demo = source.raw_frames(result.episode.demo_episode)
+    demo = source.raw_frames(result.episode.demo_episode, episode_names(result.episode))
     frames = compose_frames(result.frames, cameras, demo, result.traces, result.success, result.failure)
     path = eval_dir / rec.VIDEOS / f"{result.episode.task}_seed{result.episode.seed}.mp4"
     write_video(path, frames, fps)

@@ -19,7 +19,7 @@ import numpy as np
 
 from framework.core.benchmark import EvalEpisode
 from framework.core.errors import DcvlaError, InvalidInputError
-from framework.evaluation.demos import DemoSource
+from framework.evaluation.demos import DemoSource, episode_names
 from framework.evaluation.workers import InlineWorker, ProcessWorker, Worker, WorkerDied, wait_ready
 from framework.inference import BatchedPolicy, EpisodeSession
 
@@ -146,7 +146,7 @@ class Rollouts:
             )
 
     def _start(self, worker: Worker, episode: EvalEpisode) -> _Active:
-        demo = self.demos.demo(episode.demo_episode)
+        demo = self.demos.demo(episode.demo_episode, episode_names(episode))
         session = self.policy.start(
             episode.instruction, demo.frames, demo.episode, demo.episode_length, seed=episode.noise_seed
         )

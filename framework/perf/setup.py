@@ -193,20 +193,24 @@ def build_subject(raw: dict[str, Any], batch_size: int, device: torch.device | s
 def demo_input(subject: Subject, episode: int = 0) -> tuple[torch.Tensor | None, int | None]:
     """The demo of robot ``episode``'s paired demonstration as :meth:`BatchedPolicy.start` takes it.
 
-    Sampled by the demo processor training and evaluation use (:class:`framework.data.demos.DemoProcessor`):
+    Sampled by the demo processor training and evaluation use (:class:`framework.data.demos.DemoProcessor`,
+    camera included: ``data.demo_cameras`` of the robot episode's task):
     ``num_frames`` uniform frames for a ``demo`` request, the whole demo for a ``demo_pair`` request (with
     the robot episode's length as the expected length), nothing for neither.
 
     Returns:
         ``(frames (T, 3, h, w) uint8 or None, expected episode length or None)``.
     """
+    from framework.data.demo_cameras import episode_names
     from framework.data.demos import DemoProcessor
     from framework.data.samples import pair_episodes
 
-    processor = DemoProcessor.for_method(subject.policy.method.data_requirements())
+    demo_cameras = subject.data.config.data.demo_cameras
+    processor = DemoProcessor.for_method(subject.policy.method.data_requirements(), demo_cameras)
     if not processor.needs_demo:
         return None, None
     robot = subject.data.dataset
     dataset, demo_episode = pair_episodes(robot, subject.data.demo_dataset, [episode])[episode]
-    frames = processor.from_dataset(dataset, demo_episode, processor.camera_of(dataset))
+    camera = processor.camera_of(dataset, names=episode_names(robot, episode))
+    frames = processor.from_dataset(dataset, demo_episode, camera)
     return frames, None if processor.mode == "uniform" else robot.episode(episode).length

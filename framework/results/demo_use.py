@@ -168,6 +168,7 @@ def probe_states(run_dir: Path, policy: Any, episodes: int, seed: int = 0) -> li
         seed: Seed of the frames and swaps.
     """
     from framework.config.loader import load_experiment
+    from framework.data.demo_cameras import dataset_episode_names
     from framework.data.demos import DemoProcessor
     from framework.data.samples import pair_episodes
     from framework.rundir.layout import CONFIG_FILE
@@ -181,8 +182,9 @@ def probe_states(run_dir: Path, policy: Any, episodes: int, seed: int = 0) -> li
     picks = sorted(
         {held_out[int(i)] for i in np.linspace(0, len(held_out) - 1, min(episodes, len(held_out)))}
     )
-    processor = DemoProcessor.for_method(policy.policy.method.data_requirements())
+    processor = DemoProcessor.for_method(policy.policy.method.data_requirements(), data.demo_cameras)
     pairs = pair_episodes(robot, demo_dataset, picks) if processor.needs_demo else {}
+    names = dataset_episode_names(robot) if data.demo_cameras else None
     rng = np.random.default_rng(seed)
     cameras = list(policy.meta["cameras"])
     state_key = policy.meta["state_key"]
@@ -191,7 +193,7 @@ def probe_states(run_dir: Path, policy: Any, episodes: int, seed: int = 0) -> li
         if not processor.needs_demo:
             return Demo(None, None, None)
         dataset, demo_episode = pairs[episode]
-        camera = processor.camera_of(dataset)
+        camera = processor.camera_of(dataset, names=names[episode] if names is not None else ())
         frames = processor.from_dataset(dataset, demo_episode, camera)
         if processor.mode == "uniform":
             return Demo(frames, (Path(dataset.root), demo_episode, camera), None)

@@ -18,18 +18,23 @@ from framework.data.mcap_io.exporter import EpisodeSource, export_mcap
 
 
 def episode_demo(config: Any, source: EpisodeSource, policy: Any) -> tuple[Any, bool]:
-    """The demo the method trained with for this episode: (frames or None, whether traces can be asked)."""
+    """The demo the method trained with for this episode: (frames or None, whether traces can be asked).
+
+    Its camera is training's: the ``data.demo_cameras`` camera of the episode's task, else the default.
+    """
+    from framework.data.demo_cameras import episode_names
     from framework.data.demos import DemoProcessor
     from framework.data.lerobot_v3 import LeRobotV3Dataset
     from framework.data.samples import pair_episodes
 
     requirements = policy.policy.method.data_requirements()
-    processor = DemoProcessor.for_method(requirements)
+    processor = DemoProcessor.for_method(requirements, config.data.demo_cameras)
     if processor.mode != "uniform":
         return None, requirements.demo_pair is None  # demo-pair methods (UniSkill) predict no traces
     demo = LeRobotV3Dataset(config.data.demo_dataset) if config.data.demo_dataset else None
     dataset, episode = pair_episodes(source.dataset, demo, [source.episode])[source.episode]
-    return processor.from_dataset(dataset, episode, processor.camera_of(dataset)), True
+    camera = processor.camera_of(dataset, names=episode_names(source.dataset, source.episode))
+    return processor.from_dataset(dataset, episode, camera), True
 
 
 def predict_traces(

@@ -82,24 +82,28 @@ class PolicyClient:
         images: dict[str, np.ndarray] | None = None,
         state: np.ndarray | None = None,
         executed: int | None = None,
+        task: str | None = None,
     ) -> dict[str, Any]:
         """Start an episode; with ``images`` and ``state`` the reply also holds the first chunk.
 
         Args:
             prompt: The instruction.
-            demo: ``(T, H, W, 3)`` uint8 demonstration (needed when ``metadata["needs_demo"]``).
+            demo: ``(T, H, W, 3)`` uint8 demonstration (needed when ``metadata["needs_demo"]``), or
+                ``{camera key: video}``: the server keeps the task's demo view (``metadata["demo_cameras"]``,
+                else ``metadata["demo_camera"]``).
             episode_length: Expected episode length in steps.
             seed: Seed of the episode's sampling noise.
             images: Camera name -> ``(H, W, 3)`` uint8 of the first observation.
             state: ``(S,)`` float state of the first observation.
             executed: Actions of the first chunk executed before the next request (None: H).
+            task: The task name (with ``prompt``, it picks the view of a multi-view demo).
 
         Returns:
             ``{"reset": True, "episode", "step", ...}`` plus ``"actions"`` ``(H, A)`` when an observation
             was sent.
         """
         message: dict[str, Any] = {"reset": True, "prompt": prompt}
-        optional = {"demo": demo, "episode_length": episode_length, "seed": seed}
+        optional = {"demo": demo, "episode_length": episode_length, "seed": seed, "task": task}
         optional.update({"images": images, "state": state, "executed": executed})
         message.update({k: v for k, v in optional.items() if v is not None})
         return self.request(message)

@@ -102,7 +102,8 @@ def load_policy(
         from framework.inference.precision import to_inference_dtype
 
         to_inference_dtype(model.eval(), WEIGHT_DTYPES[weights_dtype])
-    demo = DemoProcessor.for_method(model.method.data_requirements())
+    demo_cameras = dict(meta.get("demo_cameras") or {})
+    demo = DemoProcessor.for_method(model.method.data_requirements(), demo_cameras)
     spec = ServingSpec(
         run=str(meta.get("run", meta["run_name"])),
         method=model.method.config.type,
@@ -117,5 +118,7 @@ def load_policy(
         demo_num_frames=demo.num_frames,
         demo_image_size=demo.image_size,
         max_batch=max_batch,
+        demo_camera=(demo.camera or meta.get("demo_dataset_camera")) if demo.needs_demo else None,
+        demo_cameras=demo.demo_cameras,
     )
     return policy, spec

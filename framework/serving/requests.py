@@ -18,7 +18,7 @@ from framework.serving.frames import fit_image
 from framework.serving.spec import ProtocolError, ServingSpec
 
 STEP_KEYS = ("images", "state", "executed")
-RESET_KEYS = ("reset", "prompt", "demo", "episode_length", "seed", *STEP_KEYS)
+RESET_KEYS = ("reset", "prompt", "task", "demo", "episode_length", "seed", *STEP_KEYS)
 _MAX_SEED = 2**63 - 1
 
 
@@ -43,11 +43,14 @@ class ResetRequest:
 
     Attributes:
         prompt: The language instruction.
-        demo: ``(T, H, W, 3)`` uint8 demonstration video as sent (None: the method uses none).
+        demo: ``(T, H, W, 3)`` uint8 demonstration video as sent, or the view of the task's demo camera
+            when several were sent (None: the method uses none).
         episode_length: Expected robot episode length in steps (None: unknown).
         seed: Seed of the episode's sampling noise (None: the server's base seed plus episodes started).
         observation: The first observation, answered with actions (None: answered with reset info).
         demo_ignored: A demo was sent to a method that uses none.
+        task: The task name the client gave (None: none; picks the demo view with the prompt).
+        demo_camera: The view picked from a multi-view demo (None: one video was sent).
     """
 
     prompt: str
@@ -56,6 +59,8 @@ class ResetRequest:
     seed: int | None
     observation: Observation | None
     demo_ignored: bool = False
+    task: str | None = None
+    demo_camera: str | None = None
 
 
 @dataclass
@@ -138,27 +143,57 @@ def _parse_observation(message: dict, spec: ServingSpec) -> Observation:
     return Observation(_parse_images(message["images"], spec), _parse_state(message["state"], spec), executed)
 
 
-def _parse_demo(value: Any, spec: ServingSpec) -> np.ndarray:
+def _parse_demo(value: Any, spec: ServingSpec, field: str = "demo") -> np.ndarray:
     expected = "a (T, H, W, 3) uint8 video with T >= 1"
     if not isinstance(value, np.ndarray):
-        raise ProtocolError("demo", f"expected {expected}, got {_describe(value)}")
+        raise ProtocolError(field, f"expected {expected}, got {_describe(value)}")
     if value.dtype != np.uint8:
-        raise ProtocolError("demo", f"expected {expected}, got dtype {value.dtype}")
+        raise ProtocolError(field, f"expected {expected}, got dtype {value.dtype}")
     if value.ndim != 4 or value.shape[-1] != 3 or min(value.shape) < 1:
         hint = " (channels first? send (T, H, W, 3))" if value.ndim == 4 and value.shape[1] == 3 else ""
-        raise ProtocolError("demo", f"expected {expected}, got shape {value.shape}{hint}")
+        raise ProtocolError(field, f"expected {expected}, got shape {value.shape}{hint}")
     return value
 
 
+def _pick_view(views: dict, task: str | None, prompt: str, spec: ServingSpec) -> tuple[Any, str]:
+    """The view of a multi-view demo (``{camera: video}``) that training read for this task."""
+    camera = spec.demo_camera_for(task, prompt)
+    if camera is None:
+        raise ProtocolError(
+            "demo", "this run records no demo camera: send one (T, H, W, 3) video instead of a dict of views"
+        )
+    if camera not in views:
+        sent = ", ".join(map(str, views)) or "none"
+        raise ProtocolError(
+            "demo",
+            f"no view {camera!r}, the demo camera of task {task or prompt!r} (data.demo_cameras, else the "
+            f"default {spec.demo_camera!r}); views sent: {sent}",
+        )
+    return views[camera], camera
+
+
 def parse_reset(message: dict, spec: ServingSpec) -> ResetRequest:
-    """A reset request (``"reset": True``), validated against ``spec``."""
+    """A reset request (``"reset": True``), validated against ``spec``.
+
+    ``demo`` is one video, or ``{camera key: video}``: then the server keeps the view of the task's demo
+    camera (:meth:`ServingSpec.demo_camera_for` of ``task`` and ``prompt``), as training read it.
+    """
     _check_keys(message, RESET_KEYS, "reset")
     prompt = message.get("prompt")
     if not isinstance(prompt, str) or not prompt.strip():
         raise ProtocolError("prompt", f"expected a non-empty instruction string, got {_describe(prompt)}")
-    demo, ignored = message.get("demo"), False
+    task = message.get("task")
+    if task is not None and (not isinstance(task, str) or not task.strip()):
+        raise ProtocolError("task", f"expected a non-empty task name string, got {_describe(task)}")
+    demo, ignored, camera = message.get("demo"), False, None
+    if isinstance(demo, dict) and spec.needs_demo:
+        demo, camera = _pick_view(demo, task, prompt, spec)
+    if isinstance(demo, dict):
+        demo = next(iter(demo.values()), None)  # a method without a demo: only noted as ignored below
+        if demo is None:
+            raise ProtocolError("demo", "expected a (T, H, W, 3) uint8 video or {camera: video}, got {}")
     if demo is not None:
-        demo = _parse_demo(demo, spec)
+        demo = _parse_demo(demo, spec, "demo" if camera is None else f"demo[{camera!r}]")
         if not spec.needs_demo:
             demo, ignored = None, True
     elif spec.needs_demo:
@@ -170,7 +205,7 @@ def parse_reset(message: dict, spec: ServingSpec) -> ResetRequest:
     observation = None
     if any(k in message for k in STEP_KEYS):
         observation = _parse_observation(message, spec)
-    return ResetRequest(prompt, demo, length, seed, observation, ignored)
+    return ResetRequest(prompt, demo, length, seed, observation, ignored, task, camera)
 
 
 def parse_request(message: Any, spec: ServingSpec) -> ResetRequest | StepRequest:

@@ -174,6 +174,7 @@ class PolicyServer:
             "episode": state.episodes,
             "demo_frames": demo_frames,
             "demo_ignored": request.demo_ignored,
+            "demo_camera": request.demo_camera,
         }
         if request.observation is None:
             return {**info, "step": 0, "server_timing": {"reset_ms": reset_ms}}

@@ -48,6 +48,9 @@ class ServingSpec:
         demo_num_frames: Frames kept from a demo (``"uniform"`` only).
         demo_image_size: Square side demo frames are resized to (None: kept as sent).
         max_batch: Most step requests answered by one forward pass.
+        demo_camera: The demo view of a task ``demo_cameras`` does not map (the method's demo camera, else
+            the training demo dataset's first; None: not recorded by the run).
+        demo_cameras: ``((task or instruction, camera), ...)``: the run's ``data.demo_cameras``.
     """
 
     run: str
@@ -63,6 +66,8 @@ class ServingSpec:
     demo_num_frames: int | None
     demo_image_size: int | None
     max_batch: int = 1
+    demo_camera: str | None = None
+    demo_cameras: tuple[tuple[str, str], ...] = ()
 
     @property
     def needs_demo(self) -> bool:
@@ -75,6 +80,17 @@ class ServingSpec:
         from framework.data.demos import DemoProcessor
 
         return DemoProcessor(self.demo_mode, self.demo_num_frames, self.demo_image_size)
+
+    def demo_camera_for(self, task: str | None, prompt: str) -> str | None:
+        """The demo view training read for an episode of ``task`` (if given) and instruction ``prompt``.
+
+        As :meth:`framework.data.demos.DemoProcessor.camera_of`: the ``demo_cameras`` camera of the task,
+        else of the instruction, else :attr:`demo_camera`.
+        """
+        from framework.data.demo_cameras import mapped_camera
+
+        mapped = mapped_camera(dict(self.demo_cameras), [n for n in (task, prompt) if n])
+        return mapped if mapped is not None else self.demo_camera
 
     def camera_aliases(self) -> dict[str, str]:
         """``{short name: camera key}`` for keys under ``observation.images.`` whose short name is unique."""
@@ -104,5 +120,7 @@ class ServingSpec:
             "demo_mode": self.demo_mode,
             "demo_num_frames": self.demo_num_frames,
             "demo_image_size": self.demo_image_size,
+            "demo_camera": self.demo_camera,
+            "demo_cameras": dict(self.demo_cameras),
             "max_batch": self.max_batch,
         }

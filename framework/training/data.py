@@ -17,6 +17,7 @@ from torch.utils.data import Dataset
 
 from framework.core.benchmark import benchmark_for
 from framework.core.errors import InvalidInputError
+from framework.data.demo_cameras import check_demo_cameras
 from framework.data.meta import camera_image_size
 
 if TYPE_CHECKING:
@@ -132,6 +133,7 @@ class TrainingData:
             normalization=data.normalization,
             embodiment_id=data.embodiment_id,
             episodes=data.episodes,
+            demo_cameras=dict(data.demo_cameras),
             cache_demo_features=data.cache_demo_features,
             cache_dir=Path(data.demo_cache_dir) if data.demo_cache_dir else default_cache_dir(),
         )
@@ -165,6 +167,9 @@ class TrainingData:
             "embodiment_id": data.embodiment_id,
             "fps": self.dataset.fps,
             "camera_size": self._camera_size(),
+            # the per-task demo camera and the demo dataset's first camera (the server's default view)
+            "demo_cameras": dict(data.demo_cameras),
+            "demo_dataset_camera": next(iter((self.demo_dataset or self.dataset).camera_keys), None),
         }
 
     def _camera_size(self) -> list[int] | None:
@@ -223,6 +228,8 @@ def build_training_data(config: ExperimentConfig) -> TrainingData:
             "or add a data.synthetic section to generate one"
         )
     dataset, demo_dataset = open_datasets(data)
+    demos = demo_dataset or dataset
+    check_demo_cameras(data.demo_cameras, demos.root, list(demos.camera_keys))
     cameras = list(data.cameras) if data.cameras is not None else sorted(dataset.camera_keys)
     missing = [c for c in cameras if c not in dataset.camera_keys]
     if missing or not cameras:
