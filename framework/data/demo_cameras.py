@@ -5,8 +5,8 @@ RoboCasa-DC). ``data.demo_cameras`` maps a task to a camera key of the demo data
 
     data:
       demo_cameras:
-        CloseDrawer: video.right_view        # a task name ...
-        open the microwave door: video.left_view   # ... or an instruction
+        CloseDrawer: observation.images.right_view   # a task name ...
+        open the microwave door: observation.images.left_view   # ... or an instruction
 
 A key matches an episode when it is one of the episode's names (:func:`episode_names` in training and
 export; the evaluation episode's task and instruction in ``dcvla eval``; a reset's ``task`` and ``prompt``

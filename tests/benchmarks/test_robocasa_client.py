@@ -74,7 +74,8 @@ class ServedPolicy:
         return self.client.metadata
 
     def infer(self, message: dict) -> dict:
-        self.requests.append({k: v for k, v in message.items() if k in ("reset", "prompt", "executed")})
+        kept = ("reset", "prompt", "task", "executed")
+        self.requests.append({k: v for k, v in message.items() if k in kept})
         return self.client.request(message)
 
 
@@ -128,6 +129,8 @@ def test_client_loop_against_dcvla_serve_writes_eval_records(tmp_path: Path, tin
         summary = client.evaluate(policy, sim, lambda task, seed: demo, run_dir, **kwargs)
         resets = [r for r in policy.requests if r.get("reset")]
         assert len(resets) == 4 and resets[0]["prompt"] == "CloseDrawer: pick up the block"
+        # the task name travels with the reset (it picks the view of a multi-view demo: data.demo_cameras)
+        assert [r["task"] for r in resets] == ["CloseDrawer", "CloseDrawer", "TurnOffStove", "TurnOffStove"]
         assert [r["executed"] for r in policy.requests[1:3]] == [4, 2]  # 6 steps: a chunk of 4, then 2
         assert sim.seeds == [0, 1, 0, 1]
 
