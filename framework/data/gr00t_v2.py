@@ -19,7 +19,13 @@ What it presents on top of the stored columns:
 - ``task_index``: the instruction column (``annotation.human.action.task_description`` when
   modality.json declares it, else the stored ``task_index``), indexing ``tasks``;
 - cameras under their stored keys (``observation.images.<name>``); ``read_frames`` also takes the
-  modality alias ``video.<name>``.
+  modality alias ``video.<name>``. The cameras are modality.json's ``video`` entries, as GR00T's loader
+  takes them (a ``dtype: video`` feature of info.json that modality.json does not list, e.g.
+  ``observation.images.egoview`` of NVIDIA's ``robot_sim.PickNPlace``, has no files and is left out);
+  without a ``video`` section, every camera feature of info.json;
+- frames by timestamp: row ``f`` shows the video frame at its parquet ``timestamp`` (as lerobot decodes;
+  ``robot_sim.PickNPlace``'s timestamps start at 0.05 s, its videos at 0), or at ``f / fps`` without a
+  ``timestamp`` column.
 """
 
 from __future__ import annotations
@@ -112,6 +118,7 @@ class Gr00tV2Dataset(EpisodicDataset):
         ):
             raise DatasetError(self.root / INFO_PATH, "video features are declared but video_path is missing")
         self.modality: Modality = load_modality(self.root, self.info["features"])
+        self._cameras = self._modality_cameras()
         self._tasks = _load_tasks(self.root)
         self._episodes = self._load_episodes()
         check_totals(self.root, self.info, self._episodes)
@@ -139,13 +146,34 @@ class Gr00tV2Dataset(EpisodicDataset):
         self.__dict__.update(state)
         self._init_caches()
 
+    def _modality_cameras(self) -> list[str]:
+        """Camera features in info.json order: those modality.json's ``video`` section lists (or all)."""
+        stored = [k for k, f in self.info["features"].items() if f["dtype"] in CAMERA_DTYPES]
+        listed = set(self.modality.videos.values())
+        return [k for k in stored if k in listed] if listed else stored
+
+    @property
+    def video_keys(self) -> list[str]:
+        """Camera features stored as mp4 (modality.json's video list)."""
+        return [k for k in self._cameras if self.info["features"][k]["dtype"] == "video"]
+
+    @property
+    def image_keys(self) -> list[str]:
+        """Camera features stored as images in the parquet files (modality.json's video list)."""
+        return [k for k in self._cameras if self.info["features"][k]["dtype"] == "image"]
+
+    @property
+    def camera_keys(self) -> list[str]:
+        """The cameras (modality.json's video list, in info.json order) under their stored keys."""
+        return list(self._cameras)
+
     def _chunk(self, episode: int) -> int:
         return episode // int(self.info.get("chunks_size", 1000))
 
     def _load_episodes(self) -> list[EpisodeInfo]:
         path = self.root / EPISODES_PATH
         episodes: dict[int, EpisodeInfo] = {}
-        video_keys = [k for k, f in self.info["features"].items() if f["dtype"] == "video"]
+        video_keys = self.video_keys
         for number, row in enumerate(read_jsonl(path), 1):
             try:
                 index, length = int(row["episode_index"]), int(row["length"])
@@ -177,7 +205,11 @@ class Gr00tV2Dataset(EpisodicDataset):
         return ordered
 
     def _presented_features(self) -> dict[str, dict]:
-        features = dict(self.info["features"])
+        features = {
+            k: f
+            for k, f in self.info["features"].items()
+            if f["dtype"] not in CAMERA_DTYPES or k in self._cameras
+        }
         for key, piece in self.modality.slices.items():
             original = features[piece.original_key]
             names = original.get("names")
@@ -324,8 +356,25 @@ class Gr00tV2Dataset(EpisodicDataset):
             out[key] = np.array(values)
         return out
 
+    def frame_times(self, episode: int) -> np.ndarray:
+        """Video time (seconds) of each row of an episode: its ``timestamp`` column, else ``f / fps``.
+
+        Returns:
+            float64 array (N,), N = episode length.
+        """
+        length = self.episode(episode).length
+        if "timestamp" not in self.info["features"]:
+            return np.arange(length) / self.fps
+        times = np.asarray(self._read_stored(episode, ["timestamp"])["timestamp"], np.float64).reshape(-1)
+        if times.shape != (length,) or not np.isfinite(times).all():
+            raise DatasetError(
+                self.data_file(episode),
+                f"episode {episode}: column 'timestamp' must hold {length} finite times (seconds)",
+            )
+        return times
+
     def read_frames(self, key: str, episode: int, frame_indices: np.ndarray | list[int]) -> np.ndarray:
-        """Read camera frames of one episode.
+        """Read camera frames of one episode (row ``f``: the video frame at its ``timestamp``).
 
         Args:
             key: A camera feature (``observation.images.<name>``) or its modality alias ``video.<name>``.
@@ -349,7 +398,9 @@ class Gr00tV2Dataset(EpisodicDataset):
         if self.info["features"][key]["dtype"] == "video":
             path = self.video_file(key, episode)
             try:
-                out = self._decoder.decode(path, frames / self.fps, tolerance_s=0.5 / self.fps)
+                out = self._decoder.decode(
+                    path, self.frame_times(episode)[frames], tolerance_s=0.5 / self.fps
+                )
             except DatasetError as exc:
                 raise DatasetError(path, f"episode {episode}, {key}: {exc.message}") from exc
         else:

@@ -59,8 +59,27 @@ def _frames(episode: int, camera: int, length: int) -> np.ndarray:
     return np.broadcast_to(values[:, None, None, None], (length, SIZE, SIZE, 3)).astype(np.uint8).copy()
 
 
-def write_gr00t_dataset(root: Path, with_stats: bool = True) -> Path:
-    """A 2-episode GR00T-style v2.1 dataset (PandaOmron state 16 / action 12, two 32x32 h264 cameras)."""
+def write_gr00t_dataset(
+    root: Path,
+    with_stats: bool = True,
+    cameras: tuple[str, ...] = CAMERAS,
+    lead_frames: int = 0,
+    egoview: bool = False,
+    state=None,
+) -> Path:
+    """A 2-episode GR00T-style v2.1 dataset (PandaOmron state 16 / action 12, 32x32 h264 cameras).
+
+    Args:
+        root: Where to write it.
+        with_stats: Write ``meta/stats.json``.
+        cameras: Camera names (``observation.images.<name>``, listed in modality.json).
+        lead_frames: Video frames before the first row: the rows' timestamps start at ``lead_frames / fps``
+            (``robot_sim.PickNPlace``: 1, timestamps from 0.05 s) and each video has that many more frames.
+        egoview: Also declare ``observation.images.egoview`` (dtype video) in info.json only, with no
+            files and no modality.json entry (as ``robot_sim.PickNPlace`` does).
+        state: ``state(episode, length) -> (length, 16)`` (default: :func:`_state`).
+    """
+    state_of = state or _state
     features = {
         **{
             f"observation.images.{c}": {
@@ -69,7 +88,7 @@ def write_gr00t_dataset(root: Path, with_stats: bool = True) -> Path:
                 "names": ["height", "width", "channel"],
                 "video_info": {"video.fps": float(FPS), "video.codec": "h264"},
             }
-            for c in CAMERAS
+            for c in (*cameras, *(("egoview",) if egoview else ()))
         },
         "observation.state": {"dtype": "float64", "shape": [16], "names": None},
         "action": {"dtype": "float64", "shape": [12], "names": None},
@@ -88,7 +107,7 @@ def write_gr00t_dataset(root: Path, with_stats: bool = True) -> Path:
         "total_episodes": len(LENGTHS),
         "total_frames": sum(LENGTHS),
         "total_tasks": len(TASKS),
-        "total_videos": len(LENGTHS) * len(CAMERAS),
+        "total_videos": len(LENGTHS) * len(cameras),
         "total_chunks": 1,
         "chunks_size": 1000,
         "fps": FPS,
@@ -100,7 +119,8 @@ def write_gr00t_dataset(root: Path, with_stats: bool = True) -> Path:
     meta = root / "meta"
     meta.mkdir(parents=True)
     (meta / "info.json").write_text(json.dumps(info, indent=4))
-    (meta / "modality.json").write_text(json.dumps(MODALITY, indent=4))
+    modality = {**MODALITY, "video": {c: {"original_key": f"observation.images.{c}"} for c in cameras}}
+    (meta / "modality.json").write_text(json.dumps(modality, indent=4))
     (meta / "tasks.jsonl").write_text(
         "".join(json.dumps({"task_index": i, "task": t}) + "\n" for i, t in enumerate(TASKS))
     )
@@ -112,13 +132,13 @@ def write_gr00t_dataset(root: Path, with_stats: bool = True) -> Path:
     start = 0
     states, actions = [], []
     for e, n in enumerate(LENGTHS):
-        state, action = _state(e, n).astype(np.float64), _action(e, n).astype(np.float64)
+        state, action = state_of(e, n).astype(np.float64), _action(e, n).astype(np.float64)
         states.append(state), actions.append(action)
         table = pa.table(
             {
                 "observation.state": pa.array(state.tolist(), pa.list_(pa.float64())),
                 "action": pa.array(action.tolist(), pa.list_(pa.float64())),
-                "timestamp": pa.array(np.arange(n) / FPS),
+                "timestamp": pa.array((lead_frames + np.arange(n)) / FPS),
                 "annotation.human.action.task_description": pa.array([ANNOTATION[e]] * n, pa.int64()),
                 "task_index": pa.array([1] * n, pa.int64()),  # GR00T's task_index is not the instruction
                 "annotation.human.validity": pa.array([1] * n, pa.int64()),
@@ -131,10 +151,10 @@ def write_gr00t_dataset(root: Path, with_stats: bool = True) -> Path:
         path = root / f"data/chunk-000/episode_{e:06d}.parquet"
         path.parent.mkdir(parents=True, exist_ok=True)
         pq.write_table(table, path)
-        for c, camera in enumerate(CAMERAS):
+        for c, camera in enumerate(cameras):
             video = root / f"videos/chunk-000/observation.images.{camera}/episode_{e:06d}.mp4"
             video.parent.mkdir(parents=True, exist_ok=True)
-            encode_video(video, _frames(e, c, n), FPS, codec="h264")
+            encode_video(video, _frames(e, c, n + lead_frames), FPS, codec="h264")
         start += n
     if with_stats:
         stats = {}
@@ -283,3 +303,30 @@ def test_trains_two_steps_of_no_demo(gr00t_root: Path, tmp_path: Path) -> None:
     rows = [json.loads(line) for line in (tmp_path / "run/metrics.jsonl").read_text().splitlines()]
     losses = [r["loss"] for r in rows if "loss" in r]
     assert len(losses) == 2 and all(np.isfinite(losses))
+
+
+def test_cameras_are_modality_json_s_video_list(tmp_path: Path) -> None:
+    """An info.json video feature without files that modality.json does not list (PickNPlace's egoview)
+    is no camera: the reader, the default cameras and ``dcvla data merge`` leave it out."""
+    from framework.data.merge import merge_datasets
+
+    root = write_gr00t_dataset(tmp_path / "pnp", egoview=True)
+    assert "observation.images.egoview" in json.loads((root / "meta/info.json").read_text())["features"]
+    ds = open_dataset(root)
+    expected = [f"observation.images.{c}" for c in CAMERAS]
+    assert ds.camera_keys == expected and ds.video_keys == expected
+    assert "observation.images.egoview" not in ds.features
+    assert sorted(ds.episode(0).videos) == expected
+    merge_datasets([root], tmp_path / "merged", vcodec="h264")
+    assert LeRobotV3Dataset(tmp_path / "merged").camera_keys == expected
+
+
+def test_frames_are_decoded_at_the_rows_timestamps(tmp_path: Path) -> None:
+    """Timestamps from 0.05 s (one frame) with videos from 0 s: row f shows video frame f + 1."""
+    root = write_gr00t_dataset(tmp_path / "late", lead_frames=1)
+    ds = open_dataset(root)
+    np.testing.assert_allclose(ds.frame_times(0), (1 + np.arange(LENGTHS[0])) / FPS)
+    for e, n in enumerate(LENGTHS):
+        frames = ds.read_frames("observation.images.left_view", e, np.arange(n))
+        video = _frames(e, 0, n + 1)[:, 0, 0, 0]
+        np.testing.assert_allclose(frames.mean(axis=(1, 2, 3)), video[1:], atol=2.5)
