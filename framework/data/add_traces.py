@@ -6,6 +6,11 @@ calibration: :func:`add_traces` projects the end effector into every static came
 ``meta/info.json`` (features), ``meta/stats.json``, the ``stats/*`` columns of ``meta/episodes`` and the
 parquet ``huggingface`` schema metadata, and stores the calibration in ``meta/cameras.json``.
 
+For GR00T RoboCasa data (``preset="robocasa"``, ``dcvla data add-traces DATASET --robocasa``) the positions
+are the base-relative ``state.end_effector_position_relative`` and the calibration is RoboCasa's two
+base-mounted views (:mod:`framework.data.robocasa_cameras`): the base frame is the "world". A GR00T v2
+download is merged into v3.0 first (``dcvla data merge``, which writes the ``state.<name>`` columns).
+
 The update is atomic: the new dataset is built in a hidden sibling directory (unchanged files such as
 videos are hard-linked, or copied where links are impossible), validated, and swapped in with two renames
 (old -> backup, new -> root; the backup is then deleted). An error at any point leaves the original
@@ -28,7 +33,15 @@ import pyarrow.parquet as pq
 
 from framework.core.errors import DatasetError, did_you_mean
 from framework.data.lerobot_v3 import LeRobotV3Dataset
-from framework.data.meta import EPISODES_GLOB, INFO_PATH, STATS_PATH, column_to_numpy, read_json
+from framework.data.meta import (
+    CODEBASE_VERSION,
+    EPISODES_GLOB,
+    INFO_PATH,
+    STATS_PATH,
+    column_to_numpy,
+    read_json,
+)
+from framework.data.robocasa_cameras import ROBOCASA_EEF_KEY, robocasa_calibration
 from framework.data.stats import Stats, aggregate_stats, feature_stats, stats_to_json
 from framework.data.traces import (
     EEF_POS_KEY,
@@ -43,6 +56,7 @@ from framework.data.traces import (
 CAMERAS_PATH = "meta/cameras.json"  # calibration (framework extension of the format)
 _FIRST_DEFAULT = "timestamp"  # new features go before the writer's default columns
 _FIRST_EPISODE_META = "meta/episodes/chunk_index"  # new stats columns go before this one
+PRESETS = ("robocasa",)  # built-in calibrations (no calibration file): RoboCasa's base-mounted views
 
 
 def add_traces(
@@ -50,6 +64,8 @@ def add_traces(
     calibration_path: Path | None = None,
     cameras: Sequence[str] | None = None,
     overwrite: bool = False,
+    preset: str | None = None,
+    eef_key: str | None = None,
 ) -> list[str]:
     """Compute and store the trace columns of a dataset (``dcvla data add-traces DATASET --cameras CALIB``).
 
@@ -62,9 +78,15 @@ def add_traces(
         cameras: Static cameras to label (None: every static camera of the calibration). Each must be a
             camera feature of the dataset.
         overwrite: Recompute trace columns that already exist (otherwise that is an error).
+        preset: ``"robocasa"``: no calibration file; RoboCasa's agentview cameras in the PandaOmron's base
+            frame at the dataset's image sizes (``robocasa_cameras.robocasa_calibration``), with positions
+            from ``state.end_effector_position_relative``. Excludes ``calibration_path``.
+        eef_key: The float[3] feature holding the end-effector position in the calibration's world frame
+            (None: ``observation.eef_pos``, or the preset's key).
 
     Returns:
-        The columns added (or rewritten): trace then validity key per camera.
+        The columns added (or rewritten): ``observation.eef_pos`` first when it is copied from another
+        ``eef_key`` (the 3-D trace target of SeeTraceAct), then trace and validity key per camera.
 
     Raises:
         DatasetError: Naming the file: the dataset is invalid, lacks ``observation.eef_pos`` or has
@@ -72,24 +94,39 @@ def add_traces(
             static, or the columns exist and ``overwrite`` is False. The dataset is unchanged.
     """
     root = Path(dataset_root)
-    dataset = LeRobotV3Dataset(root)
     info_path = root / INFO_PATH
-    eef = dataset.features.get(EEF_POS_KEY)
+    _check_v3(root)
+    dataset = LeRobotV3Dataset(root)
+    if preset is not None and preset not in PRESETS:
+        raise DatasetError(info_path, f"unknown calibration preset {preset!r}{did_you_mean(preset, PRESETS)}")
+    if preset is not None and calibration_path is not None:
+        raise DatasetError(info_path, "give a calibration file or a preset (--robocasa), not both")
+    if eef_key is None:
+        eef_key = ROBOCASA_EEF_KEY if preset == "robocasa" else EEF_POS_KEY
+    eef = dataset.features.get(eef_key)
     if eef is None or eef.get("shape") != [3] or eef.get("dtype") not in ("float32", "float64"):
         got = "absent" if eef is None else f"{eef.get('dtype')} {eef.get('shape')}"
         raise DatasetError(
             info_path,
-            f"feature {EEF_POS_KEY!r} (float32[3], end-effector position in the world frame of the "
+            f"feature {eef_key!r} (float32[3], end-effector position in the world frame of the "
             f"calibration, metres) is needed to compute traces; got {got}",
         )
-    source = root / CAMERAS_PATH if calibration_path is None else Path(calibration_path)
-    if calibration_path is None and not source.is_file():
-        raise DatasetError(
-            source, "no camera calibration in the dataset; pass a calibration file (--cameras)"
-        )
-    calibration = load_calibration(source)
+    if preset == "robocasa":
+        source = info_path
+        calibration = robocasa_calibration(dataset.features, info_path, cameras)
+    else:
+        source = root / CAMERAS_PATH if calibration_path is None else Path(calibration_path)
+        if calibration_path is None and not source.is_file():
+            raise DatasetError(
+                source,
+                "no camera calibration in the dataset; pass a calibration file (--cameras) or, for "
+                "RoboCasa data, --robocasa",
+            )
+        calibration = load_calibration(source)
     selected = _select(dataset, calibration, cameras, source)
     features = trace_features(selected)
+    if eef_key != EEF_POS_KEY:  # the 3-D trace target: the position in the calibration's world frame
+        features = {EEF_POS_KEY: {"dtype": "float32", "shape": [3], "names": ["x", "y", "z"]}, **features}
     existing = [k for k in features if k in dataset.features]
     if existing and not overwrite:
         raise DatasetError(
@@ -101,13 +138,16 @@ def add_traces(
         data_files = sorted({dataset.data_file(e) for e in range(dataset.num_episodes)})
         episode_files = sorted(root.glob(EPISODES_GLOB))
         rewritten = {*data_files, *episode_files, info_path, root / STATS_PATH}
-        if calibration_path is not None:
+        writes_cameras = calibration_path is not None or preset is not None
+        if writes_cameras:
             rewritten.add(root / CAMERAS_PATH)
         _link_tree(root, tmp, skip=rewritten)
         stats: dict[int, dict[str, Stats]] = {}
         for path in data_files:
             stats.update(
-                _rewrite_data_file(path, tmp / path.relative_to(root), calibration, selected, features)
+                _rewrite_data_file(
+                    path, tmp / path.relative_to(root), calibration, selected, features, eef_key
+                )
             )
         for path in episode_files:
             _rewrite_episodes(path, tmp / path.relative_to(root), stats)
@@ -117,7 +157,7 @@ def add_traces(
         old_stats = read_json(root / STATS_PATH) if (root / STATS_PATH).exists() else {}
         new_stats = stats_to_json(aggregate_stats([stats[e] for e in sorted(stats)]))
         _write_json(tmp / STATS_PATH, {**old_stats, **new_stats})
-        if calibration_path is not None:
+        if writes_cameras:
             _write_cameras(root / CAMERAS_PATH, tmp / CAMERAS_PATH, calibration)
         LeRobotV3Dataset(tmp)  # the result must read back before it replaces the original
         _swap(root, tmp)
@@ -125,6 +165,19 @@ def add_traces(
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return list(features)
+
+
+def _check_v3(root: Path) -> None:
+    """A GR00T v2 dataset gets a message saying how to make the v3.0 dataset this tool rewrites."""
+    info = read_json(root / INFO_PATH)
+    version = info.get("codebase_version") if isinstance(info, dict) else None
+    if version in ("v2.0", "v2.1"):
+        raise DatasetError(
+            root / INFO_PATH,
+            f"codebase_version is {version!r} (GR00T LeRobot v2); add-traces writes LeRobot "
+            f"{CODEBASE_VERSION} datasets: merge it first (dcvla data merge {root} --out NEW), which also "
+            f"writes the modality slices such as {ROBOCASA_EEF_KEY!r} as columns",
+        )
 
 
 def _select(
@@ -218,6 +271,7 @@ def _rewrite_data_file(
     calibration: dict[str, CameraCalibration],
     cameras: list[str],
     features: dict[str, dict],
+    eef_key: str,
 ) -> dict[int, dict[str, Stats]]:
     """Copy one data file with the trace columns, row group by row group; return per-episode stats."""
     try:
@@ -234,15 +288,17 @@ def _rewrite_data_file(
             except (pa.ArrowException, OSError) as exc:
                 raise DatasetError(src, f"cannot read row group {group}: {exc}") from exc
             episodes = column_to_numpy(table.column("episode_index"))
-            eef = column_to_numpy(table.column(EEF_POS_KEY))
+            eef = column_to_numpy(table.column(eef_key))
             bad = ~np.isfinite(eef).all(axis=1)
             if bad.any():
                 frames = column_to_numpy(table.column("frame_index"))[bad][:5].tolist()
                 raise DatasetError(
                     src,
-                    f"episode {int(episodes[bad][0])}: {EEF_POS_KEY} is not finite at frame(s) {frames}",
+                    f"episode {int(episodes[bad][0])}: {eef_key} is not finite at frame(s) {frames}",
                 )
             traces = compute_traces(eef, calibration, cameras)
+            if EEF_POS_KEY in features and eef_key != EEF_POS_KEY:
+                traces[EEF_POS_KEY] = eef.astype(np.float32)
             arrays = []
             for field in schema:
                 if field.name not in traces:

@@ -21,7 +21,10 @@ def _cmd_data_add_traces(args: argparse.Namespace) -> int:
     from framework.data.add_traces import add_traces
 
     calibration = Path(args.cameras) if args.cameras else None
-    added = add_traces(Path(args.dataset), calibration, overwrite=args.overwrite)
+    preset = "robocasa" if args.robocasa else None
+    added = add_traces(
+        Path(args.dataset), calibration, overwrite=args.overwrite, preset=preset, eef_key=args.eef_key
+    )
     print(f"added {len(added)} column(s) to {args.dataset}: {', '.join(added)}")
     return 0
 
@@ -74,6 +77,13 @@ def add_data_commands(data: argparse._SubParsersAction) -> None:
     )
     p.add_argument("dataset", help="LeRobot v3.0 dataset root with observation.eef_pos")
     p.add_argument("--cameras", help="calibration YAML/JSON (default: the dataset's meta/cameras.json)")
+    p.add_argument(
+        "--robocasa",
+        action="store_true",
+        help="GR00T RoboCasa data (merged to v3.0): RoboCasa's base-mounted left/right views and "
+        "state.end_effector_position_relative, no calibration file",
+    )
+    p.add_argument("--eef-key", help="end-effector position feature (default: observation.eef_pos)")
     p.add_argument("--overwrite", action="store_true", help="recompute existing trace columns")
     p.set_defaults(func=_cmd_data_add_traces)
     p = data.add_parser("merge", help="merge datasets (v3.0 or GR00T v2) into one LeRobot v3.0 dataset")
