@@ -12,10 +12,18 @@ from collections import OrderedDict
 from pathlib import Path
 from typing import Any
 
+import pyarrow as pa
 import pyarrow.parquet as pq
 
 from framework.core.errors import DatasetError
-from framework.data.meta import CAMERA_DTYPES, EpisodeInfo, checked_values, read_json, read_parquet
+from framework.data.meta import (
+    CAMERA_DTYPES,
+    EpisodeInfo,
+    checked_values,
+    parquet_error,
+    read_json,
+    read_parquet,
+)
 
 
 class EpisodicDataset:
@@ -116,7 +124,10 @@ class EpisodicDataset:
         self._files.move_to_end(path)
         missing = [k for k in keys if k not in cached]
         if missing:
-            names = pq.read_schema(path).names if path.exists() else []
+            try:
+                names = pq.read_schema(path).names if path.exists() else []
+            except (pa.ArrowException, OSError) as exc:
+                raise parquet_error(path, exc) from exc
             absent = [k for k in missing if k not in names]
             if absent and names:
                 raise DatasetError(path, f"column(s) {absent} {missing_message}")

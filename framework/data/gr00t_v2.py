@@ -40,6 +40,7 @@ import pyarrow.parquet as pq
 from framework.core.errors import DatasetError, did_you_mean
 from framework.data.episodic import EpisodicDataset
 from framework.data.images import decode_image
+from framework.data.lfs import lfs_pointer_error
 from framework.data.meta import (
     CAMERA_DTYPES,
     INFO_PATH,
@@ -49,6 +50,7 @@ from framework.data.meta import (
     check_schema,
     check_totals,
     load_info,
+    parquet_error,
     read_json,
     read_parquet,
 )
@@ -79,7 +81,8 @@ def read_jsonl(path: Path) -> list[dict]:
         try:
             row = json.loads(line)
         except json.JSONDecodeError as exc:
-            raise DatasetError(path, f"line {number}: malformed JSON: {exc}") from exc
+            pointer = lfs_pointer_error(path, "JSON-lines file")
+            raise pointer or DatasetError(path, f"line {number}: malformed JSON: {exc}") from exc
         if not isinstance(row, dict):
             raise DatasetError(path, f"line {number}: expected a JSON object")
         rows.append(row)
@@ -307,7 +310,7 @@ class Gr00tV2Dataset(EpisodicDataset):
             parquet = pq.ParquetFile(path)
             rows, schema = parquet.metadata.num_rows, parquet.schema_arrow
         except Exception as exc:  # pyarrow raises several types for a damaged footer
-            raise DatasetError(path, f"cannot read parquet file (truncated or corrupt?): {exc}") from exc
+            raise parquet_error(path, exc) from exc
         check_schema(path, schema, self.info["features"], require_all=False)
         if rows != ep.length:
             raise DatasetError(

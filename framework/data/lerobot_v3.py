@@ -27,6 +27,7 @@ import pyarrow.parquet as pq
 from framework.core.errors import DatasetError, did_you_mean
 from framework.data.episodic import EpisodicDataset
 from framework.data.images import decode_image
+from framework.data.lfs import lfs_pointer_error
 from framework.data.meta import (
     CAMERA_DTYPES,
     INFO_PATH,
@@ -172,7 +173,8 @@ class LeRobotV3Dataset(EpisodicDataset):
             groups = [g for g in range(len(bounds) - 1) if bounds[g] < stop and bounds[g + 1] > start]
             table = parquet.read_row_groups(groups, columns=[key])
         except (pa.ArrowException, OSError, KeyError) as exc:
-            raise DatasetError(path, f"episode {episode}: cannot read column {key!r}: {exc}") from exc
+            problem = f"episode {episode}: cannot read column {key!r}: {exc}"
+            raise lfs_pointer_error(path, "parquet file") or DatasetError(path, problem) from exc
         column = table.column(key).combine_chunks()
         if not pa.types.is_struct(column.type) or column.type.get_field_index("bytes") < 0:
             raise DatasetError(path, f"column {key!r}: expected struct {{bytes, path}}, got {column.type}")

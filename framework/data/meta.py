@@ -16,6 +16,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from framework.core.errors import DatasetError
+from framework.data.lfs import lfs_pointer_error
 from framework.data.stats import Stats, stats_from_json
 
 CODEBASE_VERSION = "v3.0"  # the only version this reader accepts
@@ -210,7 +211,7 @@ def read_json(path: Path) -> Any:
     except FileNotFoundError as exc:
         raise DatasetError(path, "file is missing") from exc
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise DatasetError(path, f"malformed JSON: {exc}") from exc
+        raise lfs_pointer_error(path, "JSON file") or DatasetError(path, f"malformed JSON: {exc}") from exc
 
 
 def read_parquet(path: Path, columns: list[str] | None = None) -> pa.Table:
@@ -220,7 +221,14 @@ def read_parquet(path: Path, columns: list[str] | None = None) -> pa.Table:
     except FileNotFoundError as exc:
         raise DatasetError(path, "parquet file is missing") from exc
     except (pa.ArrowException, OSError) as exc:
-        raise DatasetError(path, f"cannot read parquet file (truncated or corrupt?): {exc}") from exc
+        raise parquet_error(path, exc) from exc
+
+
+def parquet_error(path: Path, exc: Exception) -> DatasetError:
+    """The error for a parquet file pyarrow could not read: a Git LFS pointer, else truncated or corrupt."""
+    return lfs_pointer_error(path, "parquet file") or DatasetError(
+        path, f"cannot read parquet file (truncated or corrupt?): {exc}"
+    )
 
 
 def load_info(root: Path, versions: tuple[str, ...] = (CODEBASE_VERSION,)) -> dict:
@@ -311,7 +319,7 @@ def load_episodes(root: Path, video_keys: list[str]) -> tuple[list[EpisodeInfo],
         try:
             names = pq.read_schema(path).names
         except (pa.ArrowException, OSError) as exc:
-            raise DatasetError(path, f"cannot read parquet file (truncated or corrupt?): {exc}") from exc
+            raise parquet_error(path, exc) from exc
         missing = [c for c in needed if c not in names]
         if missing:
             raise DatasetError(path, f"missing episode columns {missing}")

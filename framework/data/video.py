@@ -22,6 +22,7 @@ import av.error
 import numpy as np
 
 from framework.core.errors import DatasetError
+from framework.data.lfs import lfs_pointer_error
 
 # Encoder names accepted by :class:`VideoEncoder`, mapped to the FFmpeg encoder and its options.
 _CODECS: dict[str, tuple[str, dict[str, str]]] = {
@@ -79,7 +80,8 @@ class VideoDecoder:
         try:
             container = av.open(path)
         except av.error.FFmpegError as exc:
-            raise DatasetError(path, f"cannot open video (truncated or not an mp4?): {exc}") from exc
+            problem = f"cannot open video (truncated or not an mp4?): {exc}"
+            raise lfs_pointer_error(path, "mp4 video") or DatasetError(path, problem) from exc
         if not container.streams.video:
             container.close()
             raise DatasetError(path, "file has no video stream")
@@ -189,7 +191,8 @@ def probe_video(path: str | Path) -> dict:
                 "has_audio": bool(container.streams.audio),
             }
     except (av.error.FFmpegError, IndexError) as exc:
-        raise DatasetError(path, f"cannot read video stream information: {exc}") from exc
+        pointer = lfs_pointer_error(path, "mp4 video")
+        raise pointer or DatasetError(path, f"cannot read video stream information: {exc}") from exc
 
 
 SVTAV1_MIN_WIDTH = 26  # narrower frames make SVT-AV1 (PyAV 15 wheel) kill the process with SIGFPE
