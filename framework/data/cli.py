@@ -68,7 +68,9 @@ def _cmd_data_synth(args: argparse.Namespace) -> int:
 def add_data_commands(data: argparse._SubParsersAction) -> None:
     """Register ``info``, ``add-traces``, ``merge`` and ``synth`` on ``dcvla data``'s subcommands."""
     p = data.add_parser(
-        "info", help="print a JSON summary of a LeRobot v3.0 dataset (or of each one under a directory)"
+        "info",
+        help="check a LeRobot v3.0 or GR00T v2 dataset's files and print a JSON summary (or of each one "
+        "under a directory)",
     )
     p.add_argument("path", help="dataset root (holds meta/info.json) or a directory of datasets")
     p.set_defaults(func=_cmd_data_info)

@@ -56,7 +56,7 @@ from framework.data.meta import (
 )
 from framework.data.modality import Modality, load_modality
 from framework.data.stats import Stats, aggregate_stats, feature_stats, stats_from_json
-from framework.data.video import VideoDecoder
+from framework.data.video import VideoDecoder, video_frame_times
 
 V2_VERSIONS = ("v2.0", "v2.1")  # codebase_version values this reader accepts
 EPISODES_PATH = "meta/episodes.jsonl"  # episode list
@@ -302,7 +302,8 @@ class Gr00tV2Dataset(EpisodicDataset):
             raise DatasetError(self.root / INFO_PATH, f"video_path template is invalid: {exc}") from exc
         return self.root / relative
 
-    def _check_data_file(self, ep: EpisodeInfo) -> None:
+    def _check_data_file(self, ep: EpisodeInfo) -> list[str]:
+        """Check an episode's parquet footer (row count, column types); return its column names."""
         path = self.data_file(ep.index)
         if not path.exists():
             raise DatasetError(path, f"episode {ep.index}: parquet file is missing")
@@ -317,6 +318,7 @@ class Gr00tV2Dataset(EpisodicDataset):
                 path,
                 f"episode {ep.index}: {EPISODES_PATH} gives {ep.length} frames but the file has {rows} rows",
             )
+        return list(schema.names)
 
     def _read_stored(self, episode: int, keys: list[str]) -> dict[str, np.ndarray]:
         """Stored columns of one episode's parquet file (scalar (N, 1) lists flattened to (N,))."""
@@ -375,6 +377,55 @@ class Gr00tV2Dataset(EpisodicDataset):
                 f"episode {episode}: column 'timestamp' must hold {length} finite times (seconds)",
             )
         return times
+
+    def verify_files(self) -> None:
+        """Read every episode's numeric columns and check its video files against its rows.
+
+        What opening does not (it reads parquet footers only): per episode, the stored numeric columns of
+        its parquet file are read and checked against ``meta/info.json`` (a declared column the file lacks
+        is left to the first read, as on opening); per episode and camera stored as mp4, the file exists
+        and opens, it has a frame within half a frame period of every row's timestamp (so a video with
+        fewer frames than the rows need fails; more frames, as ``robot_sim.PickNPlace``'s leading frame,
+        pass), and the frames of the first and last rows decode at ``meta/info.json``'s size. Images in
+        parquet are not decoded.
+
+        Raises:
+            DatasetError: Naming the file, the episode and the camera.
+        """
+        numeric = [k for k, f in self.info["features"].items() if f["dtype"] in _NUMERIC]
+        for ep in self._episodes:
+            names = self._check_data_file(ep)
+            self._read_stored(ep.index, [k for k in numeric if k in names])
+            times = self.frame_times(ep.index)
+            for key in self.video_keys:
+                self._check_video(key, ep, times)
+
+    def _check_video(self, key: str, ep: EpisodeInfo, times: np.ndarray) -> None:
+        """Check one episode's mp4 of camera ``key`` against its rows' timestamps ``times`` (N,) seconds."""
+        path = self.video_file(key, ep.index)
+        try:
+            stored = video_frame_times(path)
+        except DatasetError as exc:
+            raise DatasetError(path, f"episode {ep.index}, {key}: {exc.message}") from exc
+        tolerance = 0.5 / self.fps
+        if stored.size:
+            after = np.clip(np.searchsorted(stored, times), 0, stored.size - 1)
+            before = np.clip(after - 1, 0, stored.size - 1)
+            gap = np.minimum(np.abs(stored[after] - times), np.abs(stored[before] - times))
+        else:
+            gap = np.full(times.shape, np.inf)
+        uncovered = times[gap > tolerance]
+        if uncovered.size:
+            span = f" ({stored[0]:.3f}..{stored[-1]:.3f} s)" if stored.size else ""
+            frames = f"{stored.size} frames{span}"
+            raise DatasetError(
+                path,
+                f"episode {ep.index}, {key}: the video has {frames} but {self.data_file(ep.index).name} has "
+                f"{ep.length} rows at {times[0]:.3f}..{times[-1]:.3f} s; {uncovered.size} row(s) have no "
+                f"frame within {tolerance:.4f} s (first at {uncovered[0]:.3f} s): the video is truncated or "
+                "shorter than the episode",
+            )
+        self.read_frames(key, ep.index, [0, ep.length - 1])
 
     def read_frames(self, key: str, episode: int, frame_indices: np.ndarray | list[int]) -> np.ndarray:
         """Read camera frames of one episode (row ``f``: the video frame at its ``timestamp``).

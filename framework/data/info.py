@@ -1,4 +1,4 @@
-"""``dcvla data info PATH``: a JSON-serializable summary of a LeRobot v3.0 dataset."""
+"""``dcvla data info PATH``: a JSON-serializable summary of a LeRobot v3.0 or GR00T v2 dataset."""
 
 from __future__ import annotations
 
@@ -12,9 +12,12 @@ from framework.data.dataset import open_dataset
 def dataset_summary(path: str | Path) -> dict[str, Any]:
     """Summarize a dataset (metadata, checked against the data files).
 
-    A LeRobot v3.0 dataset's numeric columns are read and the last frame of each video file is decoded
-    (:meth:`~framework.data.lerobot_v3.LeRobotV3Dataset.verify_files`), so that a damaged file is reported
-    here rather than in the middle of training.
+    The dataset's files are checked first, so that a damaged file is reported here rather than in the
+    middle of training: a LeRobot v3.0 dataset's numeric columns are read and the last frame of each video
+    file is decoded (:meth:`~framework.data.lerobot_v3.LeRobotV3Dataset.verify_files`); a GR00T v2
+    dataset's numeric columns are read and each episode's mp4 of each camera is checked to exist, to have
+    a frame at every row's timestamp and to decode
+    (:meth:`~framework.data.gr00t_v2.Gr00tV2Dataset.verify_files`).
 
     Args:
         path: Dataset root.
@@ -28,8 +31,7 @@ def dataset_summary(path: str | Path) -> dict[str, Any]:
         DatasetError: The dataset is missing or malformed.
     """
     ds = open_dataset(path)
-    if hasattr(ds, "verify_files"):
-        ds.verify_files()
+    ds.verify_files()
     meta = ds.root / "meta"
     return {
         "root": str(ds.root),

@@ -165,6 +165,33 @@ class VideoDecoder:
         return frames
 
 
+def video_frame_times(path: str | Path) -> np.ndarray:
+    """Presentation times of every frame of an mp4's first video stream, from its packets (none decoded).
+
+    Args:
+        path: The mp4 file.
+
+    Returns:
+        float64 array (N,), seconds, ascending; N is the stream's frame count.
+
+    Raises:
+        DatasetError: The file is missing, a Git LFS pointer, not an mp4, without a video stream, or its
+            packets cannot be read (truncated).
+    """
+    if not Path(path).is_file():
+        raise DatasetError(path, "video file does not exist")
+    try:
+        with av.open(str(path)) as container:
+            if not container.streams.video:
+                raise DatasetError(path, "file has no video stream")
+            stream = container.streams.video[0]
+            pts = [p.pts for p in container.demux(stream) if p.pts is not None and p.size > 0]
+            return np.sort(np.asarray(pts, np.float64)) * float(stream.time_base)
+    except av.error.FFmpegError as exc:
+        problem = f"cannot read video packets (truncated or not an mp4?): {exc}"
+        raise lfs_pointer_error(path, "mp4 video") or DatasetError(path, problem) from exc
+
+
 def probe_video(path: str | Path) -> dict:
     """Read the ``info`` block that lerobot stores for a video feature in ``meta/info.json``.
 
