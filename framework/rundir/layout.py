@@ -20,14 +20,18 @@ from __future__ import annotations
 import datetime as dt
 import importlib.metadata
 import json
+import os
 import shlex
 import subprocess
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from framework.core.atomic import atomic_write_text
-from framework.core.errors import DcvlaError, InvalidInputError
+from framework.core.errors import DcvlaError, InvalidInputError, TrainingInterrupted
 
 if TYPE_CHECKING:
     from framework.config.loader import Run
@@ -58,6 +62,75 @@ def read_status(run_dir: Path) -> dict[str, Any] | None:
     """The run's ``status.json``, or None."""
     path = Path(run_dir) / STATUS_FILE
     return json.loads(path.read_text()) if path.is_file() else None
+
+
+def failure_message(exc: BaseException) -> str:
+    """The ``status.json`` message of a failure: a DcvlaError's own text, else the type and the text.
+
+    A DcvlaError's message already names the file and key (e.g. a DatasetError's ``path: message``).
+    """
+    return str(exc) if isinstance(exc, DcvlaError) else f"{type(exc).__name__}: {exc}"
+
+
+@dataclass
+class Attempt:
+    """How far a training attempt got: what :func:`recording_failure` writes when it fails."""
+
+    step: int = 0  # the last completed optimizer step
+    writes_files: bool = True  # whether this process writes the run directory's files (the main process)
+
+
+@contextmanager
+def recording_failure(run_dir: Path, step: int = 0) -> Iterator[Attempt]:
+    """Within the block, an exception leaves ``status.json`` at "failed" with its message, never "running".
+
+    Covers everything a training attempt does after its run directory is prepared (building the data,
+    the model, the loop): a :class:`~framework.core.errors.DatasetError` of a damaged file read while
+    preparing data or mid-training, a non-finite loss, any other error. A
+    :class:`~framework.core.errors.TrainingInterrupted` passes through untouched (the loop wrote
+    "interrupted" with its checkpoint); a KeyboardInterrupt (a second Ctrl-C) writes "interrupted".
+    The exception is re-raised.
+
+    Args:
+        run_dir: The run directory.
+        step: The step the attempt starts from (a resumed run's checkpoint step).
+
+    Yields:
+        The attempt: the block keeps ``step`` current and sets ``writes_files`` once it knows whether
+        this is the main process (until then, processes other than ``RANK`` 0 write nothing).
+    """
+    attempt = Attempt(step=step, writes_files=os.environ.get("RANK", "0") == "0")
+    try:
+        yield attempt
+    except TrainingInterrupted:
+        raise
+    except KeyboardInterrupt:
+        if attempt.writes_files:
+            write_status(
+                run_dir, "interrupted", attempt.step, "aborted (KeyboardInterrupt) without a checkpoint"
+            )
+        raise
+    except Exception as exc:
+        if attempt.writes_files:
+            write_status(run_dir, "failed", attempt.step, failure_message(exc))
+        raise
+
+
+def mark_failed_if_running(run_dir: Path, message: str) -> bool:
+    """Turn a ``status.json`` left at "running" (its process died unrecorded, e.g. killed) into "failed".
+
+    Args:
+        run_dir: The run directory.
+        message: Why, for the status (e.g. the exit code and the log to read).
+
+    Returns:
+        Whether the status was rewritten.
+    """
+    status = read_status(run_dir)
+    if not status or status.get("state") != "running":
+        return False
+    write_status(run_dir, "failed", int(status.get("step", 0)), message)
+    return True
 
 
 def trim_metrics(run_dir: Path, last_step: int) -> None:

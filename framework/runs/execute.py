@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from framework.rundir.layout import mark_failed_if_running
 from framework.runs.plan import RunJob, python_argv
 
 
@@ -41,7 +42,9 @@ def run_job(job: RunJob, threads: int | None = None) -> JobResult:
         threads: ``OMP_NUM_THREADS`` / torch threads of the children (None: inherit).
 
     Returns:
-        The result (a failing stage stops the job; the log says why).
+        The result (a failing stage stops the job; the log says why). A training child that exits
+        non-zero and leaves ``status.json`` at "running" (killed before it could record its failure, e.g.
+        by the out-of-memory killer) has it rewritten to "failed" with the exit code and the log.
     """
     start = time.perf_counter()
     job.run_dir.mkdir(parents=True, exist_ok=True)
@@ -58,6 +61,9 @@ def run_job(job: RunJob, threads: int | None = None) -> JobResult:
             ).returncode
             if code != 0:
                 failed_stage = stage
+                if stage == "train":
+                    why = f"dcvla train exited with code {code} before recording why; see {job.log_path}"
+                    mark_failed_if_running(job.run_dir, why)
                 break
     return JobResult(job.name, code == 0, failed_stage, code, time.perf_counter() - start, str(job.log_path))
 

@@ -40,8 +40,10 @@ from framework.rundir.checkpoint import (
 from framework.rundir.layout import (
     METRICS_FILE,
     NORMALIZER_FILE,
+    Attempt,
     prepare_run_dir,
     read_status,
+    recording_failure,
     refresh_config,
     same_training_config,
     trim_metrics,
@@ -160,12 +162,11 @@ def train(
     Raises:
         TrainingInterrupted: SIGTERM/SIGINT; a checkpoint of the last completed step was written.
         NonFiniteLossError: A NaN/inf loss or gradient; nothing is written over the last good checkpoint.
-    """
-    from accelerate import Accelerator
-    from tqdm.auto import tqdm
+        DatasetError: A damaged or mismatching dataset file, found while preparing data or training.
 
-    cfg = run.config
-    tcfg = cfg.train
+    Whatever fails after the run directory is prepared leaves ``status.json`` at "failed" with the
+    error's message (:func:`~framework.rundir.layout.recording_failure`), never at "running".
+    """
     run_dir = Path(run_dir)
     finished = _finished_result(run, run_dir)
     if finished is not None:
@@ -175,7 +176,20 @@ def train(
         )
         return finished
     resume_from = prepare_run_dir(run, run_dir, resume, command)
+    previous = read_status(run_dir) if resume_from is not None else None
+    with recording_failure(run_dir, step=int(previous.get("step", 0)) if previous else 0) as attempt:
+        return _train_attempt(run, run_dir, resume_from, progress, attempt)
 
+
+def _train_attempt(
+    run: Run, run_dir: Path, resume_from: Path | None, progress: bool, attempt: Attempt
+) -> TrainResult:
+    """The body of :func:`train` once its run directory is prepared; keeps ``attempt`` current."""
+    from accelerate import Accelerator
+    from tqdm.auto import tqdm
+
+    cfg = run.config
+    tcfg = cfg.train
     accelerator = Accelerator(
         mixed_precision=tcfg.mixed_precision, cpu=tcfg.device == "cpu", step_scheduler_with_optimizer=False
     )
@@ -184,6 +198,7 @@ def train(
             f"train.batch_size ({tcfg.batch_size}) must be divisible by the number of processes "
             f"({accelerator.num_processes})"
         )
+    attempt.writes_files = accelerator.is_main_process
     per_process_batch = tcfg.batch_size // accelerator.num_processes
     seed_everything(tcfg.seed)
 
@@ -204,7 +219,7 @@ def train(
         scheduler.load_state_dict(ckpt.training_state["scheduler"])
         set_rng_state(ckpt.training_state["rng"])
         noise.set_state(ckpt.training_state["noise_rng"])
-        step = ckpt.step
+        step = attempt.step = ckpt.step
         trim_metrics(run_dir, step)
         log.info("resuming %s from step %d (%s)", run.name, step, ckpt.path)
     elif accelerator.is_main_process:
@@ -281,6 +296,7 @@ def train(
                 optimizer.step()
                 scheduler.step()
                 step += 1
+                attempt.step = step
                 window_steps += 1
                 for name, value in {
                     "loss": out.total,
@@ -314,10 +330,6 @@ def train(
                     if accelerator.is_main_process:
                         write_status(run_dir, "interrupted", step, f"{signal.Signals(stop.signum).name}")
                     raise TrainingInterrupted(stop.signum, step, ckpt_path)
-    except NonFiniteLossError as exc:
-        if accelerator.is_main_process:
-            write_status(run_dir, "failed", step, str(exc))
-        raise
     finally:
         bar.close()
         if metrics is not None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -16,7 +17,7 @@ import yaml
 from safetensors.torch import load_file
 
 from framework.config.loader import load_experiment
-from framework.core.errors import InvalidInputError, NonFiniteLossError
+from framework.core.errors import DatasetError, InvalidInputError, NonFiniteLossError
 from framework.policy import Policy
 from framework.rundir.checkpoint import latest_checkpoint
 from framework.rundir.layout import read_status
@@ -169,3 +170,76 @@ def test_sigterm_to_the_process_group_with_loader_workers_still_checkpoints(tmp_
     status = read_status(out)
     assert status["state"] == "interrupted"
     assert latest_checkpoint(out).name == f"step_{status['step']:08d}"
+
+
+def test_dataset_error_while_preparing_data_leaves_status_failed(tmp_path, tiny_datasets) -> None:
+    """A damaged data file found while building the training data: "failed" with the file, not "running"."""
+    import shutil
+
+    robot, demo = tiny_datasets
+    damaged = tmp_path / "robot"
+    shutil.copytree(robot, damaged)
+    parquet = damaged / "data/chunk-000/file-000.parquet"
+    parquet.write_bytes(parquet.read_bytes()[:200])  # truncated: the footer is gone
+    exp = write_experiment(tmp_path / "exp.yaml", (damaged, demo))
+    (run,) = load_experiment(exp)
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    (run_dir / "status.json").write_text(json.dumps({"state": "running", "step": 0}))  # a killed attempt
+    with pytest.raises(DatasetError) as info:
+        train(run, run_dir, progress=False)
+    status = read_status(run_dir)
+    assert status["state"] == "failed" and status["step"] == 0
+    assert status["message"] == str(info.value)
+    assert status["message"].startswith(f"{parquet}: ") and "truncated or corrupt" in status["message"]
+
+
+def test_dataset_error_mid_training_leaves_status_failed(tmp_path, monkeypatch) -> None:
+    """GR00T v2 videos of 2 frames for episodes of 10 and 12 rows: the first batch that samples a later row
+    fails, after "running" was written; the status ends "failed" naming the video."""
+    import numpy as np
+
+    import framework.rundir.layout as layout
+    import framework.training.loop as loop
+    from framework.data.video import encode_video
+    from tests.data.test_gr00t_v2 import write_gr00t_dataset
+
+    root = write_gr00t_dataset(tmp_path / "v2")
+    videos = root / "videos/chunk-000/observation.images.left_view"
+    for episode in (0, 1):
+        two_frames = np.zeros((2, 32, 32, 3), np.uint8)
+        encode_video(videos / f"episode_{episode:06d}.mp4", two_frames, 20, codec="h264")
+    config = {
+        "name": "short_video",
+        "output_dir": str(tmp_path / "outputs"),
+        "backbone": {"type": "gr00t_n15", "size": "tiny", "tune_llm": True},
+        "method": {"type": "no_demo"},
+        "data": {
+            "dataset": str(root),
+            "num_workers": 0,
+            "cameras": ["observation.images.left_view"],
+            "state_key": "observation.state",
+            "action_key": "action",
+        },
+        "train": {"steps": 40, "batch_size": 2, "warmup_steps": 0, "checkpoint_every": 100, "device": "cpu"},
+    }
+    exp = tmp_path / "exp.yaml"
+    exp.write_text(yaml.safe_dump(config, sort_keys=False))
+    (run,) = load_experiment(exp)
+    states: list[str] = []
+
+    def recording(run_dir, state, step, message=""):
+        states.append(state)
+        original(run_dir, state, step, message)
+
+    original = layout.write_status
+    monkeypatch.setattr(layout, "write_status", recording)
+    monkeypatch.setattr(loop, "write_status", recording)
+    run_dir = tmp_path / "run"
+    with pytest.raises(DatasetError):
+        train(run, run_dir, progress=False)
+    status = read_status(run_dir)
+    assert states == ["running", "failed"]
+    assert status["state"] == "failed" and 0 <= status["step"] < 40
+    assert re.match(rf"{re.escape(str(videos))}/episode_00000[01].mp4: episode [01], ", status["message"])
+    assert "no frame within" in status["message"]

@@ -128,3 +128,27 @@ def test_slurm_submission_runs_the_data_job_then_the_array(tmp_path, tiny_datase
     results = [job.result() for job in array]
     assert [r.name for r in results] == [j.name for j in jobs] and all(r.ok for r in results)
     assert "\ntrain\n" in (log := (jobs[0].run_dir / "run.log").read_text()) and "\neval\n" in log
+
+
+def test_a_killed_training_child_does_not_leave_status_running(tmp_path, monkeypatch) -> None:
+    """A train child killed after writing "running" (SIGKILL, as the OOM killer does) is marked "failed"
+    with its exit code and log; a status the child recorded itself ("interrupted") is left alone."""
+    monkeypatch.setattr(execute, "python_argv", lambda argv: [sys.executable, *argv])
+
+    def child(name: str, state: str, kill: bool) -> RunJob:
+        status = json.dumps({"state": state, "step": 5, "message": ""})
+        script = (
+            "import os, signal, pathlib; "
+            f"pathlib.Path({str(tmp_path / name)!r}, 'status.json').write_text({status!r}); "
+            + ("os.kill(os.getpid(), signal.SIGKILL)" if kill else "raise SystemExit(143)")
+        )
+        return RunJob(name, tmp_path / name, ("-c", script), ("-c", "print('eval')"))
+
+    killed, interrupted = child("killed", "running", True), child("interrupted", "interrupted", False)
+    result = execute.run_job(killed)
+    assert not result.ok and result.stage == "train" and result.returncode == -9
+    status = json.loads((killed.run_dir / "status.json").read_text())
+    assert status["state"] == "failed" and status["step"] == 5
+    assert status["message"] == f"dcvla train exited with code -9 before recording why; see {killed.log_path}"
+    assert execute.run_job(interrupted).returncode == 143
+    assert json.loads((interrupted.run_dir / "status.json").read_text())["state"] == "interrupted"
