@@ -19,7 +19,13 @@ What it presents on top of the stored columns:
 - ``task_index``: the instruction column (``annotation.human.action.task_description`` when
   modality.json declares it, else the stored ``task_index``), indexing ``tasks``;
 - cameras under their stored keys (``observation.images.<name>``); ``read_frames`` also takes the
-  modality alias ``video.<name>``.
+  modality alias ``video.<name>``. The cameras are modality.json's ``video`` entries, as GR00T's loader
+  takes them (a ``dtype: video`` feature of info.json that modality.json does not list, e.g.
+  ``observation.images.egoview`` of NVIDIA's ``robot_sim.PickNPlace``, has no files and is left out);
+  without a ``video`` section, every camera feature of info.json;
+- frames by timestamp: row ``f`` shows the video frame at its parquet ``timestamp`` (as lerobot decodes;
+  ``robot_sim.PickNPlace``'s timestamps start at 0.05 s, its videos at 0), or at ``f / fps`` without a
+  ``timestamp`` column.
 """
 
 from __future__ import annotations
@@ -34,6 +40,7 @@ import pyarrow.parquet as pq
 from framework.core.errors import DatasetError, did_you_mean
 from framework.data.episodic import EpisodicDataset
 from framework.data.images import decode_image
+from framework.data.lfs import lfs_pointer_error
 from framework.data.meta import (
     CAMERA_DTYPES,
     INFO_PATH,
@@ -43,12 +50,13 @@ from framework.data.meta import (
     check_schema,
     check_totals,
     load_info,
+    parquet_error,
     read_json,
     read_parquet,
 )
 from framework.data.modality import Modality, load_modality
 from framework.data.stats import Stats, aggregate_stats, feature_stats, stats_from_json
-from framework.data.video import VideoDecoder
+from framework.data.video import VideoDecoder, video_frame_times
 
 V2_VERSIONS = ("v2.0", "v2.1")  # codebase_version values this reader accepts
 EPISODES_PATH = "meta/episodes.jsonl"  # episode list
@@ -73,7 +81,8 @@ def read_jsonl(path: Path) -> list[dict]:
         try:
             row = json.loads(line)
         except json.JSONDecodeError as exc:
-            raise DatasetError(path, f"line {number}: malformed JSON: {exc}") from exc
+            pointer = lfs_pointer_error(path, "JSON-lines file")
+            raise pointer or DatasetError(path, f"line {number}: malformed JSON: {exc}") from exc
         if not isinstance(row, dict):
             raise DatasetError(path, f"line {number}: expected a JSON object")
         rows.append(row)
@@ -112,6 +121,7 @@ class Gr00tV2Dataset(EpisodicDataset):
         ):
             raise DatasetError(self.root / INFO_PATH, "video features are declared but video_path is missing")
         self.modality: Modality = load_modality(self.root, self.info["features"])
+        self._cameras = self._modality_cameras()
         self._tasks = _load_tasks(self.root)
         self._episodes = self._load_episodes()
         check_totals(self.root, self.info, self._episodes)
@@ -139,13 +149,34 @@ class Gr00tV2Dataset(EpisodicDataset):
         self.__dict__.update(state)
         self._init_caches()
 
+    def _modality_cameras(self) -> list[str]:
+        """Camera features in info.json order: those modality.json's ``video`` section lists (or all)."""
+        stored = [k for k, f in self.info["features"].items() if f["dtype"] in CAMERA_DTYPES]
+        listed = set(self.modality.videos.values())
+        return [k for k in stored if k in listed] if listed else stored
+
+    @property
+    def video_keys(self) -> list[str]:
+        """Camera features stored as mp4 (modality.json's video list)."""
+        return [k for k in self._cameras if self.info["features"][k]["dtype"] == "video"]
+
+    @property
+    def image_keys(self) -> list[str]:
+        """Camera features stored as images in the parquet files (modality.json's video list)."""
+        return [k for k in self._cameras if self.info["features"][k]["dtype"] == "image"]
+
+    @property
+    def camera_keys(self) -> list[str]:
+        """The cameras (modality.json's video list, in info.json order) under their stored keys."""
+        return list(self._cameras)
+
     def _chunk(self, episode: int) -> int:
         return episode // int(self.info.get("chunks_size", 1000))
 
     def _load_episodes(self) -> list[EpisodeInfo]:
         path = self.root / EPISODES_PATH
         episodes: dict[int, EpisodeInfo] = {}
-        video_keys = [k for k, f in self.info["features"].items() if f["dtype"] == "video"]
+        video_keys = self.video_keys
         for number, row in enumerate(read_jsonl(path), 1):
             try:
                 index, length = int(row["episode_index"]), int(row["length"])
@@ -177,7 +208,11 @@ class Gr00tV2Dataset(EpisodicDataset):
         return ordered
 
     def _presented_features(self) -> dict[str, dict]:
-        features = dict(self.info["features"])
+        features = {
+            k: f
+            for k, f in self.info["features"].items()
+            if f["dtype"] not in CAMERA_DTYPES or k in self._cameras
+        }
         for key, piece in self.modality.slices.items():
             original = features[piece.original_key]
             names = original.get("names")
@@ -267,7 +302,8 @@ class Gr00tV2Dataset(EpisodicDataset):
             raise DatasetError(self.root / INFO_PATH, f"video_path template is invalid: {exc}") from exc
         return self.root / relative
 
-    def _check_data_file(self, ep: EpisodeInfo) -> None:
+    def _check_data_file(self, ep: EpisodeInfo) -> list[str]:
+        """Check an episode's parquet footer (row count, column types); return its column names."""
         path = self.data_file(ep.index)
         if not path.exists():
             raise DatasetError(path, f"episode {ep.index}: parquet file is missing")
@@ -275,13 +311,14 @@ class Gr00tV2Dataset(EpisodicDataset):
             parquet = pq.ParquetFile(path)
             rows, schema = parquet.metadata.num_rows, parquet.schema_arrow
         except Exception as exc:  # pyarrow raises several types for a damaged footer
-            raise DatasetError(path, f"cannot read parquet file (truncated or corrupt?): {exc}") from exc
+            raise parquet_error(path, exc) from exc
         check_schema(path, schema, self.info["features"], require_all=False)
         if rows != ep.length:
             raise DatasetError(
                 path,
                 f"episode {ep.index}: {EPISODES_PATH} gives {ep.length} frames but the file has {rows} rows",
             )
+        return list(schema.names)
 
     def _read_stored(self, episode: int, keys: list[str]) -> dict[str, np.ndarray]:
         """Stored columns of one episode's parquet file (scalar (N, 1) lists flattened to (N,))."""
@@ -324,8 +361,74 @@ class Gr00tV2Dataset(EpisodicDataset):
             out[key] = np.array(values)
         return out
 
+    def frame_times(self, episode: int) -> np.ndarray:
+        """Video time (seconds) of each row of an episode: its ``timestamp`` column, else ``f / fps``.
+
+        Returns:
+            float64 array (N,), N = episode length.
+        """
+        length = self.episode(episode).length
+        if "timestamp" not in self.info["features"]:
+            return np.arange(length) / self.fps
+        times = np.asarray(self._read_stored(episode, ["timestamp"])["timestamp"], np.float64).reshape(-1)
+        if times.shape != (length,) or not np.isfinite(times).all():
+            raise DatasetError(
+                self.data_file(episode),
+                f"episode {episode}: column 'timestamp' must hold {length} finite times (seconds)",
+            )
+        return times
+
+    def verify_files(self) -> None:
+        """Read every episode's numeric columns and check its video files against its rows.
+
+        What opening does not (it reads parquet footers only): per episode, the stored numeric columns of
+        its parquet file are read and checked against ``meta/info.json`` (a declared column the file lacks
+        is left to the first read, as on opening); per episode and camera stored as mp4, the file exists
+        and opens, it has a frame within half a frame period of every row's timestamp (so a video with
+        fewer frames than the rows need fails; more frames, as ``robot_sim.PickNPlace``'s leading frame,
+        pass), and the frames of the first and last rows decode at ``meta/info.json``'s size. Images in
+        parquet are not decoded.
+
+        Raises:
+            DatasetError: Naming the file, the episode and the camera.
+        """
+        numeric = [k for k, f in self.info["features"].items() if f["dtype"] in _NUMERIC]
+        for ep in self._episodes:
+            names = self._check_data_file(ep)
+            self._read_stored(ep.index, [k for k in numeric if k in names])
+            times = self.frame_times(ep.index)
+            for key in self.video_keys:
+                self._check_video(key, ep, times)
+
+    def _check_video(self, key: str, ep: EpisodeInfo, times: np.ndarray) -> None:
+        """Check one episode's mp4 of camera ``key`` against its rows' timestamps ``times`` (N,) seconds."""
+        path = self.video_file(key, ep.index)
+        try:
+            stored = video_frame_times(path)
+        except DatasetError as exc:
+            raise DatasetError(path, f"episode {ep.index}, {key}: {exc.message}") from exc
+        tolerance = 0.5 / self.fps
+        if stored.size:
+            after = np.clip(np.searchsorted(stored, times), 0, stored.size - 1)
+            before = np.clip(after - 1, 0, stored.size - 1)
+            gap = np.minimum(np.abs(stored[after] - times), np.abs(stored[before] - times))
+        else:
+            gap = np.full(times.shape, np.inf)
+        uncovered = times[gap > tolerance]
+        if uncovered.size:
+            span = f" ({stored[0]:.3f}..{stored[-1]:.3f} s)" if stored.size else ""
+            frames = f"{stored.size} frames{span}"
+            raise DatasetError(
+                path,
+                f"episode {ep.index}, {key}: the video has {frames} but {self.data_file(ep.index).name} has "
+                f"{ep.length} rows at {times[0]:.3f}..{times[-1]:.3f} s; {uncovered.size} row(s) have no "
+                f"frame within {tolerance:.4f} s (first at {uncovered[0]:.3f} s): the video is truncated or "
+                "shorter than the episode",
+            )
+        self.read_frames(key, ep.index, [0, ep.length - 1])
+
     def read_frames(self, key: str, episode: int, frame_indices: np.ndarray | list[int]) -> np.ndarray:
-        """Read camera frames of one episode.
+        """Read camera frames of one episode (row ``f``: the video frame at its ``timestamp``).
 
         Args:
             key: A camera feature (``observation.images.<name>``) or its modality alias ``video.<name>``.
@@ -349,7 +452,9 @@ class Gr00tV2Dataset(EpisodicDataset):
         if self.info["features"][key]["dtype"] == "video":
             path = self.video_file(key, episode)
             try:
-                out = self._decoder.decode(path, frames / self.fps, tolerance_s=0.5 / self.fps)
+                out = self._decoder.decode(
+                    path, self.frame_times(episode)[frames], tolerance_s=0.5 / self.fps
+                )
             except DatasetError as exc:
                 raise DatasetError(path, f"episode {episode}, {key}: {exc.message}") from exc
         else:
