@@ -5,6 +5,7 @@ start stop the evaluation."""
 from __future__ import annotations
 
 import functools
+from collections.abc import Sequence
 from types import SimpleNamespace
 
 import numpy as np
@@ -40,7 +41,7 @@ class StubPolicy:
 
 
 class StubDemos:
-    def demo(self, episode: int) -> Demo:
+    def demo(self, episode: int, names: Sequence[str] = ()) -> Demo:
         return Demo(None, None, None)
 
 

@@ -124,7 +124,7 @@ def test_short_cpu_run_halves_the_trace_loss(tiny_datasets, tmp_path) -> None:
     exp = write_experiment(
         tmp_path / "exp.yaml",
         tiny_datasets,
-        steps=200,
+        steps=300,  # 200 gave 0.735 -> 0.393 after the official prompt and image resize (issue 17)
         log_every=20,
         checkpoint_every=1000,
         lr=1e-3,
