@@ -23,7 +23,6 @@ a policy that still ignores the demo fails to read it (training length, resample
 
 from __future__ import annotations
 
-import json
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -177,36 +176,37 @@ class DemoFeatureProbe:
         return asdict(self)
 
 
-def _episode_tasks(root: Path) -> list[str]:
+def _episode_tasks(dataset: Any) -> list[str]:
     """The task name of each episode of a benchmark dataset (its ``meta/benchmark.json``)."""
-    path = root / "meta" / "benchmark.json"
-    try:
-        episodes = json.loads(path.read_text())["episodes"]
-        return [str(e["task"]) for e in episodes]
-    except FileNotFoundError:
+    from framework.data.demo_cameras import BENCHMARK_FILE
+
+    path = Path(dataset.root) / "meta" / BENCHMARK_FILE
+    recorded = dataset.read_meta_json(BENCHMARK_FILE)
+    if recorded is None:
         raise InvalidInputError(
             f"{path}: missing; the demo-feature probe needs each episode's task name (the tabletop "
             "benchmark writes it as episodes[i].task)"
-        ) from None
-    except (KeyError, TypeError, json.JSONDecodeError) as err:
+        )
+    try:
+        return [str(e["task"]) for e in recorded["episodes"]]
+    except (KeyError, TypeError) as err:
         expected = "{'episodes': [{'task': NAME, ...}, ...]}"
         raise InvalidInputError(f"{path}: expected {expected} ({err})") from None
 
 
 def _encode(method: Any, demos: list[torch.Tensor], batch: int = 8) -> dict[str, np.ndarray]:
     """Representations of demos of possibly different lengths (UniSkill's whole demos): by length groups."""
-    out: dict[str, list[np.ndarray]] = {level: [None] * len(demos) for level in LEVELS}  # type: ignore[misc]
     by_shape: dict[tuple[int, ...], list[int]] = {}
     for i, d in enumerate(demos):
         by_shape.setdefault(tuple(d.shape), []).append(i)
-    for rows in by_shape.values():
-        for lo in range(0, len(rows), batch):
-            chunk = rows[lo : lo + batch]
+    rows: dict[str, dict[int, np.ndarray]] = {level: {} for level in LEVELS}
+    for indices in by_shape.values():
+        for lo in range(0, len(indices), batch):
+            chunk = indices[lo : lo + batch]
             reps = demo_representations(method, torch.stack([demos[i] for i in chunk]))
             for level in LEVELS:
-                for i, r in zip(chunk, reps[level], strict=True):
-                    out[level][i] = r
-    return {level: np.stack(out[level]) for level in LEVELS}
+                rows[level].update(zip(chunk, reps[level], strict=True))
+    return {level: np.stack([rows[level][i] for i in range(len(demos))]) for level in LEVELS}
 
 
 def probe_demo_features(run_dir: Path, device: str = "cpu") -> DemoFeatureProbe:
@@ -221,9 +221,10 @@ def probe_demo_features(run_dir: Path, device: str = "cpu") -> DemoFeatureProbe:
     """
     from framework.config.loader import load_experiment
     from framework.core.benchmark import benchmark_for
+    from framework.data.demo_cameras import dataset_episode_names
     from framework.data.demos import DemoProcessor
     from framework.data.samples import pair_episodes
-    from framework.evaluation.demos import DemoSource
+    from framework.evaluation.demos import DemoSource, episode_names
     from framework.inference import BatchedPolicy
     from framework.rundir.layout import CONFIG_FILE
     from framework.training.data import open_datasets
@@ -236,15 +237,13 @@ def probe_demo_features(run_dir: Path, device: str = "cpu") -> DemoFeatureProbe:
         raise InvalidInputError(f"{run_dir}: the demo-feature probe needs a benchmark run (data.benchmark)")
     method = policy.policy.method
     requirements = method.data_requirements()
-    processor = DemoProcessor.for_method(requirements)
+    processor = DemoProcessor.for_method(requirements, data.demo_cameras)
     if not processor.needs_demo:
         raise InvalidInputError(f"{run_dir}: method {method.config.type!r} reads no demo: nothing to probe")
     robot, demo_dataset = open_datasets(data)
-    tasks = _episode_tasks(Path(data.dataset))
+    tasks = _episode_tasks(robot)
     trained = list(range(robot.num_episodes)) if data.episodes is None else list(data.episodes)
-    instructions = {
-        e: robot.tasks[int(robot.read_columns(e, ["task_index"])["task_index"][0])] for e in trained
-    }
+    instructions = {e: robot.episodes[e].tasks[0] for e in trained}
     families: dict[str, list[str]] = {}
     for e in trained:
         families.setdefault(instructions[e], [])
@@ -259,7 +258,10 @@ def probe_demo_features(run_dir: Path, device: str = "cpu") -> DemoFeatureProbe:
     pairs = pair_episodes(robot, demo_dataset, trained)
     bench = benchmark_for(data.benchmark, data.dataset)
     demos_kind = data.benchmark.demos
-    source = DemoSource(requirements, bench.eval_demo_root(demos_kind), bench.training_pairs(demos_kind))
+    source = DemoSource(
+        requirements, bench.eval_demo_root(demos_kind), bench.training_pairs(demos_kind), data.demo_cameras
+    )
+    names = dataset_episode_names(robot)  # each episode's data.demo_cameras keys, as in training
     wanted = {t for targets in families.values() for t in targets}
     evals = bench.eval_episodes(demos_kind, sorted(wanted), None, None, 0, 0, "all")
     results = []
@@ -268,9 +270,10 @@ def probe_demo_features(run_dir: Path, device: str = "cpu") -> DemoFeatureProbe:
         train_frames = []
         for e in train_eps:
             dataset, demo_episode = pairs[e]
-            train_frames.append(processor.from_dataset(dataset, demo_episode, processor.camera_of(dataset)))
+            camera = processor.camera_of(dataset, names=names[e])
+            train_frames.append(processor.from_dataset(dataset, demo_episode, camera))
         test_eps = [ep for ep in evals if ep.task in targets]
-        test_frames = [source.demo(ep.demo_episode).frames for ep in test_eps]
+        test_frames = [source.demo(ep.demo_episode, episode_names(ep)).frames for ep in test_eps]
         train = _encode(method, [torch.as_tensor(f) for f in train_frames])
         test = _encode(method, [torch.as_tensor(f) for f in test_frames])
         fits = {
