@@ -181,6 +181,14 @@ class Benchmark(ABC):
     def env_factory(self) -> EnvFactory:
         """The environment factory of the evaluation workers (picklable)."""
 
+    def acted_object(self, task: str) -> str | None:
+        """The object ``task`` acts on, keyed so in each episode's ``initial_state`` (None: not known).
+
+        Its initial position (``initial_state[name][:2]``) is what a demo shows the policy where the
+        instruction leaves it open (``dcvla analyze demo-features``' "where" probe).
+        """
+        return None
+
     def external_evaluation(
         self, run_dir: Path, executed_steps: int, episodes: int | None
     ) -> list[str] | None:

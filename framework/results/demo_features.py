@@ -6,24 +6,37 @@ policy does not follow its demo, ask whether the features it reads could: fit a 
 target on the demo representations of the training episodes and test it on the evaluation seeds' demos
 (other initial layouts, the same demonstrator).
 
-Two representations per demo, both as the trained policy computes them:
+Three representations per demo, the last two as the trained policy computes them:
 
+* ``pixels``: 16 of the demo frames the method reads, spaced uniformly, each average-pooled to 16 x 16
+  (the reference: what a linear read-out of the video itself gets);
 * ``encoder``: the frozen encoder's output (the cached demo features: V-JEPA 2 / SigLIP tokens, or UniSkill's
   ISD skill table averaged over the demo), flattened;
 * ``tokens``: what the VLM reads, the trained resampler's video tokens (UniSkill: its projected skill token
   averaged over the demo), flattened.
 
-The classifier is ridge regression on one-hot targets with an unpenalized intercept (features scaled by
-their standard deviation over the training demos; the ridge strength picked by the closed-form
-leave-one-out error on them), solved in its dual form, so that a demo's thousands of features cost nothing
-with a hundred training demos. Accuracy at chance (``1 / targets``) on
-the evaluation demos means the representation does not carry the target; high accuracy means it does, and
-a policy that still ignores the demo fails to read it (training length, resampler, the action expert).
+Two questions per family:
+
+* ``which``: the target's name (pink or blue button). The demos are recorded in the episode's own layout
+  and the candidates' positions are drawn per episode, so the name is a relation (the hand ends at the
+  object of that colour), not a linear function of the frames: a low score does not say the demo is
+  unreadable.
+* ``where``: the position the demo acts on, which is what a policy has to copy: ridge regression of the
+  acted object's initial (x, y) (the benchmark's :meth:`~framework.core.benchmark.Benchmark.acted_object`
+  in the episode's ``initial_state``), scored as the share of demos whose predicted point lies nearer
+  the right candidate than the others. Benchmarks that do not name acted objects get ``which`` only.
+
+The read-out is ridge regression with an unpenalized intercept (features scaled by their standard
+deviation over the training demos; the ridge strength picked by the closed-form leave-one-out score on
+them), solved in its dual form, so that a demo's thousands of features cost nothing with a hundred
+training demos. Chance is ``1 / targets`` for both questions. A high ``where`` score on ``pixels`` and
+chance on ``encoder`` says the encoder loses what the demo shows; a high score on ``tokens`` with a
+demo-use ratio near 1 says the policy has the information and does not act on it.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -33,7 +46,10 @@ import torch
 
 from framework.core.errors import InvalidInputError
 
-LEVELS = ("encoder", "tokens")  # the representations probed (module docstring)
+LEVELS = ("pixels", "encoder", "tokens")  # the representations probed (module docstring)
+QUESTIONS = ("which", "where")  # what is read out of them (module docstring)
+PIXEL_GRID = 16  # the pixels representation: each frame average-pooled to PIXEL_GRID x PIXEL_GRID,
+PIXEL_FRAMES = 16  # of this many frames spaced uniformly over the demo (any demo length: one width)
 RIDGE_GRID = tuple(10.0**p for p in range(-3, 6))  # ridge strengths tried, relative to mean(diag K)
 
 
@@ -52,7 +68,7 @@ class RidgeFit:
 def ridge_probe(
     train_x: np.ndarray, train_y: Sequence[str], test_x: np.ndarray, test_y: Sequence[str]
 ) -> RidgeFit:
-    """Fit a ridge classifier of the labels on ``train_x`` and score it on ``test_x``.
+    """Fit a ridge classifier of the labels on ``train_x`` and score it on ``test_x`` (``which``).
 
     Args:
         train_x: ``(N, F)`` training features (N >= 3).
@@ -67,8 +83,6 @@ def ridge_probe(
         InvalidInputError: Fewer than 3 training rows or 2 labels, a test label unseen in training,
             mismatched widths.
     """
-    from framework.evaluation.stats import wilson_interval
-
     labels = sorted(set(train_y))
     if len(train_x) < 3 or len(labels) < 2:
         raise InvalidInputError(
@@ -77,6 +91,76 @@ def ridge_probe(
     unseen = sorted(set(test_y) - set(labels))
     if unseen:
         raise InvalidInputError(f"test targets {unseen} have no training demo (training targets: {labels})")
+    truth = np.array([labels.index(y) for y in train_y])
+    targets = np.eye(len(labels))[truth]  # (N, K) one-hot
+    test_truth = np.array([labels.index(y) for y in test_y])
+
+    def right_label(rows: str, predicted: np.ndarray) -> np.ndarray:
+        return predicted.argmax(axis=1) == (truth if rows == "train" else test_truth)
+
+    return _fit_and_score(train_x, targets, test_x, right_label)
+
+
+def ridge_where_probe(
+    train_x: np.ndarray,
+    train_candidates: np.ndarray,
+    train_truth: np.ndarray,
+    test_x: np.ndarray,
+    test_candidates: np.ndarray,
+    test_truth: np.ndarray,
+) -> RidgeFit:
+    """Regress the acted-on position on the features and score the nearest candidate (``where``).
+
+    Args:
+        train_x: ``(N, F)`` training features (N >= 3).
+        train_candidates: ``(N, C, 2)`` each training demo's candidate positions (C >= 2).
+        train_truth: ``(N,)`` index of the candidate each training demo acts on.
+        test_x: ``(M, F)`` test features.
+        test_candidates: ``(M, C, 2)``.
+        test_truth: ``(M,)``.
+
+    Returns:
+        The share of test demos whose predicted position is nearest the right candidate, its interval and
+        the same share under leave-one-out on the training demos.
+
+    Raises:
+        InvalidInputError: Fewer than 3 training rows or 2 candidates, mismatched shapes.
+    """
+    if len(train_x) < 3 or train_candidates.ndim != 3 or train_candidates.shape[1] < 2:
+        raise InvalidInputError(
+            f"the where probe needs >= 3 training demos with >= 2 candidates each, got candidates of shape "
+            f"{train_candidates.shape}"
+        )
+    if train_candidates.shape[1:] != test_candidates.shape[1:] or len(train_x) != len(train_candidates):
+        raise InvalidInputError(
+            f"candidate shapes differ: train {train_candidates.shape} for {len(train_x)} demos, test "
+            f"{test_candidates.shape}"
+        )
+    acted = train_candidates[np.arange(len(train_truth)), train_truth]  # (N, 2) what is regressed
+
+    def nearest_right(rows: str, predicted: np.ndarray) -> np.ndarray:
+        candidates, truth = (
+            (train_candidates, train_truth) if rows == "train" else (test_candidates, test_truth)
+        )
+        distances = np.linalg.norm(candidates - predicted[:, None, :], axis=-1)  # (N, C)
+        return distances.argmin(axis=1) == truth
+
+    return _fit_and_score(train_x, acted, test_x, nearest_right)
+
+
+def _fit_and_score(
+    train_x: np.ndarray,
+    targets: np.ndarray,
+    test_x: np.ndarray,
+    right: Callable[[str, np.ndarray], np.ndarray],
+) -> RidgeFit:
+    """Dual ridge of ``targets`` ``(N, K)`` on ``train_x``, strength by leave-one-out, scored by ``right``.
+
+    ``right(rows, predicted)`` with ``rows`` ``"train"`` (leave-one-out predictions ``(N, K)``) or
+    ``"test"`` (``(M, K)``) says which rows are right, as a boolean array.
+    """
+    from framework.evaluation.stats import wilson_interval
+
     if train_x.shape[1] != test_x.shape[1]:
         raise InvalidInputError(f"feature widths differ: train {train_x.shape[1]}, test {test_x.shape[1]}")
     mean = train_x.mean(axis=0)
@@ -84,12 +168,10 @@ def ridge_probe(
     std[std < 1e-8] = 1.0  # constant features carry nothing: left at 0 after centering
     a = (train_x - mean) / std
     b = (test_x - mean) / std
-    targets = np.eye(len(labels))[[labels.index(y) for y in train_y]]  # (N, K) one-hot
     y_mean = targets.mean(axis=0)
     kernel = a @ a.T  # (N, N)
     scale = float(np.mean(np.diag(kernel))) or 1.0
-    truth = np.array([labels.index(y) for y in train_y])
-    best: tuple[float, float, np.ndarray] | None = None  # (loo accuracy, strength, dual coefficients)
+    best: tuple[float, float, np.ndarray] | None = None  # (loo score, strength, dual coefficients)
     for strength in RIDGE_GRID:
         inverse = np.linalg.inv(kernel + strength * scale * np.eye(len(a)))
         alpha = inverse @ (targets - y_mean)  # (N, K)
@@ -97,19 +179,19 @@ def ridge_probe(
         hat = kernel @ inverse
         fitted = y_mean + hat @ (targets - y_mean)
         leverage = 1.0 / len(a) + np.diag(hat)
-        loo = (targets - (targets - fitted) / (1.0 - leverage)[:, None]).argmax(axis=1)  # closed-form LOO
-        accuracy = float(np.mean(loo == truth))
-        if best is None or accuracy > best[0]:
-            best = (accuracy, strength, alpha)
+        loo = targets - (targets - fitted) / (1.0 - leverage)[:, None]  # closed-form LOO predictions
+        score = float(np.mean(right("train", loo)))
+        if best is None or score > best[0]:
+            best = (score, strength, alpha)
     assert best is not None
     loo_accuracy, strength, alpha = best
-    predicted = (y_mean + b @ a.T @ alpha).argmax(axis=1)
-    correct = int(sum(labels[int(p)] == y for p, y in zip(predicted, test_y, strict=True)))
+    hits = right("test", y_mean + b @ a.T @ alpha)
+    correct, tests = int(np.sum(hits)), len(hits)
     return RidgeFit(
-        accuracy=correct / len(test_y) if len(test_y) else float("nan"),
+        accuracy=correct / tests if tests else float("nan"),
         correct=correct,
-        tests=len(test_y),
-        interval=wilson_interval(correct, len(test_y)) if len(test_y) else (float("nan"), float("nan")),
+        tests=tests,
+        interval=wilson_interval(correct, tests) if tests else (float("nan"), float("nan")),
         loo_accuracy=loo_accuracy,
         strength=strength,
     )
@@ -117,7 +199,7 @@ def ridge_probe(
 
 @torch.no_grad()
 def demo_representations(method: Any, frames: torch.Tensor) -> dict[str, np.ndarray]:
-    """The ``encoder`` and ``tokens`` representations of demos (module docstring).
+    """The ``pixels``, ``encoder`` and ``tokens`` representations of demos (module docstring).
 
     Args:
         method: A built method with a demo-video-tokens component (``demo_tokens``) or UniSkill's
@@ -125,22 +207,26 @@ def demo_representations(method: Any, frames: torch.Tensor) -> dict[str, np.ndar
         frames: ``(B, T, 3, H, W)`` uint8 demo frames as the method's demo processor gives them.
 
     Returns:
-        ``{"encoder": (B, F_enc), "tokens": (B, F_tok)}`` float64.
+        ``{"pixels": (B, 16 * 3 * 16 * 16), "encoder": (B, F_enc), "tokens": (B, F_tok)}`` float64.
 
     Raises:
         InvalidInputError: The method has neither component.
     """
     from backbones.video.tokens import DemoVideoTokens
 
+    b, t = frames.shape[:2]
+    uniform = torch.linspace(0, t - 1, PIXEL_FRAMES).round().long()  # the same width for any demo length
+    picked = frames[:, uniform].flatten(0, 1).float() / 255.0
+    pixels = _flat(torch.nn.functional.adaptive_avg_pool2d(picked, PIXEL_GRID).reshape(b, PIXEL_FRAMES, -1))
     component = getattr(method, "demo_tokens", None)
     if isinstance(component, DemoVideoTokens):
         features = component.video_features(None, frames)
         tokens = component(features)
-        return {"encoder": _flat(features), "tokens": _flat(tokens)}
+        return {"pixels": pixels, "encoder": _flat(features), "tokens": _flat(tokens)}
     if hasattr(method, "skill_table"):
         skills = method.skill_table(frames)  # (B, L, 64)
         tokens = method.norm(method.proj(skills))  # (B, L, D): the one video token at each demo index
-        return {"encoder": _flat(skills.mean(dim=1)), "tokens": _flat(tokens.mean(dim=1))}
+        return {"pixels": pixels, "encoder": _flat(skills.mean(dim=1)), "tokens": _flat(tokens.mean(dim=1))}
     raise InvalidInputError(
         f"method {method.config.type!r}: no demo representation to probe (it has neither a demo_tokens "
         "component nor a skill table)"
@@ -159,7 +245,7 @@ class FamilyProbe:
     targets: list[str]  # the family's target tasks
     chance: float  # 1 / len(targets)
     train_demos: int
-    fits: dict[str, RidgeFit]  # per representation (LEVELS)
+    fits: dict[str, dict[str, RidgeFit]]  # per question (QUESTIONS: "where" when known), per representation
 
 
 @dataclass(frozen=True)
@@ -176,8 +262,8 @@ class DemoFeatureProbe:
         return asdict(self)
 
 
-def _episode_tasks(dataset: Any) -> list[str]:
-    """The task name of each episode of a benchmark dataset (its ``meta/benchmark.json``)."""
+def _recorded_episodes(dataset: Any) -> list[dict[str, Any]]:
+    """Each episode's entry of a benchmark dataset's ``meta/benchmark.json`` (its task name at least)."""
     from framework.data.demo_cameras import BENCHMARK_FILE
 
     path = Path(dataset.root) / "meta" / BENCHMARK_FILE
@@ -188,10 +274,33 @@ def _episode_tasks(dataset: Any) -> list[str]:
             "benchmark writes it as episodes[i].task)"
         )
     try:
-        return [str(e["task"]) for e in recorded["episodes"]]
+        episodes = list(recorded["episodes"])
+        for e in episodes:
+            str(e["task"])
     except (KeyError, TypeError) as err:
         expected = "{'episodes': [{'task': NAME, ...}, ...]}"
         raise InvalidInputError(f"{path}: expected {expected} ({err})") from None
+    return episodes
+
+
+def _candidates(
+    acted: dict[str, str], targets: Sequence[str], initial_states: Sequence[Any], where: str
+) -> np.ndarray:
+    """``(N, C, 2)`` each episode's candidate (x, y): the acted object of each target task, in order.
+
+    Raises:
+        InvalidInputError: An initial state without one of them (``where`` names the files).
+    """
+    out = []
+    for state in initial_states:
+        try:
+            out.append([[float(v) for v in state[acted[t]][:2]] for t in targets])
+        except (KeyError, TypeError, IndexError, ValueError):
+            names = [acted[t] for t in targets]
+            raise InvalidInputError(
+                f"{where}: an episode's initial_state lacks the (x, y, ...) position of {names}"
+            ) from None
+    return np.asarray(out, dtype=np.float64)
 
 
 def _encode(method: Any, demos: list[torch.Tensor], batch: int = 8) -> dict[str, np.ndarray]:
@@ -241,7 +350,8 @@ def probe_demo_features(run_dir: Path, device: str = "cpu") -> DemoFeatureProbe:
     if not processor.needs_demo:
         raise InvalidInputError(f"{run_dir}: method {method.config.type!r} reads no demo: nothing to probe")
     robot, demo_dataset = open_datasets(data)
-    tasks = _episode_tasks(robot)
+    recorded = _recorded_episodes(robot)
+    tasks = [str(e["task"]) for e in recorded]
     trained = list(range(robot.num_episodes)) if data.episodes is None else list(data.episodes)
     instructions = {e: robot.episodes[e].tasks[0] for e in trained}
     families: dict[str, list[str]] = {}
@@ -264,6 +374,7 @@ def probe_demo_features(run_dir: Path, device: str = "cpu") -> DemoFeatureProbe:
     names = dataset_episode_names(robot)  # each episode's data.demo_cameras keys, as in training
     wanted = {t for targets in families.values() for t in targets}
     evals = bench.eval_episodes(demos_kind, sorted(wanted), None, None, 0, 0, "all")
+    acted = {t: bench.acted_object(t) for t in wanted}
     results = []
     for instruction, targets in families.items():
         train_eps = [e for e in trained if instructions[e] == instruction]
@@ -276,12 +387,20 @@ def probe_demo_features(run_dir: Path, device: str = "cpu") -> DemoFeatureProbe:
         test_frames = [source.demo(ep.demo_episode, episode_names(ep)).frames for ep in test_eps]
         train = _encode(method, [torch.as_tensor(f) for f in train_frames])
         test = _encode(method, [torch.as_tensor(f) for f in test_frames])
-        fits = {
-            level: ridge_probe(
-                train[level], [tasks[e] for e in train_eps], test[level], [ep.task for ep in test_eps]
+        train_labels, test_labels = [tasks[e] for e in train_eps], [ep.task for ep in test_eps]
+        fits = {"which": {lv: ridge_probe(train[lv], train_labels, test[lv], test_labels) for lv in LEVELS}}
+        if all(acted[t] is not None for t in targets):
+            where = f"{Path(robot.root) / 'meta'} and {bench.root}"
+            train_cand = _candidates(
+                acted, targets, [recorded[e].get("initial_state") for e in train_eps], where
             )
-            for level in LEVELS
-        }
+            test_cand = _candidates(acted, targets, [ep.initial_state for ep in test_eps], where)
+            train_truth = np.array([targets.index(y) for y in train_labels])
+            test_truth = np.array([targets.index(y) for y in test_labels])
+            fits["where"] = {
+                lv: ridge_where_probe(train[lv], train_cand, train_truth, test[lv], test_cand, test_truth)
+                for lv in LEVELS
+            }
         results.append(FamilyProbe(instruction, targets, 1.0 / len(targets), len(train_eps), fits))
     return DemoFeatureProbe(
         run=str(policy.meta["run_name"]),
@@ -292,17 +411,20 @@ def probe_demo_features(run_dir: Path, device: str = "cpu") -> DemoFeatureProbe:
 
 
 def format_demo_features(results: list[DemoFeatureProbe]) -> str:
-    """A readable table: one line per run, family and representation."""
+    """A readable table: one line per run, family, question and representation."""
     lines = [
-        "run | method | step | family (targets) | representation | test accuracy [95%] | LOO train | chance"
+        "run | method | step | family (targets) | question | representation | test accuracy [95%] | "
+        "LOO train | chance"
     ]
     for r in results:
         for f in r.families:
-            for level, fit in f.fits.items():
-                low, high = fit.interval
-                lines.append(
-                    f"{r.run} | {r.method} | {r.step} | {f.instruction} ({', '.join(f.targets)}) | {level} | "
-                    f"{100 * fit.accuracy:.1f}% [{100 * low:.1f}, {100 * high:.1f}] n={fit.tests} | "
-                    f"{100 * fit.loo_accuracy:.1f}% n={f.train_demos} | {100 * f.chance:.0f}%"
-                )
+            for question, by_level in f.fits.items():
+                for level, fit in by_level.items():
+                    low, high = fit.interval
+                    accuracy = f"{100 * fit.accuracy:.1f}% [{100 * low:.1f}, {100 * high:.1f}] n={fit.tests}"
+                    lines.append(
+                        f"{r.run} | {r.method} | {r.step} | {f.instruction} ({', '.join(f.targets)}) | "
+                        f"{question} | {level} | {accuracy} | {100 * fit.loo_accuracy:.1f}% "
+                        f"n={f.train_demos} | {100 * f.chance:.0f}%"
+                    )
     return "\n".join(lines) + "\n"

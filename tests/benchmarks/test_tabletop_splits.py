@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -55,6 +56,20 @@ def test_the_demo_needed_split_trains_every_family_and_evaluates_held_out_seeds(
         assert len(tasks) == 2 and len({TASKS[t].instruction for t in tasks}) == 1
         assert len({TASKS[t].target for t in tasks}) == 2
     assert not set(split.seen) & {t for s in SPLITS.values() if s.name != "demo_needed" for t in s.seen}
+
+
+def test_a_family_acts_on_a_placed_object_of_its_own_per_task() -> None:
+    """The demo-feature probe's "where": each family task's acted object is placed in its scene (its
+    position is in every episode's initial_state) and differs between the family's tasks."""
+    from framework.benchmarks.tabletop.benchmark import TabletopBenchmark, TabletopBenchmarkConfig
+
+    bench = TabletopBenchmark(TabletopBenchmarkConfig(split="demo_needed"), Path("unused"))
+    expected = {"which_button": {"pink_button", "blue_button"}, "which_push": {"red_block", "coke"}}
+    expected["which_block"] = {"blue_block", "green_block"}
+    for family, tasks in FAMILIES.items():
+        acted = {bench.acted_object(t) for t in tasks}
+        assert acted == expected[family]
+        assert all(bench.acted_object(t) in {p.name for p in TASKS[t].placements} for t in tasks)
 
 
 def test_stored_tir_matches_the_simulator() -> None:

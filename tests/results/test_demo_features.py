@@ -8,7 +8,12 @@ import torch
 
 from framework.core.errors import InvalidInputError
 from framework.core.registry import METHODS
-from framework.results.demo_features import RIDGE_GRID, demo_representations, ridge_probe
+from framework.results.demo_features import (
+    RIDGE_GRID,
+    demo_representations,
+    ridge_probe,
+    ridge_where_probe,
+)
 from tests.helpers import build_tiny_policy
 
 
@@ -70,6 +75,68 @@ def test_bad_probe_input_is_refused_with_what_was_expected() -> None:
         ridge_probe(x, ["a", "b", "a", "b"], x[:1], ["c"])
 
 
+def _layouts(n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """``n`` layouts of two candidates drawn in one 20 x 10 cm region, and which one each demo acts on."""
+    candidates = rng.uniform((-0.2, -0.3), (0.0, -0.2), size=(n, 2, 2))
+    return candidates, rng.integers(0, 2, size=n)
+
+
+def _showing(candidates: np.ndarray, truth: np.ndarray, width: int, rng: np.random.Generator) -> np.ndarray:
+    """Unit-noise features; the first 20 add 100 x the acted candidate's x (10 of them) and y (10)."""
+    x = rng.normal(size=(len(truth), width))
+    x[:, :20] += 100.0 * np.repeat(candidates[np.arange(len(truth)), truth], 10, axis=1)
+    return x
+
+
+def test_the_where_probe_finds_the_acted_position_and_stays_at_chance_without_it() -> None:
+    rng = np.random.default_rng(3)
+    train_c, train_t = _layouts(40, rng)
+    test_c, test_t = _layouts(200, rng)
+    train_x, test_x = _showing(train_c, train_t, 100, rng), _showing(test_c, test_t, 100, rng)
+    shown = ridge_where_probe(train_x, train_c, train_t, test_x, test_c, test_t)
+    # each coordinate is in 10 features with noise 1 cm each (~3 mm averaged), the two candidates lie ~8 cm
+    # apart on average (a pair closer than ~1 cm is ~1% of layouts); 80 noise features and 40 demos
+    # spoil the fit a little: seeds 0-9 gave 96.5-98% (test) and >= 95% (leave-one-out)
+    assert shown.accuracy >= 0.9 and shown.loo_accuracy >= 0.9
+    # features that do not depend on the acted candidate at all
+    blind = ridge_where_probe(
+        rng.normal(size=(40, 100)), train_c, train_t, rng.normal(size=(400, 100)), *_layouts(400, rng)
+    )
+    assert 0.42 <= blind.accuracy <= 0.58  # 400 fair coin flips: 0.5 +- 4 standard deviations
+
+
+def test_where_probe_input_with_other_shapes_is_refused() -> None:
+    rng = np.random.default_rng(4)
+    c, t = _layouts(6, rng)
+    x = rng.normal(size=(6, 3))
+    with pytest.raises(InvalidInputError, match=">= 2 candidates"):
+        ridge_where_probe(x, c[:, :1], t * 0, x, c[:, :1], t * 0)
+    with pytest.raises(InvalidInputError, match="candidate shapes differ"):
+        ridge_where_probe(x, c, t, x, rng.normal(size=(6, 3, 2)), t)
+
+
+def test_the_pixel_representation_is_the_block_mean_of_uniformly_spaced_frames() -> None:
+    """Against numpy: 32 frames of 112 px -> frames 0, 2, ..., 31 (np.linspace rounded), 7 x 7 block means."""
+    frames = torch.randint(0, 256, (2, 32, 3, 112, 112), dtype=torch.uint8)
+    reps = demo_representations(_PixelsOnly(), frames)
+    picked = frames.numpy()[:, np.round(np.linspace(0, 31, 16)).astype(int)].astype(np.float64) / 255.0
+    blocks = picked.reshape(2, 16, 3, 16, 7, 16, 7).mean(axis=(4, 6))
+    np.testing.assert_allclose(reps["pixels"], blocks.reshape(2, -1), rtol=1e-5, atol=1e-6)
+
+
+class _PixelsOnly(torch.nn.Module):
+    """A method whose demo representation is a skill table of zeros (the pixels do not depend on it)."""
+
+    def skill_table(self, frames: torch.Tensor) -> torch.Tensor:
+        return torch.zeros(frames.shape[0], 3, 64)
+
+    def proj(self, skills: torch.Tensor) -> torch.Tensor:
+        return skills
+
+    def norm(self, x: torch.Tensor) -> torch.Tensor:
+        return x
+
+
 @pytest.mark.parametrize("name", METHODS.names())
 def test_every_demo_method_has_probe_representations(name: str, tiny_datasets, tmp_path) -> None:
     """Both representations per demo, different for two episodes' demos; for the video-token methods the
@@ -81,7 +148,7 @@ def test_every_demo_method_has_probe_representations(name: str, tiny_datasets, t
     if frames is None:
         pytest.skip(f"{name} reads no demo video")
     reps = demo_representations(method, frames)
-    assert set(reps) == {"encoder", "tokens"}
+    assert set(reps) == {"pixels", "encoder", "tokens"}
     for level, rep in reps.items():
         assert rep.ndim == 2 and rep.shape[0] == 2 and np.isfinite(rep).all(), level
         assert not np.allclose(rep[0], rep[1]), f"{name}: two demos gave one {level} representation"

@@ -308,6 +308,12 @@ class TabletopBenchmark(Benchmark):
                 )
         return out
 
+    def acted_object(self, task: str) -> str:
+        """The first object of the task's target region (the block, button or can it acts on)."""
+        from framework.benchmarks.tabletop.tasks import get_task
+
+        return get_task(task).target[0]
+
     def eval_demo_root(self, demos: str) -> Path:
         """``eval/demos_gr1`` (``"cross"``) or ``eval/demos_panda`` (``"same"``)."""
         return self.root / EVAL_DEMOS[demos][0]
