@@ -1,5 +1,7 @@
 #!/usr/bin/env bash
-# Separate virtual environment for the optional GR00T N1.5 parity test (tests/backbones/test_gr00t_parity.py).
+# Separate virtual environment with lerobot 0.4.4 for the optional `parity` tests: GR00T N1.5 numerical parity
+# (tests/backbones/test_gr00t_parity.py) and lerobot reading dcvla's datasets (tests/data/test_lerobot_readback.py),
+# and for `lerobot-train` on dcvla's datasets (docs/lerobot.md).
 #
 #   bash scripts/setup_parity_env.sh                          # venv at $HOME/.cache/dcvla/parity-venv
 #   DCVLA_PARITY_VENV=/work/parity-venv bash scripts/setup_parity_env.sh
@@ -10,7 +12,7 @@
 # installed there: transformers imports it and breaks). This venv gets torch 2.9.1 + torchvision 0.24.1 (on
 # x86_64 PyPI only has the CUDA build: several GB, it runs on the CPU), lerobot 0.4.4 WITHOUT its dependencies
 # (its full set and its `groot` extra pull flash-attn, decord, rerun, wandb, ...), and then only the packages
-# that importing `lerobot.policies.groot` needs, inside lerobot's own version ranges. Nothing here imports
+# that importing `lerobot.policies.groot` and running `lerobot-train` need, inside lerobot's own version ranges. Nothing here imports
 # dcvla, and nothing is installed into the project's environment.
 #
 # Idempotent: a second run finds the stamp for the same requirement list and installs nothing.
@@ -42,6 +44,9 @@ deps=(
     "deepdiff>=7.0.1,<9.0.0"
     "av>=15.0.0,<16.0.0"
     "peft>=0.13.0,<1.0.0"
+    # `lerobot-train` on dcvla's datasets (docs/training.md: lerobot's own policies on our benchmark)
+    "termcolor>=2.4.0,<4.0.0"
+    "gymnasium>=1.1.1,<2.0.0"
 )
 lerobot_req="lerobot==0.4.4"
 
