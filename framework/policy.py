@@ -10,6 +10,7 @@ from torch import nn
 
 from framework.core.keys import ACTION_IS_PAD, ACTIONS, EMBODIMENT_ID, IMAGE_MASK, IMAGES, INSTRUCTION, STATE
 from framework.core.method import Method
+from framework.core.shard import WHOLE_BATCH, BatchShard
 
 if TYPE_CHECKING:
     from backbones.gr00t_n15.model import Gr00tN15
@@ -48,7 +49,12 @@ class Policy(nn.Module):
         self.method = method
         self.action_dim = action_dim
 
-    def forward(self, batch: dict[str, Any], generator: torch.Generator | None = None) -> PolicyLoss:
+    def forward(
+        self,
+        batch: dict[str, Any],
+        generator: torch.Generator | None = None,
+        shard: BatchShard = WHOLE_BATCH,
+    ) -> PolicyLoss:
         """Training loss for one batch.
 
         Args:
@@ -56,6 +62,9 @@ class Policy(nn.Module):
                 ``state`` (B, S), ``actions`` (B, H, A), ``action_is_pad`` (B, H) bool,
                 ``embodiment_id`` (B,), plus the method's extra keys.
             generator: Source of the flow-matching noise and times (None: the global RNG).
+            shard: This process's rows of the global batch under data parallelism: the action loss draws
+                its noise and times for the global batch and keeps these rows, and normalizes by the global
+                mask count (:mod:`framework.core.shard`). Auxiliary method losses are this process's means.
 
         Returns:
             The total loss and its terms.
@@ -63,7 +72,7 @@ class Policy(nn.Module):
         hooks = self.method.hook_inputs(batch, training=True)
         vl = self.backbone.encode(batch[IMAGES], batch[INSTRUCTION], hooks, batch.get(IMAGE_MASK))
         action_loss = self.backbone.action_loss(
-            vl, batch[STATE], batch[ACTIONS], batch[ACTION_IS_PAD], batch[EMBODIMENT_ID], generator
+            vl, batch[STATE], batch[ACTIONS], batch[ACTION_IS_PAD], batch[EMBODIMENT_ID], generator, shard
         )
         terms = {ACTION_LOSS: action_loss}
         total = action_loss

@@ -17,6 +17,7 @@ from torch import nn
 
 from backbones.gr00t_n15.dims import Gr00tN15Dims
 from backbones.gr00t_n15.dit import DiT, SelfAttentionTransformer
+from framework.core.shard import WHOLE_BATCH, BatchShard
 
 NOISE_BETA_ALPHA = 1.5  # u ~ Beta(alpha, 1)
 NOISE_S = 0.999  # tau = (s - u) / s
@@ -102,18 +103,21 @@ class MultiEmbodimentActionEncoder(nn.Module):
         return self.W3(F.silu(self.W2(x, category)), category)
 
 
-def sample_tau(batch: int, device: torch.device, generator: torch.Generator | None) -> torch.Tensor:
+def sample_tau(
+    batch: int, device: torch.device, generator: torch.Generator | None, shard: BatchShard = WHOLE_BATCH
+) -> torch.Tensor:
     """Flow-matching times ``tau = (s - u) / s`` with ``u ~ Beta(1.5, 1)`` (exact inverse CDF ``U^(1/1.5)``).
 
     Args:
-        batch: Number of samples ``B``.
+        batch: Number of samples ``B`` (of this process).
         device: Output device.
         generator: Source of randomness (None: the global torch RNG).
+        shard: This process's rows of the global batch (the uniforms are drawn for the global batch).
 
     Returns:
         ``(B,)`` float32 in ``[-0.001, 1]`` (``tau = 1`` is clean data).
     """
-    uniform = torch.rand(batch, generator=generator, device=generator.device if generator else device)
+    uniform = shard.rand(batch, generator, device)
     u = uniform.to(device).pow(1.0 / NOISE_BETA_ALPHA)
     return (NOISE_S - u) / NOISE_S
 
@@ -217,6 +221,7 @@ class FlowmatchingActionHead(nn.Module):
         loss_mask: torch.Tensor,
         embodiment_id: torch.Tensor,
         generator: torch.Generator | None = None,
+        shard: BatchShard = WHOLE_BATCH,
     ) -> torch.Tensor:
         """Masked flow-matching MSE.
 
@@ -228,23 +233,24 @@ class FlowmatchingActionHead(nn.Module):
             loss_mask: ``(B, H, max_action_dim)`` float, 1 on real steps and dims.
             embodiment_id: ``(B,)`` long.
             generator: Source of the noise and times (None: global RNG).
+            shard: This process's rows of the global batch: the noise and times are drawn for the global
+                batch and the mask count summed over it (:class:`~framework.core.shard.BatchShard`).
 
         Returns:
-            Scalar ``sum(sq_err * mask) / mask.sum()``.
+            Scalar ``sum(sq_err * mask) / mask.sum()`` (under several processes, this process's share of
+            the global batch's value: their mean is it).
         """
         tokens, key_mask = self.process_vl(vl_tokens, vl_mask)
         state_features = self.state_encoder(state, embodiment_id)
         device = actions.device
-        noise = torch.randn(
-            actions.shape, generator=generator, device=generator.device if generator else device
-        ).to(device=device, dtype=actions.dtype)
-        tau = sample_tau(actions.shape[0], device, generator).to(actions.dtype)[:, None, None]
+        noise = shard.randn(tuple(actions.shape), generator, device).to(device=device, dtype=actions.dtype)
+        tau = sample_tau(actions.shape[0], device, generator, shard).to(actions.dtype)[:, None, None]
         noisy = (1 - tau) * noise + tau * actions
         target = actions - noise
         timestep = (tau[:, 0, 0] * NUM_TIMESTEP_BUCKETS).long()
         pred = self.velocity(tokens, key_mask, state_features, noisy, timestep, embodiment_id)
         sq_err = (pred.float() - target.float()).pow(2) * loss_mask
-        return sq_err.sum() / loss_mask.sum().clamp(min=1.0)
+        return shard.masked_mean(sq_err.sum(), loss_mask.sum())
 
     def sample(
         self,

@@ -19,6 +19,7 @@ from backbones.gr00t_n15.tokenizer import load_tokenizer
 from backbones.gr00t_n15.vlm import EagleBackbone, preprocess_images
 from framework.core.errors import InvalidInputError
 from framework.core.hooks import BackboneOutput, HookInputs
+from framework.core.shard import WHOLE_BATCH, BatchShard
 
 
 class Gr00tN15(nn.Module):
@@ -199,6 +200,7 @@ class Gr00tN15(nn.Module):
         action_is_pad: torch.Tensor,
         embodiment_id: torch.Tensor,
         generator: torch.Generator | None = None,
+        shard: BatchShard = WHOLE_BATCH,
     ) -> torch.Tensor:
         """Masked flow-matching loss of one action chunk per sample.
 
@@ -210,9 +212,12 @@ class Gr00tN15(nn.Module):
                 ``config.padded_steps_masked()`` is False, the official behaviour with ``pretrained``).
             embodiment_id: ``(B,)`` long projector slot in ``[0, 32)``.
             generator: Source of the noise and flow times (None: the global torch RNG).
+            shard: This process's rows of the global batch (:class:`~framework.core.shard.BatchShard`):
+                the noise and times are drawn, and the mask counted, over the global batch.
 
         Returns:
-            Scalar ``sum(sq_err * mask) / mask.sum()`` over real action dims (and real steps, see above).
+            Scalar ``sum(sq_err * mask) / mask.sum()`` over real action dims (and real steps, see above);
+            under several processes this process's share, whose mean over processes is the global value.
         """
         horizon, max_action = self.config.action_horizon, self.config.max_action_dim
         if actions.ndim != 3 or actions.shape[1] != horizon or actions.shape[2] > max_action:
@@ -237,6 +242,7 @@ class Gr00tN15(nn.Module):
             loss_mask.float(),
             embodiment_id.long(),
             generator,
+            shard,
         )
 
     def sample_actions(

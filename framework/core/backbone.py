@@ -10,6 +10,8 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
+from framework.core.shard import WHOLE_BATCH, BatchShard
+
 if TYPE_CHECKING:
     import torch
     from torch import nn
@@ -54,8 +56,13 @@ class Backbone(Protocol):
         action_is_pad: torch.Tensor,
         embodiment_id: torch.Tensor,
         generator: torch.Generator | None = None,
+        shard: BatchShard = WHOLE_BATCH,
     ) -> torch.Tensor:
-        """``(B,)`` flow-matching loss of ``(B, H, A)`` normalized action chunks given the VLM pass."""
+        """Flow-matching loss of ``(B, H, A)`` normalized action chunks given the VLM pass.
+
+        ``shard`` is this process's part of the global batch: random draws and mean denominators are taken
+        over the global batch (:mod:`framework.core.shard`), so splitting it over processes changes nothing.
+        """
 
     def sample_actions(
         self,

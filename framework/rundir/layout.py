@@ -184,8 +184,16 @@ def refresh_config(run: Run, run_dir: Path) -> None:
         atomic_write_text(Path(run_dir) / CONFIG_FILE, text)
 
 
-def prepare_run_dir(run: Run, run_dir: Path, resume: bool, command: str) -> Path | None:
+def prepare_run_dir(run: Run, run_dir: Path, resume: bool, command: str, writes: bool = True) -> Path | None:
     """Create or check a training run directory; return the checkpoint to resume from, if any.
+
+    Args:
+        run: The run.
+        run_dir: Its directory.
+        resume: Continue from the latest checkpoint there.
+        command: The command stored in ``run.json``.
+        writes: Create the directory and write (or refresh) ``config.yaml`` / ``run.json``; False on the
+            processes of a multi-process launch other than rank 0, which only check.
 
     Raises:
         InvalidInputError: Checkpoints there without ``resume``, or of another config.
@@ -204,10 +212,12 @@ def prepare_run_dir(run: Run, run_dir: Path, resume: bool, command: str) -> Path
                 f"{run_dir / CONFIG_FILE}: the resolved config differs from the one this run was started "
                 "with; resume with the same file and --set values, or start a new run with --out"
             )
-        refresh_config(run, run_dir)
+        if writes:
+            refresh_config(run, run_dir)
         return existing
-    run_dir.mkdir(parents=True, exist_ok=True)
-    write_run_files(run_dir, run, command)
+    if writes:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        write_run_files(run_dir, run, command)
     return None
 
 

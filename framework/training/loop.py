@@ -1,8 +1,19 @@
 """The training loop: one explicit loop on accelerate.
 
 Single process: ``dcvla train FILE``. Several GPUs or nodes: ``accelerate launch -m framework.cli train FILE``
-(or ``torchrun``); each process reads its own shard of the deterministic sample order, accelerate wraps
-the model for DDP and reduces gradients.
+(or ``torchrun -m framework.cli train FILE``); each process reads its own shard of the deterministic sample
+order (rows ``rank::world_size`` of each global batch of ``train.batch_size``), accelerate wraps the model
+for DDP and averages gradients. What keeps ``N x batch B/N`` equal to ``1 x batch B``:
+
+- the flow-matching noise and times are drawn for the global batch from one generator seeded alike on
+  every process, each keeping its rows, and the action loss is normalized by the global mask count
+  (:mod:`framework.core.shard`);
+- the logged loss terms are averaged over the processes (the global batch's values);
+- one small all-reduce per step makes every process agree on a non-finite loss and on a SIGTERM/SIGINT any
+  of them received, so they stop at the same step and checkpoint together;
+- only the main process writes the run directory (config, status, metrics, checkpoints); the others read
+  it (``--resume``), and build their data after it (``main_process_first``: the demo-feature cache and a
+  generated dataset are written once).
 
 What a run directory receives, and who owns each file's name and format: :mod:`framework.rundir.layout`
 (``config.yaml  run.json  normalizer.json  status.json  metrics.jsonl``) and
@@ -14,6 +25,7 @@ from __future__ import annotations
 import json
 import logging
 import math
+import os
 import random
 import signal
 import time
@@ -25,10 +37,12 @@ from typing import Any
 
 import numpy as np
 import torch
+import torch.distributed as dist
 
 from framework.config.loader import Run
 from framework.core.atomic import atomic_write_text
 from framework.core.errors import InvalidInputError, NonFiniteLossError, TrainingInterrupted
+from framework.core.shard import BatchShard
 from framework.policy import Policy, build_policy
 from framework.rundir.checkpoint import (
     latest_checkpoint,
@@ -129,6 +143,43 @@ def make_optimizer(policy: Policy, config: Any) -> torch.optim.Optimizer:
         return torch.optim.AdamW(params, **kwargs)
 
 
+def launched_rank() -> int:
+    """This process's global rank as the launcher (torchrun / accelerate launch / SLURM) set ``RANK`` (0)."""
+    return int(os.environ.get("RANK", "0"))
+
+
+def agree_across_processes(
+    nonfinite: bool, signum: int | None, device: torch.device
+) -> tuple[bool, int | None]:
+    """Whether any process saw a non-finite loss, and a stop signal any process received.
+
+    One all-reduce (max) of two integers when a process group is running; the local values otherwise.
+
+    Args:
+        nonfinite: This process's loss is NaN/inf.
+        signum: The signal this process received (None: none).
+        device: The tensor's device (the process group's backend must reach it: CPU for gloo).
+
+    Returns:
+        ``(any non-finite, the largest signal number received by any process or None)``.
+    """
+    if not (dist.is_available() and dist.is_initialized()) or dist.get_world_size() == 1:
+        return nonfinite, signum
+    flags = torch.tensor([int(nonfinite), signum or 0], dtype=torch.int64, device=device)
+    dist.all_reduce(flags, op=dist.ReduceOp.MAX)
+    return bool(flags[0]), int(flags[1]) or None
+
+
+def mean_across_processes(values: dict[str, torch.Tensor]) -> dict[str, float]:
+    """The mean over processes of each scalar (the same keys on every process); local values for one."""
+    names = sorted(values)
+    stacked = torch.stack([values[k].detach().float().reshape(()) for k in names])
+    if dist.is_available() and dist.is_initialized() and dist.get_world_size() > 1:
+        dist.all_reduce(stacked, op=dist.ReduceOp.SUM)
+        stacked = stacked / dist.get_world_size()
+    return dict(zip(names, stacked.tolist(), strict=True))
+
+
 def _finished_result(run: Run, run_dir: Path) -> TrainResult | None:
     """The result of an already finished run with the same config, or None."""
     status = read_status(run_dir) if run_dir.exists() else None
@@ -166,16 +217,21 @@ def train(
 
     Whatever fails after the run directory is prepared leaves ``status.json`` at "failed" with the
     error's message (:func:`~framework.rundir.layout.recording_failure`), never at "running".
+
+    Under a launcher (``RANK`` set), only rank 0 writes the run directory; every rank makes the same
+    checks and resumes from the same checkpoint (nothing is written before all ranks have started).
     """
     run_dir = Path(run_dir)
+    main = launched_rank() == 0
     finished = _finished_result(run, run_dir)
     if finished is not None:
-        refresh_config(run, run_dir)
+        if main:
+            refresh_config(run, run_dir)
         log.info(
             "%s already finished (%d steps); use --out to train it again elsewhere", run_dir, finished.step
         )
         return finished
-    resume_from = prepare_run_dir(run, run_dir, resume, command)
+    resume_from = prepare_run_dir(run, run_dir, resume, command, writes=main)
     previous = read_status(run_dir) if resume_from is not None else None
     with recording_failure(run_dir, step=int(previous.get("step", 0)) if previous else 0) as attempt:
         return _train_attempt(run, run_dir, resume_from, progress, attempt)
@@ -209,7 +265,9 @@ def _train_attempt(
         data.attach_method(policy.method, device=accelerator.device)
     optimizer = make_optimizer(policy, tcfg)
     scheduler = make_scheduler(optimizer, tcfg.warmup_steps, tcfg.steps, tcfg.scheduler)
+    # the same seed on every process: each draws the global batch's noise and keeps its rows (BatchShard)
     noise = torch.Generator(device=accelerator.device).manual_seed(tcfg.seed + 1)
+    shard = BatchShard(accelerator.process_index, accelerator.num_processes)
 
     step = 0
     if resume_from is not None:
@@ -220,7 +278,8 @@ def _train_attempt(
         set_rng_state(ckpt.training_state["rng"])
         noise.set_state(ckpt.training_state["noise_rng"])
         step = attempt.step = ckpt.step
-        trim_metrics(run_dir, step)
+        if accelerator.is_main_process:
+            trim_metrics(run_dir, step)
         log.info("resuming %s from step %d (%s)", run.name, step, ckpt.path)
     elif accelerator.is_main_process:
         atomic_write_text(run_dir / NORMALIZER_FILE, json.dumps(data.normalizer.to_dict(), indent=2))
@@ -237,17 +296,18 @@ def _train_attempt(
     policy.train()
 
     def checkpoint_now() -> Path:
-        unwrapped: Policy = accelerator.unwrap_model(policy)
-        state = {
-            "optimizer": optimizer.state_dict(),
-            "scheduler": scheduler.state_dict(),
-            "rng": rng_state(),
-            "noise_rng": noise.get_state(),
-            "samples_consumed_per_process": step * per_process_batch,
-        }
-        meta = {"run": run.name, "normalizer": data.normalizer.to_dict(), **data.describe()}
+        """Rank 0 writes the checkpoint (every process holds the same weights, optimizer and RNG states)."""
         path = run_dir / "checkpoints" / f"step_{step:08d}"
         if accelerator.is_main_process:
+            unwrapped: Policy = accelerator.unwrap_model(policy)
+            state = {
+                "optimizer": optimizer.state_dict(),
+                "scheduler": scheduler.state_dict(),
+                "rng": rng_state(),
+                "noise_rng": noise.get_state(),
+                "samples_consumed_per_process": step * per_process_batch,
+            }
+            meta = {"run": run.name, "normalizer": data.normalizer.to_dict(), **data.describe()}
             path = save_checkpoint(
                 run_dir, step, unwrapped.state_dict(), state, meta, keep=tcfg.keep_checkpoints
             )
@@ -275,11 +335,15 @@ def _train_attempt(
             batches = iter(loader)
             while step < tcfg.steps:
                 batch = _to_device(next(batches), accelerator.device)
-                out = policy(batch, generator=noise)
-                if not torch.isfinite(out.total.detach()):
+                out = policy(batch, generator=noise, shard=shard)
+                here = not bool(torch.isfinite(out.total.detach()))
+                # every process learns of a non-finite loss or a stop signal at the same step
+                anywhere, signum = agree_across_processes(here, stop.signum, accelerator.device)
+                if anywhere:
                     terms = {k: float(v.detach()) for k, v in out.terms.items()}
+                    where = f" ({terms})" if here else f" on another process (here: {terms})"
                     raise NonFiniteLossError(
-                        f"non-finite loss at step {step + 1} ({terms}); the run stopped and its last good "
+                        f"non-finite loss at step {step + 1}{where}; the run stopped and its last good "
                         f"checkpoint ({ckpt_path or 'none yet'}) is intact; lower train.lr or check the data"
                     )
                 optimizer.zero_grad(set_to_none=True)
@@ -306,7 +370,8 @@ def _train_attempt(
                 bar.update(1)
                 if step % tcfg.log_every == 0 or step == tcfg.steps:
                     elapsed = time.perf_counter() - window_start
-                    means = {k: float(v) / window_steps for k, v in window_sums.items()}
+                    sums = mean_across_processes(window_sums)  # the global batch's values
+                    means = {k: v / window_steps for k, v in sums.items()}
                     last_loss = means["loss"]
                     record = {
                         "step": step,
@@ -324,12 +389,14 @@ def _train_attempt(
                 saved_now = step % tcfg.checkpoint_every == 0 or step == tcfg.steps
                 if saved_now:
                     ckpt_path = checkpoint_now()
-                if stop.signum is not None and step < tcfg.steps:
+                if accelerator.num_processes == 1:
+                    signum = stop.signum  # one process: a signal that came during this step counts now
+                if signum is not None and step < tcfg.steps:
                     if not saved_now:
                         ckpt_path = checkpoint_now()
                     if accelerator.is_main_process:
-                        write_status(run_dir, "interrupted", step, f"{signal.Signals(stop.signum).name}")
-                    raise TrainingInterrupted(stop.signum, step, ckpt_path)
+                        write_status(run_dir, "interrupted", step, f"{signal.Signals(signum).name}")
+                    raise TrainingInterrupted(signum, step, ckpt_path)
     finally:
         bar.close()
         if metrics is not None:
