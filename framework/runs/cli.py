@@ -28,7 +28,13 @@ def add_run_command(sub: argparse._SubParsersAction) -> None:
     slurm.add_argument("--slurm-folder", default="outputs/slurm/%j", help="submitit logs (%%j: job id)")
     slurm.add_argument("--partition", help="SLURM partition")
     slurm.add_argument("--timeout-min", type=int, default=24 * 60, help="time limit of each run, minutes")
-    slurm.add_argument("--gpus-per-node", type=int, default=1, help="GPUs of each run")
+    slurm.add_argument("--gpus-per-node", type=int, default=1, help="GPUs of each run (per node)")
+    slurm.add_argument(
+        "--nodes",
+        type=int,
+        default=1,
+        help="nodes of each run in the sbatch + torchrun script that --dry-run prints (submitit: 1 process)",
+    )
     slurm.add_argument("--cpus-per-task", type=int, default=8, help="CPU cores of each run")
     slurm.add_argument("--mem-gb", type=int, default=64, help="memory of each run, GB")
     p.set_defaults(func=_cmd_run)
@@ -58,6 +64,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
             for command in job.commands():
                 print(f"            {command}")
     if args.dry_run:
+        if args.executor == "slurm":
+            _print_sbatch(args, jobs)
         return 0
     check_frozen_weights(args.file, [r for r in runs if states[r.name] != "done"])
     todo = [job for job in jobs if states[job.name] != "done"]
@@ -104,6 +112,32 @@ def _print_table(file: str, jobs: list) -> None:
     videos = sorted({str(p.parent) for job in jobs for p in Path(job.run_dir).glob("eval/videos/*.mp4")})
     for folder in videos:
         print(f"videos: {folder}")
+
+
+def _print_sbatch(args: argparse.Namespace, jobs: list) -> None:
+    """Print each run's sbatch + torchrun script (``--executor slurm --dry-run``)."""
+    from framework.runs.sbatch import SlurmResources, sbatch_script
+
+    if args.nodes < 1 or args.gpus_per_node < 1:
+        raise InvalidInputError(
+            f"--nodes and --gpus-per-node: must be >= 1, got {args.nodes} and {args.gpus_per_node}"
+        )
+    resources = SlurmResources(
+        nodes=args.nodes,
+        gpus_per_node=args.gpus_per_node,
+        cpus_per_task=args.cpus_per_task,
+        mem_gb=args.mem_gb,
+        timeout_min=args.timeout_min,
+        partition=args.partition,
+        folder=str(Path(args.slurm_folder).parent),
+    )
+    print(
+        f"\nsubmitit (without --dry-run) submits the runs as a job array, one process each; for "
+        f"{args.nodes} node(s) x {args.gpus_per_node} GPU(s) per run, `sbatch` these scripts instead:"
+    )
+    for job in jobs:
+        print(f"\n# --- {job.name}: sbatch script ---")
+        print(sbatch_script(job, resources), end="")
 
 
 def _submit(args: argparse.Namespace, todo: list) -> int:

@@ -219,7 +219,12 @@ def add_train_command(sub: argparse._SubParsersAction) -> None:
         "--set", action="append", default=[], metavar="KEY=VALUE", help="override, e.g. train.lr=3e-4"
     )
     p.add_argument("--out", help="run directory (default: OUTPUT_DIR/RUN_NAME)")
-    p.add_argument("--run", help="which run of a grid file to train (see `dcvla validate FILE`)")
+    p.add_argument(
+        "--run",
+        "--grid-run",  # the spelling after `torchrun ... -m framework.cli` (torchrun takes --run as its own)
+        dest="run",
+        help="which run of a grid file to train (see `dcvla validate FILE`)",
+    )
     p.add_argument(
         "--resume", action="store_true", help="continue from the run directory's latest checkpoint"
     )

@@ -26,7 +26,7 @@ from framework.rundir.layout import read_status
 from methods.vid2robot.config import Vid2RobotConfig
 from tests.helpers import REPO, write_experiment
 
-pytestmark = pytest.mark.multiprocess
+pytestmark = [pytest.mark.multiprocess, pytest.mark.timeout(3600)]  # launches take minutes on a busy CPU
 
 BIN = Path(sys.executable).parent
 STEPS = 6  # optimizer steps of the compared runs
