@@ -7,8 +7,6 @@ import shutil
 import subprocess
 from pathlib import Path
 
-import pytest
-
 from framework.cli import main
 
 EXPERIMENTS = Path(__file__).resolve().parents[2] / "experiments"
@@ -57,7 +55,6 @@ def test_slurm_dry_run_prints_a_torchrun_script_torchrun_accepts(capsys) -> None
 
 
 def test_slurm_dry_run_refuses_zero_nodes(capsys) -> None:
-    from framework.core.errors import InvalidInputError
-
-    with pytest.raises(InvalidInputError, match="--nodes"):
-        _script(capsys, "--nodes", "0")
+    argv = ["run", str(EXPERIMENTS / "table1.yaml"), "--only", RUN, "--executor", "slurm", "--dry-run"]
+    assert main([*argv, "--nodes", "0"]) == 2
+    assert "--nodes and --gpus-per-node: must be >= 1, got 0 and 1" in capsys.readouterr().err
