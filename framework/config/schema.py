@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from typing import Any, Literal
 
-from pydantic import Field, SerializeAsAny, model_validator
+from pydantic import Field, SerializeAsAny, field_validator, model_validator
 
 from framework.core.benchmark import BenchmarkConfig
 from framework.core.config import RegisteredConfig, StrictModel
@@ -79,12 +79,26 @@ class TrainConfig(StrictModel):
     checkpoint_every: int = Field(1_000, ge=1)  # steps between checkpoints (the last step always saves)
     keep_checkpoints: int = Field(2, ge=1)  # most recent checkpoints kept on disk
     device: Literal["auto", "cpu", "cuda"] = "auto"  # accelerate picks the device for "auto"
+    # experiment trackers of this run's training, `dcvla eval` and nothing else (docs/training.md,
+    # "Experiment tracking"): jsonl (RUN_DIR/metrics.jsonl, the source of truth; always on, added first
+    # when left out), tensorboard (RUN_DIR/tensorboard), wandb (RUN_DIR/wandb; offline without an API key);
+    # tensorboard and wandb need `pip install dcvla[track]`. Changing it does not change the trained model
+    loggers: list[Literal["jsonl", "tensorboard", "wandb"]] = Field(default_factory=lambda: ["jsonl"])
 
     @model_validator(mode="after")
     def _warmup(self) -> TrainConfig:
         if self.warmup_steps > self.steps:
             raise ValueError(f"warmup_steps ({self.warmup_steps}) must be <= steps ({self.steps})")
         return self
+
+    @field_validator("loggers")
+    @classmethod
+    def _jsonl_first(cls, loggers: list[str]) -> list[str]:
+        """``loggers`` without repeats, with jsonl (the metrics file every tool here reads) first."""
+        repeated = sorted({name for name in loggers if loggers.count(name) > 1})
+        if repeated:
+            raise ValueError(f"{', '.join(repeated)} listed more than once (got {loggers})")
+        return ["jsonl", *(name for name in loggers if name != "jsonl")]
 
 
 class EvalConfig(StrictModel):

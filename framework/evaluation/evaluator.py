@@ -205,6 +205,8 @@ def evaluate(
         complete = {(r["task"], r["seed_index"]) for r in done} >= wanted
         summary = rec.summarize(run_dir, settings, tasks, done, complete, splits)
         rec.write_summary(eval_dir, summary)
+    if todo and summary["complete"]:
+        _track(run_dir, run.name, config, cfg, summary, episodes, eval_dir, bench.fps)
     elapsed = time.perf_counter() - started
     if todo and elapsed > 0:
         log.info(
@@ -216,6 +218,51 @@ def evaluate(
             rollouts.control_steps / elapsed,
         )
     return summary
+
+
+def _track(
+    run_dir: Path,
+    name: str,
+    config: Any,
+    cfg: EvalConfig,
+    summary: dict[str, Any],
+    episodes: list[Any],
+    eval_dir: Path,
+    fps: int,
+) -> None:
+    """Log a finished evaluation to the run's trackers (``train.loggers`` but jsonl) at its checkpoint step.
+
+    Scalars ``PREFIX/success_rate``, ``PREFIX/SPLIT/success_rate`` and ``PREFIX/SPLIT/TASK/success_rate``
+    (PREFIX: ``eval``, or ``eval_swapped_demos``), the config with these evaluation settings, and each
+    task's first rollout video (``PREFIX/SPLIT/TASK/video``) when videos were written.
+    """
+    import yaml
+
+    from framework.config.loader import dump_config
+    from framework.rundir.trackers import build_trackers
+
+    if not [n for n in config.train.loggers if n != "jsonl"]:
+        return
+    prefix = "eval_swapped_demos" if eval_dir.name == "eval_swapped_demos" else "eval"
+    step = int(summary["checkpoint_step"])
+    scalars: dict[str, float | None] = {}
+    for split, pooled in summary["splits"].items():
+        scalars[f"{prefix}/{split}/success_rate"] = pooled["success_rate"]
+    for task, entry in summary["tasks"].items():
+        scalars[f"{prefix}/{entry['split']}/{task}/success_rate"] = entry["success_rate"]
+    episodes_run = summary["episodes"]
+    scalars[f"{prefix}/success_rate"] = summary["successes"] / episodes_run if episodes_run else None
+    resolved = {**yaml.safe_load(dump_config(config)), "eval": cfg.model_dump(mode="json")}
+    with build_trackers(config.train.loggers, run_dir, name, "eval", metrics_file=None) as trackers:
+        trackers.log_hparams(resolved)
+        trackers.log_scalars(step, scalars)
+        logged: set[str] = set()
+        for episode in episodes:
+            video = eval_dir / rec.VIDEOS / f"{episode.task}_seed{episode.seed}.mp4"
+            if episode.task not in logged and video.is_file():
+                split = summary["tasks"][episode.task]["split"]
+                trackers.log_video(f"{prefix}/{split}/{episode.task}/video", video, step, fps)
+                logged.add(episode.task)
 
 
 def _checkpoint_path(run_dir: Path, step: int) -> Path:

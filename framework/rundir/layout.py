@@ -143,10 +143,11 @@ def trim_metrics(run_dir: Path, last_step: int) -> None:
 
 
 NOT_TRAINING_KEYS = ("eval", "table", "description")  # config sections that do not change the trained model
+NOT_TRAINING_FIELDS = (("train", "loggers"),)  # (section, field) pairs that do not change it either
 
 
 def same_training_config(run: Run, run_dir: Path) -> bool:
-    """Whether ``run_dir`` was trained with ``run``'s config (evaluation and table settings may differ)."""
+    """Whether ``run_dir`` was trained with ``run``'s config (eval, table, logger settings may differ)."""
     import yaml
 
     from framework.config.loader import dump_config
@@ -159,6 +160,10 @@ def same_training_config(run: Run, run_dir: Path) -> bool:
     old, new = saved_config(saved), yaml.safe_load(dump_config(run.config))
     for key in NOT_TRAINING_KEYS:
         old.pop(key, None), new.pop(key, None)
+    for section, field in NOT_TRAINING_FIELDS:
+        for config in (old, new):
+            if isinstance(config.get(section), dict):
+                config[section].pop(field, None)
     return old == new
 
 
@@ -176,7 +181,7 @@ def saved_config(saved: Path) -> dict[str, Any]:
 
 
 def refresh_config(run: Run, run_dir: Path) -> None:
-    """Rewrite ``config.yaml`` when only its evaluation/table settings changed (``dcvla eval`` reads them)."""
+    """Rewrite ``config.yaml`` when only eval/table/logger settings changed (``dcvla eval`` reads them)."""
     from framework.config.loader import dump_config
 
     text = dump_config(run.config)

@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from framework.core.errors import InvalidInputError
+from framework.rundir.trackers import TRACKERS
 
 
 def _select_runs(runs: list, wanted: str | None, source: str) -> list:
@@ -48,7 +49,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
 def _pretrain_options(args: argparse.Namespace) -> dict[str, Any]:
     """The options a resumed pretraining run must repeat (all but --steps, --resume and the display ones)."""
     skip = {"func", "verbose", "command", "pretrain_command", "out", "resume", "steps", "no_progress"}
-    skip.add("checkpoint_every")
+    skip |= {"checkpoint_every", "loggers"}
     return {k: v for k, v in sorted(vars(args).items()) if k not in skip}
 
 
@@ -93,7 +94,14 @@ def _cmd_pretrain_laq(args: argparse.Namespace) -> int:
     optimizer = laq_optimizer(model, args.lr)
     options = {**_pretrain_options(args), "dataset": str(Path(args.dataset).resolve()), "camera": camera}
     run = PretrainRun(
-        out, options, {"laq": model}, optimizer, [sampler], args.checkpoint_every, resume=args.resume
+        out,
+        options,
+        {"laq": model},
+        optimizer,
+        [sampler],
+        args.checkpoint_every,
+        resume=args.resume,
+        loggers=args.loggers,
     )
     losses: list[float] = []
     bar = tqdm(total=args.steps, initial=run.start_step, desc="LAQ", unit="step", disable=args.no_progress)
@@ -159,7 +167,16 @@ def _cmd_pretrain_isd(args: argparse.Namespace) -> int:
         "cameras": cameras,
     }
     modules = {"isd": isd, "predictor": predictor}
-    run = PretrainRun(out, options, modules, optimizer, samplers, args.checkpoint_every, resume=args.resume)
+    run = PretrainRun(
+        out,
+        options,
+        modules,
+        optimizer,
+        samplers,
+        args.checkpoint_every,
+        resume=args.resume,
+        loggers=args.loggers,
+    )
     # datasets take turns, one batch each, counted from step 0 so a resumed run continues the rotation
     turns = itertools.islice(itertools.cycle(samplers), run.start_step % len(samplers), None)
     pairs = (next(s) for s in turns)
@@ -200,7 +217,7 @@ def _cmd_pretrain_isd(args: argparse.Namespace) -> int:
 
 
 def _add_run_dir_args(p: argparse.ArgumentParser, default: str) -> None:
-    """--out (a run directory), --checkpoint-every, --resume and --no-progress of a pretrain command."""
+    """A pretrain command's --out (run directory), --checkpoint-every, --resume, --no-progress, --loggers."""
     p.add_argument(
         "--out", help=f"run directory: model.safetensors, checkpoints/, metrics.jsonl (default: {default})"
     )
@@ -209,6 +226,14 @@ def _add_run_dir_args(p: argparse.ArgumentParser, default: str) -> None:
         "--resume", action="store_true", help="continue from the run directory's latest checkpoint"
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--loggers",
+        nargs="+",
+        choices=TRACKERS,
+        default=["jsonl"],
+        help="experiment trackers (jsonl always; tensorboard, wandb: pip install 'dcvla[track]'; "
+        "docs/training.md)",
+    )
 
 
 def add_train_command(sub: argparse._SubParsersAction) -> None:

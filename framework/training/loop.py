@@ -25,8 +25,9 @@ from typing import Any
 
 import numpy as np
 import torch
+import yaml
 
-from framework.config.loader import Run
+from framework.config.loader import Run, dump_config
 from framework.core.atomic import atomic_write_text
 from framework.core.errors import InvalidInputError, NonFiniteLossError, TrainingInterrupted
 from framework.policy import Policy, build_policy
@@ -49,6 +50,7 @@ from framework.rundir.layout import (
     trim_metrics,
     write_status,
 )
+from framework.rundir.trackers import Trackers, build_trackers
 from framework.training.data import TrainingData, build_training_data
 from framework.training.plots import plot_metrics
 from framework.training.sampler import ResumableSampler
@@ -256,7 +258,10 @@ def _train_attempt(
 
     if accelerator.is_main_process:
         write_status(run_dir, "running", step)
-    metrics = (run_dir / METRICS_FILE).open("a") if accelerator.is_main_process else None
+    trackers = Trackers()  # train.loggers: only the main process logs
+    if accelerator.is_main_process:
+        trackers = build_trackers(tcfg.loggers, run_dir, run.name, "train", run_dir / METRICS_FILE, step)
+        trackers.log_hparams(yaml.safe_load(dump_config(cfg)))
     bar = tqdm(
         total=tcfg.steps,
         initial=step,
@@ -308,17 +313,13 @@ def _train_attempt(
                     elapsed = time.perf_counter() - window_start
                     means = {k: float(v) / window_steps for k, v in window_sums.items()}
                     last_loss = means["loss"]
-                    record = {
-                        "step": step,
+                    scalars = {
                         **means,  # loss terms averaged over the steps since the previous line
                         "lr": lr,
                         "grad_norm": grad_norm,
                         "samples_per_s": window_steps * tcfg.batch_size / elapsed if elapsed > 0 else None,
-                        "time": time.time(),
                     }
-                    if metrics is not None:
-                        metrics.write(json.dumps(record) + "\n")
-                        metrics.flush()
+                    trackers.log_scalars(step, scalars)  # jsonl adds the wall-clock "time"
                     bar.set_postfix(loss=f"{last_loss:.4f}", lr=f"{lr:.2e}")
                     window_start, window_steps, window_sums = time.perf_counter(), 0, {}
                 saved_now = step % tcfg.checkpoint_every == 0 or step == tcfg.steps
@@ -332,8 +333,8 @@ def _train_attempt(
                     raise TrainingInterrupted(stop.signum, step, ckpt_path)
     finally:
         bar.close()
-        if metrics is not None:
-            metrics.close()
+        if accelerator.is_main_process:
+            trackers.close()
             try:
                 plot_metrics(run_dir)
             except Exception as exc:  # a plot must never hide the run's own outcome

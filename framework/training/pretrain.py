@@ -3,7 +3,8 @@
 Layout of a pretraining run directory::
 
     out/pretrain.json        # the command's options (checked on --resume)
-    out/metrics.jsonl        # one line per step: {"step": ..., "loss/...": ...}
+    out/metrics.jsonl        # one line per step: {"step": ..., "loss/...": ..., "time": ...}
+    out/tensorboard/, wandb/ # with --loggers tensorboard / wandb (framework.rundir.trackers)
     out/checkpoints/...      # periodic checkpoints (framework.rundir.checkpoint): weights + optimizer + RNG
     out/model.safetensors    # the final weights, in the format the methods load
 
@@ -14,7 +15,7 @@ exactly the pairs an uninterrupted one would have drawn.
 from __future__ import annotations
 
 import json
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -32,6 +33,7 @@ from framework.rundir.checkpoint import (
     set_rng_state,
 )
 from framework.rundir.layout import METRICS_FILE, trim_metrics
+from framework.rundir.trackers import build_trackers, check_names
 from framework.training.loop import signals_to_flag
 
 OPTIONS_FILE = "pretrain.json"
@@ -95,6 +97,9 @@ class PretrainRun:
         checkpoint_every: Steps between checkpoints (one is always written at the last step).
         resume: Continue from the latest checkpoint of ``out`` when there is one.
         keep: Checkpoints kept.
+        loggers: Experiment trackers (:data:`~framework.rundir.trackers.TRACKERS`; jsonl always): each
+            step's losses go to all of them, the options as hyperparameters.
+        name: The run's name in the trackers (W&B display name and group; default: ``out``'s name).
 
     Raises:
         InvalidInputError: ``out`` is a file, holds a finished run or checkpoints without ``resume``, or was
@@ -111,9 +116,12 @@ class PretrainRun:
         checkpoint_every: int,
         resume: bool,
         keep: int = 2,
+        loggers: Sequence[str] = ("jsonl",),
+        name: str | None = None,
     ) -> None:
         if checkpoint_every < 1:
             raise InvalidInputError("--checkpoint-every must be >= 1")
+        self.loggers = check_names(loggers, "--loggers")
         self.out = Path(out)
         self.options = options
         self.modules = modules
@@ -121,6 +129,7 @@ class PretrainRun:
         self.samplers = samplers
         self.checkpoint_every = checkpoint_every
         self.keep = keep
+        self.name = name or Path(out).name
         self.start_step = self._prepare(resume)
         self.last_checkpoint: Path | None = None
 
@@ -193,11 +202,14 @@ class PretrainRun:
         Raises:
             TrainingInterrupted: SIGTERM/SIGINT arrived; a checkpoint of the last completed step was written.
         """
-        with (self.out / METRICS_FILE).open("a") as metrics, signals_to_flag() as stop:
+        trackers = build_trackers(
+            self.loggers, self.out, self.name, "pretrain", self.out / METRICS_FILE, self.start_step
+        )
+        with trackers, signals_to_flag() as stop:
+            trackers.log_hparams(self.options)
 
             def on_step(step: int, losses: dict[str, float]) -> None:
-                metrics.write(json.dumps({"step": step, **losses}) + "\n")
-                metrics.flush()
+                trackers.log_scalars(step, losses)
                 saved = step % self.checkpoint_every == 0 or step == steps
                 if saved:
                     self.checkpoint(step)
