@@ -26,3 +26,19 @@ def tiny_datasets(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]
 def _private_demo_cache(tmp_path_factory: pytest.TempPathFactory) -> None:
     """Keep the demo-feature cache of every test out of the user's ~/.cache."""
     os.environ["DCVLA_CACHE_DIR"] = str(tmp_path_factory.mktemp("demo_cache"))
+
+
+@pytest.fixture
+def offline_wandb(tmp_path, monkeypatch) -> Path:
+    """W&B kept off the network and out of the home directory: offline, every folder under tmp_path."""
+    home = tmp_path / "home"
+    home.mkdir()
+    for name in ("WANDB_API_KEY", "WANDB_BASE_URL", "WANDB_PROJECT", "WANDB_ENTITY", "WANDB_RUN_ID"):
+        monkeypatch.delenv(name, raising=False)
+    monkeypatch.setenv("HOME", str(home))
+    monkeypatch.setenv("NETRC", str(home / ".netrc"))
+    monkeypatch.setenv("WANDB_MODE", "offline")
+    monkeypatch.setenv("WANDB_SILENT", "true")
+    for name in ("WANDB_CONFIG_DIR", "WANDB_CACHE_DIR", "WANDB_DATA_DIR", "WANDB_ARTIFACT_DIR"):
+        monkeypatch.setenv(name, str(home / name.lower()))
+    return home

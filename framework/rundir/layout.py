@@ -10,6 +10,8 @@ A training run directory holds::
     metrics.png      the metrics plot
     run.log          the output of `dcvla run`'s train + eval jobs
     checkpoints/     step_XXXXXXXX/ and `latest` (framework.rundir.checkpoint)
+    tensorboard/     TensorBoard event files, with train.loggers: [tensorboard] (framework.rundir.trackers)
+    wandb/           W&B run folders and train.id, with train.loggers: [wandb]
 
 and, once evaluated, the evaluation records (framework.evaluation.records). Everything is written
 atomically (a temporary file, then a rename), so an interrupted job never leaves half a file.

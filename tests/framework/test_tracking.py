@@ -15,22 +15,6 @@ from tests.framework.tracking_helpers import tensorboard_events, wandb_run
 from tests.helpers import write_experiment
 
 
-@pytest.fixture
-def offline_wandb(tmp_path, monkeypatch) -> Path:
-    """W&B kept off the network and out of the home directory: offline, every folder under tmp_path."""
-    home = tmp_path / "home"
-    home.mkdir()
-    for name in ("WANDB_API_KEY", "WANDB_BASE_URL", "WANDB_PROJECT", "WANDB_ENTITY", "WANDB_RUN_ID"):
-        monkeypatch.delenv(name, raising=False)
-    monkeypatch.setenv("HOME", str(home))
-    monkeypatch.setenv("NETRC", str(home / ".netrc"))
-    monkeypatch.setenv("WANDB_MODE", "offline")
-    monkeypatch.setenv("WANDB_SILENT", "true")
-    for name in ("WANDB_CONFIG_DIR", "WANDB_CACHE_DIR", "WANDB_DATA_DIR", "WANDB_ARTIFACT_DIR"):
-        monkeypatch.setenv(name, str(home / name.lower()))
-    return home
-
-
 def _jsonl(run_dir: Path) -> list[dict]:
     return [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
 
@@ -83,3 +67,98 @@ def test_training_logs_to_tensorboard_and_offline_wandb(tmp_path, tiny_datasets,
         for key in keys:
             if r[key] is not None:
                 assert math.isclose(history[r["step"]][key], r[key], rel_tol=1e-12), (key, r["step"])
+
+    # other loggers do not make it another run: the finished run is recognised, not refused or retrained
+    (plain,) = load_experiment(exp, ["train.loggers=[jsonl]"])
+    assert train(plain, run_dir, progress=False).step == 6 and _jsonl(run_dir) == lines
+
+
+def test_loggers_resolve_with_jsonl_first_and_refuse_repeats_and_unknown_names() -> None:
+    from pydantic import ValidationError
+
+    from framework.config.schema import TrainConfig
+    from framework.core.errors import InvalidInputError
+    from framework.rundir.trackers import check_names
+
+    assert TrainConfig().loggers == ["jsonl"]
+    assert TrainConfig(loggers=["wandb", "jsonl", "tensorboard"]).loggers == ["jsonl", "wandb", "tensorboard"]
+    with pytest.raises(ValidationError, match="wandb listed more than once"):
+        TrainConfig(loggers=["wandb", "wandb"])
+    with pytest.raises(ValidationError, match="'jsonl', 'tensorboard' or 'wandb'"):
+        TrainConfig(loggers=["mlflow"])
+    assert check_names(["tensorboard"], "--loggers") == ["jsonl", "tensorboard"]
+    with pytest.raises(InvalidInputError, match="--loggers: unknown logger 'mlflow'"):
+        check_names(["mlflow"], "--loggers")
+
+
+def test_wandb_runs_offline_unless_an_api_key_is_set(tmp_path, monkeypatch) -> None:
+    from framework.rundir.trackers.wandb_tracker import default_mode
+
+    for name in ("WANDB_API_KEY", "WANDB_MODE", "WANDB_BASE_URL"):
+        monkeypatch.delenv(name, raising=False)
+    netrc = tmp_path / "netrc"
+    monkeypatch.setenv("NETRC", str(netrc))
+    assert default_mode() == "offline"  # no key, no netrc file
+    netrc.write_text("machine example.org login user password secret\n")
+    assert default_mode() == "offline"  # a netrc entry for another host
+    netrc.write_text("machine api.wandb.ai login user password 0123abcd\n")
+    assert default_mode() == "online"  # `wandb login` writes this entry
+    monkeypatch.setenv("WANDB_BASE_URL", "https://wandb.example.org")
+    assert default_mode() == "offline"  # a self-hosted server: the entry must name its host
+    monkeypatch.setenv("WANDB_API_KEY", "0123abcd")
+    assert default_mode() == "online"
+    monkeypatch.setenv("WANDB_MODE", "disabled")
+    assert default_mode() is None  # WANDB_MODE decides (wandb reads it)
+
+
+@pytest.mark.parametrize(
+    ("logger", "module"), [("wandb", "wandb"), ("tensorboard", "torch.utils.tensorboard")]
+)
+def test_a_missing_extra_is_named(tmp_path, monkeypatch, logger, module) -> None:
+    import sys
+
+    from framework.core.errors import InvalidInputError
+    from framework.rundir.trackers import build_trackers
+
+    monkeypatch.setitem(sys.modules, module, None)  # `import` raises ImportError
+    with pytest.raises(
+        InvalidInputError, match=rf"{logger} needs the `track` extra: pip install 'dcvla\[track\]'"
+    ):
+        build_trackers([logger], tmp_path, "x", "train", tmp_path / "metrics.jsonl")
+
+
+def test_pretraining_logs_its_losses_and_options(tmp_path, offline_wandb) -> None:
+    import torch
+    from torch import nn
+
+    from framework.training.pretrain import PretrainRun
+
+    torch.manual_seed(0)
+    model = nn.Linear(2, 1)
+    optimizer = torch.optim.SGD(model.parameters(), lr=0.1)
+    options = {"lr": 0.1, "size": "tiny"}
+    out = tmp_path / "laq"
+    run = PretrainRun(
+        out, options, {"m": model}, optimizer, [], 10, resume=False, loggers=["tensorboard", "wandb"]
+    )
+
+    def steps(on_step):
+        for step in range(1, 4):
+            loss = model(torch.ones(1, 2)).pow(2).sum()
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+            on_step(step, {"loss/x": float(loss.detach())})
+
+    run.run(steps, 3)
+    lines = _jsonl(out)
+    assert [r["step"] for r in lines] == [1, 2, 3]
+    events = tensorboard_events(out / "tensorboard")
+    logged = [(e.step, e.value) for e in events.Scalars("loss/x")]
+    assert [s for s, _ in logged] == [1, 2, 3]
+    assert all(math.isclose(v, r["loss/x"], rel_tol=1e-6) for (_, v), r in zip(logged, lines, strict=True))
+    (wb,) = wandb_run(out).values()
+    assert wb["job_type"] == "pretrain" and wb["name"] == "laq" and wb["config"] == options
+    assert [(row["_step"], row["loss/x"]) for row in wb["history"]] == [
+        (r["step"], r["loss/x"]) for r in lines
+    ]
