@@ -21,7 +21,7 @@ def _jsonl(run_dir: Path) -> list[dict]:
 
 def test_training_logs_to_tensorboard_and_offline_wandb(tmp_path, tiny_datasets, offline_wandb) -> None:
     exp = write_experiment(
-        tmp_path / "exp.yaml", tiny_datasets, steps=6, log_every=2, loggers=["tensorboard", "wandb"]
+        tmp_path / "exp.yaml", tiny_datasets, steps=4, log_every=2, loggers=["tensorboard", "wandb"]
     )
     (run,) = load_experiment(exp)
     assert run.config.train.loggers == ["jsonl", "tensorboard", "wandb"]  # jsonl added, first
@@ -29,7 +29,7 @@ def test_training_logs_to_tensorboard_and_offline_wandb(tmp_path, tiny_datasets,
     train(run, run_dir, progress=False)
 
     lines = _jsonl(run_dir)
-    assert [r["step"] for r in lines] == [2, 4, 6]
+    assert [r["step"] for r in lines] == [2, 4]
     keys = {k for r in lines for k in r} - {"step", "time"}
     assert {"loss", "loss/act", "lr", "grad_norm", "samples_per_s"} <= keys
 
@@ -62,7 +62,7 @@ def test_training_logs_to_tensorboard_and_offline_wandb(tmp_path, tiny_datasets,
     ]
     assert wb["config"]["backbone"]["size"] == "tiny"
     history = {row["_step"]: row for row in wb["history"]}
-    assert sorted(history) == [2, 4, 6]
+    assert sorted(history) == [2, 4]
     for r in lines:
         for key in keys:
             if r[key] is not None:
@@ -70,7 +70,7 @@ def test_training_logs_to_tensorboard_and_offline_wandb(tmp_path, tiny_datasets,
 
     # other loggers do not make it another run: the finished run is recognised, not refused or retrained
     (plain,) = load_experiment(exp, ["train.loggers=[jsonl]"])
-    assert train(plain, run_dir, progress=False).step == 6 and _jsonl(run_dir) == lines
+    assert train(plain, run_dir, progress=False).step == 4 and _jsonl(run_dir) == lines
 
 
 def test_loggers_resolve_with_jsonl_first_and_refuse_repeats_and_unknown_names() -> None:
@@ -162,3 +162,17 @@ def test_pretraining_logs_its_losses_and_options(tmp_path, offline_wandb) -> Non
     assert [(row["_step"], row["loss/x"]) for row in wb["history"]] == [
         (r["step"], r["loss/x"]) for r in lines
     ]
+
+
+def test_pretrain_commands_take_loggers_that_a_resume_may_change() -> None:
+    from framework.cli import build_parser
+    from framework.training.cli import _pretrain_options
+
+    parser = build_parser()
+    laq = parser.parse_args(["pretrain", "laq", "ds", "--loggers", "tensorboard", "wandb"])
+    assert laq.loggers == ["tensorboard", "wandb"]
+    isd = parser.parse_args(["pretrain", "uniskill-isd", "a", "b"])
+    assert isd.loggers == ["jsonl"]
+    assert "loggers" not in _pretrain_options(laq)  # not among the options a resumed run must repeat
+    with pytest.raises(SystemExit):
+        parser.parse_args(["pretrain", "laq", "ds", "--loggers", "mlflow"])
