@@ -334,7 +334,10 @@ def _train_attempt(
     finally:
         bar.close()
         if accelerator.is_main_process:
-            trackers.close()
+            try:
+                trackers.close()
+            except Exception as exc:  # nor may a tracker's upload or flush (metrics.jsonl is written)
+                log.warning("could not close the experiment trackers: %s", exc)
             try:
                 plot_metrics(run_dir)
             except Exception as exc:  # a plot must never hide the run's own outcome
