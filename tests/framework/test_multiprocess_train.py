@@ -126,7 +126,9 @@ def test_sigterm_to_the_launcher_and_resume_with_demo_features_cached_once(curve
     finally:
         proc.kill()
     assert proc.returncode != 0, "the launcher reported success after SIGTERM"
-    assert stderr.count(ENCODED) == 1, f"demos encoded {stderr.count(ENCODED)} times (expected once)"
+    for kind in ("demo(s) once", "robot video(s) once"):  # Vid2Robot caches both; rank 0 encodes each once
+        logged = stderr.count(kind)
+        assert logged == 1, f"{kind!r} logged {logged} times (once expected)\n{stderr}"
     status = read_status(out)
     stopped = status["step"]
     assert status["state"] == "interrupted" and status["message"] == "SIGTERM" and 2 <= stopped < DEMO_STEPS
