@@ -14,6 +14,7 @@ from framework.core.errors import InvalidInputError
 
 
 def _cmd_serve(args: argparse.Namespace) -> int:
+    from framework.serving.auth import API_KEY_ENV, check_exposure, resolve_api_key
     from framework.serving.load import load_policy
     from framework.serving.model_thread import ModelThread
     from framework.serving.server import PolicyServer
@@ -24,6 +25,8 @@ def _cmd_serve(args: argparse.Namespace) -> int:
         raise InvalidInputError(f"--batch-timeout-ms must be >= 0, got {args.batch_timeout_ms}")
     if not 0 <= args.port <= 65535:
         raise InvalidInputError(f"--port must be in [0, 65535], got {args.port}")
+    api_key = resolve_api_key(args.api_key)
+    check_exposure(args.host, api_key, args.insecure)  # before the (slow) policy load
     if not args.verbose:  # websockets logs every connection and health check at INFO
         logging.getLogger("websockets").setLevel(logging.WARNING)
     model_thread = ModelThread()  # loads and runs the policy: the only thread of this process in torch
@@ -32,11 +35,23 @@ def _cmd_serve(args: argparse.Namespace) -> int:
         load_policy, checkpoint, args.device, args.seed, args.max_batch, args.weights_dtype
     )
     server = PolicyServer(
-        policy, spec, args.max_batch, args.batch_timeout_ms, args.max_message_mb, model_thread=model_thread
+        policy,
+        spec,
+        args.max_batch,
+        args.batch_timeout_ms,
+        args.max_message_mb,
+        model_thread=model_thread,
+        api_key=api_key,
     )
+    if api_key is None:
+        access = "no API key: anyone who reaches the port may use the policy"
+    else:
+        source = "--api-key" if args.api_key is not None else API_KEY_ENV
+        access = f"API key from {source}: clients must send 'Authorization: Api-Key <key>'"
 
     def ready(host: str, port: int) -> None:
         print(f"serving {spec.run} ({spec.method}, step {spec.step}) on ws://{host}:{port}", flush=True)
+        print(access, flush=True)
         print(json.dumps(spec.metadata(), indent=2), flush=True)
 
     async def main() -> None:
@@ -57,6 +72,7 @@ def _cmd_serve(args: argparse.Namespace) -> int:
 
 def add_serve_command(sub: Any) -> None:
     """``dcvla serve CHECKPOINT [--host] [--port] ...`` under the top-level sub-parsers."""
+    from framework.serving.auth import API_KEY_ENV
     from framework.serving.spec import DEFAULT_MAX_MESSAGE_MB, DEFAULT_PORT
 
     p = sub.add_parser(
@@ -72,8 +88,8 @@ def add_serve_command(sub: Any) -> None:
     p.add_argument(
         "--host",
         default="127.0.0.1",
-        help="interface to bind (default 127.0.0.1: this machine only; 0.0.0.0 exposes the server, "
-        "which has no authentication, to every network this machine is on)",
+        help="interface to bind (default 127.0.0.1: this machine only; 0.0.0.0: every network this "
+        "machine is on, which needs --api-key or --insecure)",
     )
     p.add_argument("--port", type=int, default=DEFAULT_PORT, help=f"TCP port (default {DEFAULT_PORT})")
     p.add_argument("--device", help="torch device (default: cuda when available, else cpu)")
@@ -96,5 +112,18 @@ def add_serve_command(sub: Any) -> None:
         choices=["fp32", "bf16", "fp16"],
         default="fp32",
         help="dtype of the served weights (default fp32, as trained; bf16 as GR00T N1.5 is deployed on GPUs)",
+    )
+    p.add_argument(
+        "--api-key",
+        metavar="KEY",
+        help="accept only websocket handshakes with the header 'Authorization: Api-Key KEY' (what "
+        "openpi-client's WebsocketClientPolicy(api_key=KEY) sends); others get HTTP 401/403 before any "
+        f"message. Default: the environment variable {API_KEY_ENV}; this option wins over it. The "
+        "variable keeps the key out of the process list",
+    )
+    p.add_argument(
+        "--insecure",
+        action="store_true",
+        help="allow a --host other than loopback without an API key (anyone on the network may connect)",
     )
     p.set_defaults(func=_cmd_serve)

@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 from websockets.sync.client import ClientConnection, connect
 
+from framework.serving.auth import AUTH_HEADER, AUTH_SCHEME, redacting_logger
 from framework.serving.codec import packb, unpackb
 
 
@@ -37,6 +38,8 @@ class PolicyClient:
         port: TCP port.
         open_timeout_s: How long to wait for the connection and the metadata.
         timeout_s: How long to wait for each reply (None: forever).
+        api_key: Key of a server started with ``--api-key``, sent as ``Authorization: Api-Key <key>``
+            (as openpi-client sends it; None: no header).
 
     Attributes:
         metadata: What the server sent on connect (action horizon, cameras, demo needs, ...).
@@ -48,12 +51,21 @@ class PolicyClient:
         port: int | None = 8000,
         open_timeout_s: float = 30,
         timeout_s: float | None = None,
+        api_key: str | None = None,
     ) -> None:
         self.url = host if host.startswith(("ws://", "wss://")) else f"ws://{host}:{port}"
         self.timeout_s = timeout_s
         # entered by hand: websockets >= 17 wants connect() used as a context manager (as the with-block
         # of this class does); before 17, connect() returns the connection itself, which enters as itself
-        opened = connect(self.url, compression=None, max_size=None, open_timeout=open_timeout_s)
+        headers = None if api_key is None else {AUTH_HEADER: f"{AUTH_SCHEME} {api_key}"}
+        opened = connect(
+            self.url,
+            compression=None,
+            max_size=None,
+            open_timeout=open_timeout_s,
+            additional_headers=headers,
+            logger=redacting_logger("websockets.client"),  # its debug log of headers: no key
+        )
         self._ws: ClientConnection = opened.__enter__()
         self.metadata: dict[str, Any] = unpackb(self._ws.recv(timeout=open_timeout_s))
 

@@ -21,6 +21,7 @@ from websockets.exceptions import ConnectionClosed
 from websockets.http11 import Request, Response
 
 from framework.inference import BatchedPolicy, EpisodeSession
+from framework.serving.auth import AUTH_HEADER, AUTH_SCHEME, redacting_logger, refusal
 from framework.serving.batcher import StepBatcher, StepResult
 from framework.serving.codec import CodecError, packb, unpackb
 from framework.serving.model_thread import ModelThread
@@ -55,6 +56,8 @@ class PolicyServer:
         max_message_mb: Largest accepted message (a demo video travels in one message).
         model_thread: The thread the policy was loaded on, which then runs all its work (None: a new
             one); see :mod:`framework.serving.model_thread` for why it matters on CPU.
+        api_key: Key every websocket handshake must carry as ``Authorization: Api-Key <key>``
+            (None: anyone may connect); see :mod:`framework.serving.auth`.
     """
 
     def __init__(
@@ -65,6 +68,7 @@ class PolicyServer:
         batch_timeout_ms: float = 5.0,
         max_message_mb: float = DEFAULT_MAX_MESSAGE_MB,
         model_thread: ModelThread | None = None,
+        api_key: str | None = None,
     ) -> None:
         self.policy = policy
         self.spec = spec
@@ -73,6 +77,8 @@ class PolicyServer:
         )
         self.max_message_bytes = int(max_message_mb * 2**20)
         self.connections = 0
+        self._api_key = api_key  # kept out of logs and reprs
+        self.refused = 0  # handshakes refused for a missing or wrong key
 
     async def serve(
         self, host: str, port: int, ready: Callable[[str, int], None] | None = None, stop: Any = None
@@ -93,7 +99,8 @@ class PolicyServer:
                 port,
                 compression=None,
                 max_size=self.max_message_bytes,
-                process_request=self._health,
+                process_request=self._admit,
+                logger=redacting_logger(),
             ) as server:
                 bound = server.sockets[0].getsockname()
                 log.info("serving %s on ws://%s:%d", self.spec.run, bound[0], bound[1])
@@ -107,12 +114,27 @@ class PolicyServer:
         """Connections with an episode: the most step requests worth waiting for in one batch."""
         self.batcher.open_episodes = (self.batcher.open_episodes or 0) + change
 
-    @staticmethod
-    def _health(connection: ServerConnection, request: Request) -> Response | None:
-        """``GET /healthz`` answers 200 OK without a websocket upgrade (for load balancers, scripts)."""
+    def _admit(self, connection: ServerConnection, request: Request) -> Response | None:
+        """The answer to a request before any websocket upgrade, or None to go on with the handshake.
+
+        ``GET /healthz`` answers 200 OK (for load balancers and scripts; it needs no key and tells only
+        that the server is up). With a key, a handshake without it is answered 401 and one with another
+        key 403, so a refused client never gets the metadata.
+        """
         if request.path == HEALTH_PATH:
             return connection.respond(HTTPStatus.OK, "OK\n")
-        return None
+        if self._api_key is None:
+            return None
+        refused = refusal(request.headers.get_all(AUTH_HEADER), self._api_key)
+        if refused is None:
+            return None
+        status, reason = refused
+        self.refused += 1
+        log.warning("refused %s: HTTP %d, %s", connection.remote_address, status.value, reason)
+        response = connection.respond(status, reason + "\n")
+        if status == HTTPStatus.UNAUTHORIZED:
+            response.headers["WWW-Authenticate"] = AUTH_SCHEME
+        return response
 
     async def _handle(self, ws: ServerConnection) -> None:
         self.connections += 1

@@ -1,20 +1,37 @@
 """Drive ``dcvla serve`` with openpi-client's ``WebsocketClientPolicy``, unchanged (run in its own venv).
 
-Usage: ``python openpi_client_check.py HOST PORT``. Uses only openpi-client and numpy (openpi-client pins
-numpy<2, so this runs outside the dcvla environment). Prints a JSON report; exits 1 if a check fails.
+Usage: ``python openpi_client_check.py HOST PORT [--api-key KEY] [--expect-refused]``. Uses only
+openpi-client (and the websockets and numpy it brings; it pins numpy<2, so this runs outside the dcvla
+environment). Prints a JSON report; exits 1 if a check fails. ``--api-key`` is passed to
+``WebsocketClientPolicy(api_key=...)``; with ``--expect-refused`` the script only checks that the server
+refuses the handshake and reports the HTTP status.
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 
 import numpy as np
 from openpi_client.websocket_client_policy import WebsocketClientPolicy
+from websockets.exceptions import InvalidStatus
 
 
-def main(host: str, port: int) -> int:
-    policy = WebsocketClientPolicy(host, port)
+def refused(host: str, port: int, api_key: str | None) -> int:
+    """Connect expecting the handshake to be refused; prints ``{"status": code, "body": text}``."""
+    try:
+        WebsocketClientPolicy(host, port, api_key=api_key)
+    except InvalidStatus as exc:
+        body = exc.response.body.decode("utf-8", "replace")
+        print(json.dumps({"status": exc.response.status_code, "body": body}))
+        return 0
+    print(json.dumps({"status": None, "body": "the server accepted the connection"}))
+    return 1
+
+
+def main(host: str, port: int, api_key: str | None = None) -> int:
+    policy = WebsocketClientPolicy(host, port, api_key=api_key)
     meta = policy.get_server_metadata()
     rng = np.random.default_rng(0)
     h, w = meta["image_size"]
@@ -55,4 +72,11 @@ def main(host: str, port: int) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main(sys.argv[1], int(sys.argv[2])))
+    parser = argparse.ArgumentParser()
+    parser.add_argument("host")
+    parser.add_argument("port", type=int)
+    parser.add_argument("--api-key")
+    parser.add_argument("--expect-refused", action="store_true")
+    args = parser.parse_args()
+    check = refused if args.expect_refused else main
+    sys.exit(check(args.host, args.port, args.api_key))
