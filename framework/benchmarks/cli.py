@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import argparse
 import json
-from typing import Any
 
+from framework.core.cli import SubParsers, add_command, add_group
 from framework.core.registry import BENCHMARKS
 
 
@@ -19,12 +19,10 @@ def _cmd_info(args: argparse.Namespace) -> int:
     return 0
 
 
-def add_benchmark_command(sub: Any) -> None:
-    """``dcvla benchmark info NAME`` under the root sub-parsers (NAME: a registered benchmark)."""
-    bench = sub.add_parser("benchmark", help="registered benchmarks").add_subparsers(
-        dest="benchmark_command", required=True
-    )
-    p = bench.add_parser("info", help="tasks, instructions, categories, TIR and splits of a benchmark")
+def add_benchmark_command(parent: SubParsers) -> None:
+    """``dcvla benchmark info NAME`` (NAME: a registered benchmark)."""
+    bench = add_group(parent, "benchmark", help="registered benchmarks", dest="benchmark_command")
+    p = add_command(bench, "info", help="tasks, instructions, categories, TIR and splits of a benchmark")
     p.add_argument("benchmark", choices=BENCHMARKS.names(), help="registered benchmark name")
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(func=_cmd_info)

@@ -6,6 +6,7 @@ import argparse
 import json
 import sys
 
+from framework.core.cli import SubParsers, add_command
 from framework.core.errors import InvalidInputError
 
 
@@ -52,13 +53,20 @@ def _cmd_validate(args: argparse.Namespace) -> int:
     return 0
 
 
-def add_config_commands(sub: argparse._SubParsersAction) -> None:
-    """Register ``methods`` and ``validate`` on ``dcvla``'s subcommands."""
-    p = sub.add_parser("methods", help="list registered methods (built-in and dcvla.methods entry points)")
+def add_methods_command(parent: SubParsers) -> None:
+    """``dcvla methods [PATTERN]``."""
+    p = add_command(
+        parent, "methods", help="list registered methods (built-in and dcvla.methods entry points)"
+    )
     p.add_argument("pattern", nargs="?", default="*", help="fnmatch pattern, e.g. 'vid*'")
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(func=_cmd_methods)
 
-    p = sub.add_parser("validate", help="validate experiment files, expand grids, list runs (trains nothing)")
+
+def add_validate_command(parent: SubParsers) -> None:
+    """``dcvla validate PATH ...``."""
+    p = add_command(
+        parent, "validate", help="validate experiment files, expand grids, list runs (trains nothing)"
+    )
     p.add_argument("paths", nargs="+", help="experiment files or directories (searched recursively)")
     p.set_defaults(func=_cmd_validate)

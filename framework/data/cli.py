@@ -7,6 +7,7 @@ import json
 import sys
 from pathlib import Path
 
+from framework.core.cli import SubParsers, add_command
 from framework.core.errors import InvalidInputError
 
 
@@ -65,17 +66,24 @@ def _cmd_data_synth(args: argparse.Namespace) -> int:
     return 0
 
 
-def add_data_commands(data: argparse._SubParsersAction) -> None:
-    """Register ``info``, ``add-traces``, ``merge`` and ``synth`` on ``dcvla data``'s subcommands."""
-    p = data.add_parser(
+def add_info_command(parent: SubParsers) -> None:
+    """``dcvla data info PATH``."""
+    p = add_command(
+        parent,
         "info",
         help="check a LeRobot v3.0 or GR00T v2 dataset's files and print a JSON summary (or of each one "
         "under a directory)",
     )
     p.add_argument("path", help="dataset root (holds meta/info.json) or a directory of datasets")
     p.set_defaults(func=_cmd_data_info)
-    p = data.add_parser(
-        "add-traces", help="project end-effector positions into each static camera (trace label columns)"
+
+
+def add_add_traces_command(parent: SubParsers) -> None:
+    """``dcvla data add-traces DATASET``."""
+    p = add_command(
+        parent,
+        "add-traces",
+        help="project end-effector positions into each static camera (trace label columns)",
     )
     p.add_argument("dataset", help="LeRobot v3.0 dataset root with observation.eef_pos")
     p.add_argument("--cameras", help="calibration YAML/JSON (default: the dataset's meta/cameras.json)")
@@ -88,14 +96,24 @@ def add_data_commands(data: argparse._SubParsersAction) -> None:
     p.add_argument("--eef-key", help="end-effector position feature (default: observation.eef_pos)")
     p.add_argument("--overwrite", action="store_true", help="recompute existing trace columns")
     p.set_defaults(func=_cmd_data_add_traces)
-    p = data.add_parser("merge", help="merge datasets (v3.0 or GR00T v2) into one LeRobot v3.0 dataset")
+
+
+def add_merge_command(parent: SubParsers) -> None:
+    """``dcvla data merge SRC ... --out DIR``."""
+    p = add_command(parent, "merge", help="merge datasets (v3.0 or GR00T v2) into one LeRobot v3.0 dataset")
     p.add_argument("sources", nargs="+", metavar="SRC", help="source dataset roots, merged in this order")
     p.add_argument("--out", required=True, help="new dataset directory")
     p.add_argument("--episodes-per-source", type=int, help="only the first N episodes of each source")
     p.add_argument("--vcodec", choices=["libsvtav1", "h264"], default="libsvtav1", help="video codec")
     p.add_argument("--pair-with", help="merged robot dataset the demo sources pair with (meta/pairing.json)")
     p.set_defaults(func=_cmd_data_merge)
-    p = data.add_parser("synth", help="write the procedural synthetic tabletop dataset (and paired demos)")
+
+
+def add_synth_command(parent: SubParsers) -> None:
+    """``dcvla data synth OUT``."""
+    p = add_command(
+        parent, "synth", help="write the procedural synthetic tabletop dataset (and paired demos)"
+    )
     p.add_argument("out", help="new dataset directory")
     p.add_argument("--demo-out", help="also write a paired cross-embodiment demo dataset here")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="e.g. num_tasks=2")

@@ -7,6 +7,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from framework.core.cli import SubParsers, add_command
+
 
 def _cmd_eval(args: argparse.Namespace) -> int:
     from pydantic import ValidationError
@@ -93,14 +95,16 @@ def print_summary(summary: dict[str, Any], eval_dir: Path) -> None:
         console.print(f"  videos:   {eval_dir / 'videos'}")
 
 
-def add_eval_command(sub: Any) -> None:
-    """``dcvla eval RUN_DIR ...`` under the root sub-parsers."""
-    p = sub.add_parser(
+def add_eval_command(parent: SubParsers) -> None:
+    """``dcvla eval RUN_DIR ...``."""
+    summary = "roll a trained run out on its benchmark's evaluation seeds (resumes a killed evaluation)"
+    p = add_command(
+        parent,
         "eval",
-        help="roll a trained run out on its benchmark's evaluation seeds (resumes a killed evaluation)",
-        description="Settings default to the run's eval: block; the options below override it.",
+        help=summary,
+        description=f"{summary}. Settings default to the run's eval: block; the options below override it.",
     )
-    p.add_argument("run_dir", help="run directory of `dcvla train` (config.yaml, checkpoints)")
+    p.add_argument("run_dir", help="run directory of dcvla train (config.yaml, checkpoints)")
     p.add_argument("--episodes", type=int, help="the first N evaluation seeds per task (default: all)")
     p.add_argument(
         "--split",

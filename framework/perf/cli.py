@@ -7,6 +7,8 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+from framework.core.cli import SubParsers, add_command, add_group
+
 
 def _work_dir(args: argparse.Namespace) -> tempfile.TemporaryDirectory | None:
     """A temporary work directory unless ``--work-dir`` keeps the datasets and caches between runs."""
@@ -146,23 +148,27 @@ def _common(p: argparse.ArgumentParser, batch: bool = True) -> None:
     p.add_argument("--out", metavar="FILE.json", help="write the figures to this JSON file (atomically)")
 
 
-def add_bench_command(sub: Any) -> None:
+def add_bench_command(parent: SubParsers) -> None:
     """``dcvla bench train|infer|data|eval|serve|profile [--quick] [--out FILE.json]``."""
-    bench = sub.add_parser("bench", help="performance benches (docs/performance.md)").add_subparsers(
-        dest="bench_command", required=True, metavar="BENCH"
+    bench = add_group(
+        parent,
+        "bench",
+        help="performance benches (docs/performance.md)",
+        dest="bench_command",
+        metavar="BENCH",
     )
-    p = bench.add_parser("train", help="training-step samples/s, memory, bf16/fp32, vs no_demo, MFU")
+    p = add_command(bench, "train", help="training-step samples/s, memory, bf16/fp32, vs no_demo, MFU")
     _common(p)
     p.set_defaults(func=_cmd_train)
-    p = bench.add_parser("infer", help="action-chunk latency, demo cached vs recomputed, vs no_demo")
+    p = add_command(bench, "infer", help="action-chunk latency, demo cached vs recomputed, vs no_demo")
     _common(p, batch=False)
     p.set_defaults(func=_cmd_infer)
-    p = bench.add_parser("data", help="loader samples/s vs the step's consumption; demo-cache hit vs miss")
+    p = add_command(bench, "data", help="loader samples/s vs the step's consumption; demo-cache hit vs miss")
     _common(p)
     p.add_argument("--batches", type=int, default=8, help="timed loader batches (default: 8)")
     p.set_defaults(func=_cmd_data)
-    p = bench.add_parser(
-        "profile", help="torch.profiler of one method's training step: self time per op, fp32 and bf16"
+    p = add_command(
+        bench, "profile", help="torch.profiler of one method's training step: self time per op, fp32 and bf16"
     )
     p.add_argument("--quick", action="store_true", help="tiny sizes (what the tests run)")
     p.add_argument("--method", default="no_demo", help="method to profile (default: no_demo)")
@@ -175,16 +181,18 @@ def add_bench_command(sub: Any) -> None:
     p.add_argument("--work-dir", help="keep datasets and caches here (default: a temporary directory)")
     p.add_argument("--out", metavar="FILE.json", help="write the table to this JSON file (atomically)")
     p.set_defaults(func=_cmd_profile)
-    p = bench.add_parser(
-        "eval", help="dcvla eval's env steps/s with 1 vs 2 worker processes (batched inference)"
+    p = add_command(
+        bench, "eval", help="dcvla eval's env steps/s with 1 vs 2 worker processes (batched inference)"
     )
     p.add_argument("--quick", action="store_true", help="tiny sizes, one round (what the tests run)")
     p.add_argument("--size", choices=["tiny", "small"], help="backbone size of the policy (default: small)")
     p.add_argument("--work-dir", help="keep the benchmark and the run here (default: a temporary directory)")
     p.add_argument("--out", metavar="FILE.json", help="write the figures to this JSON file (atomically)")
     p.set_defaults(func=_cmd_eval)
-    p = bench.add_parser(
-        "serve", help="dcvla serve's round trip through openpi-client vs in-process inference; throughput"
+    p = add_command(
+        bench,
+        "serve",
+        help="dcvla serve's round trip through openpi-client vs in-process inference; throughput",
     )
     _common(p, batch=False)
     p.add_argument(

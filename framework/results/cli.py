@@ -9,8 +9,8 @@ import argparse
 import json
 import sys
 from pathlib import Path
-from typing import Any
 
+from framework.core.cli import SubParsers, add_command, add_group
 from framework.results import FORMATS
 
 
@@ -129,10 +129,12 @@ def _cmd_analyze_demo_features(args: argparse.Namespace) -> int:
     return 0
 
 
-def add_table_command(sub: Any) -> None:
+def add_table_command(parent: SubParsers) -> None:
     """``dcvla table FILE_OR_RUNS_DIR [--format md|latex|csv] [--out PATH] [--no-plots]``."""
-    p = sub.add_parser(
-        "table", help="tabulate evaluated runs as the experiment's table: block says (the paper's Tables 1-3)"
+    p = add_command(
+        parent,
+        "table",
+        help="tabulate evaluated runs as the experiment's table: block says (the paper's Tables 1-3)",
     )
     p.add_argument(
         "path",
@@ -147,13 +149,13 @@ def add_table_command(sub: Any) -> None:
     p.set_defaults(func=_cmd_table)
 
 
-def add_analyze_command(sub: Any) -> None:
+def add_analyze_command(parent: SubParsers) -> None:
     """``dcvla analyze tir RESULTS.csv --method NAME``; ``learning | demo-use | demo-features RUN_DIR``."""
-    analyze = sub.add_parser("analyze", help="analyses of results tables").add_subparsers(
-        dest="analysis", required=True, metavar="ANALYSIS"
+    analyze = add_group(
+        parent, "analyze", help="analyses of results tables", dest="analysis", metavar="ANALYSIS"
     )
-    p = analyze.add_parser(
-        "tir", help="Spearman's rho of TIR and a method's per-task gain over the others (paper §4.3)"
+    p = add_command(
+        analyze, "tir", help="Spearman's rho of TIR and a method's per-task gain over the others (paper §4.3)"
     )
     p.add_argument(
         "csv",
@@ -165,7 +167,8 @@ def add_analyze_command(sub: Any) -> None:
         "--json", action="store_true", help='print {"<method>": {"rho": R, "p": P}, ..., "strongest": ...}'
     )
     p.set_defaults(func=_cmd_analyze_tir)
-    p = analyze.add_parser(
+    p = add_command(
+        analyze,
         "learning",
         help="success vs training step of runs evaluated at several checkpoints (dcvla eval --checkpoint)",
     )
@@ -173,7 +176,8 @@ def add_analyze_command(sub: Any) -> None:
     p.add_argument("--out", help="write the plot here (PNG): one panel per split, one line per run")
     p.add_argument("--json", action="store_true", help="print the points as JSON (rates in percent)")
     p.set_defaults(func=_cmd_analyze_learning)
-    p = analyze.add_parser(
+    p = add_command(
+        analyze,
         "demo-use",
         help="how much a policy's actions change when its demo is swapped, against a new noise seed (~1: "
         "the demo is ignored)",
@@ -186,7 +190,8 @@ def add_analyze_command(sub: Any) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the probe frames and the demo swaps")
     p.add_argument("--json", action="store_true", help="print the results as JSON (one object per run)")
     p.set_defaults(func=_cmd_analyze_demo_use)
-    p = analyze.add_parser(
+    p = add_command(
+        analyze,
         "demo-features",
         help="a linear probe: do a run's demo features (frozen encoder, video tokens) tell a family's "
         "targets apart? (chance: 1 / targets)",

@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from framework.core.cli import SubParsers, add_command
 from framework.core.errors import InvalidInputError
 from framework.data.mcap_io.exporter import EpisodeSource, export_mcap
 
@@ -127,9 +128,10 @@ def _cmd_export(args: argparse.Namespace) -> int:
     return 0
 
 
-def add_export_command(data: argparse._SubParsersAction) -> None:
-    """Register ``export-mcap`` under ``dcvla data``."""
-    p = data.add_parser(
+def add_export_mcap_command(parent: SubParsers) -> None:
+    """``dcvla data export-mcap SOURCE --out FILE``."""
+    p = add_command(
+        parent,
         "export-mcap",
         help="one episode of a dataset or a run (with predicted traces) -> an MCAP file for Foxglove",
     )

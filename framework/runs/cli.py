@@ -7,12 +7,14 @@ import sys
 import time
 from pathlib import Path
 
+from framework.core.cli import SubParsers, add_command
 from framework.core.errors import InvalidInputError
 
 
-def add_run_command(sub: argparse._SubParsersAction) -> None:
-    """Register ``dcvla run``."""
-    p = sub.add_parser(
+def add_run_command(parent: SubParsers) -> None:
+    """``dcvla run FILE``."""
+    p = add_command(
+        parent,
         "run",
         help="train then evaluate every run of a grid (finished runs are skipped) and print its table",
     )

@@ -8,8 +8,8 @@ import json
 import logging
 import signal
 from pathlib import Path
-from typing import Any
 
+from framework.core.cli import SubParsers, add_command
 from framework.core.errors import InvalidInputError
 
 
@@ -70,12 +70,13 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     return 0
 
 
-def add_serve_command(sub: Any) -> None:
-    """``dcvla serve CHECKPOINT [--host] [--port] ...`` under the top-level sub-parsers."""
+def add_serve_command(parent: SubParsers) -> None:
+    """``dcvla serve CHECKPOINT [--host] [--port] [--api-key] ...``."""
     from framework.serving.auth import API_KEY_ENV
     from framework.serving.spec import DEFAULT_MAX_MESSAGE_MB, DEFAULT_PORT
 
-    p = sub.add_parser(
+    p = add_command(
+        parent,
         "serve",
         help="serve a trained policy over openpi's websocket protocol (RoboCasa, real robots)",
         description="Serve a trained policy over openpi's websocket protocol (msgpack + numpy); "

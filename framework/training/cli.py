@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from framework.core.cli import SubParsers, add_command, add_group
 from framework.core.errors import InvalidInputError
 
 
@@ -211,15 +212,15 @@ def _add_run_dir_args(p: argparse.ArgumentParser, default: str) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
-def add_train_command(sub: argparse._SubParsersAction) -> None:
-    """Register ``train`` on ``dcvla``'s subcommands."""
-    p = sub.add_parser("train", help="train one run of an experiment file")
+def add_train_command(parent: SubParsers) -> None:
+    """``dcvla train FILE``."""
+    p = add_command(parent, "train", help="train one run of an experiment file")
     p.add_argument("file", help="experiment file (YAML)")
     p.add_argument(
         "--set", action="append", default=[], metavar="KEY=VALUE", help="override, e.g. train.lr=3e-4"
     )
     p.add_argument("--out", help="run directory (default: OUTPUT_DIR/RUN_NAME)")
-    p.add_argument("--run", help="which run of a grid file to train (see `dcvla validate FILE`)")
+    p.add_argument("--run", help="which run of a grid file to train (see: dcvla validate FILE)")
     p.add_argument(
         "--resume", action="store_true", help="continue from the run directory's latest checkpoint"
     )
@@ -227,14 +228,13 @@ def add_train_command(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_cmd_train)
 
 
-def add_pretrain_command(sub: argparse._SubParsersAction) -> None:
-    """Register ``pretrain laq`` and ``pretrain uniskill-isd`` on ``dcvla``'s subcommands."""
-    pretrain = sub.add_parser("pretrain", help="pretrain auxiliary networks").add_subparsers(
-        dest="pretrain_command", required=True
-    )
-    p = pretrain.add_parser(
+def add_pretrain_command(parent: SubParsers) -> None:
+    """``dcvla pretrain laq | uniskill-isd``."""
+    pretrain = add_group(parent, "pretrain", help="pretrain auxiliary networks", dest="pretrain_command")
+    p = add_command(
+        pretrain,
         "laq",
-        aliases=["lapa-laq"],
+        aliases=("lapa-laq",),
         help="train the LAPA latent action quantizer on frame pairs (o_t, o_{t+K}) of a dataset",
     )
     p.add_argument("dataset", help="LeRobot v3.0 dataset root")
@@ -247,7 +247,8 @@ def add_pretrain_command(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, help="initialization and pair-sampling seed")
     _add_run_dir_args(p, "outputs/lapa_laq_SIZE")
     p.set_defaults(func=_cmd_pretrain_laq)
-    p = pretrain.add_parser(
+    p = add_command(
+        pretrain,
         "uniskill-isd",
         help="train the UniSkill ISD with a small future-frame predictor on frame pairs (o_t, o_t+k)",
     )

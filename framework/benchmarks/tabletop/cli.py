@@ -6,6 +6,8 @@ import argparse
 import sys
 from typing import Any
 
+from framework.core.cli import SubParsers, add_command, add_group
+
 
 def _cmd_generate(args: argparse.Namespace) -> int:
     from framework.benchmarks.tabletop.generate import GenerationConfig, generate
@@ -61,17 +63,19 @@ def print_manifest(manifest: dict[str, Any], out: str) -> None:
         )
 
 
-def add_generate_command(data: Any) -> None:
-    """``dcvla data generate tabletop ...`` under the ``data`` sub-parsers."""
-    generate = data.add_parser("generate", help="generate a simulated benchmark's datasets").add_subparsers(
-        dest="benchmark", required=True, metavar="BENCHMARK"
+def add_generate_command(parent: SubParsers) -> None:
+    """``dcvla data generate tabletop ...``."""
+    generate = add_group(
+        parent,
+        "generate",
+        help="generate a simulated benchmark's datasets",
+        dest="benchmark",
+        metavar="BENCHMARK",
     )
-    p = generate.add_parser(
-        "tabletop", help="Panda training set, paired GR1 demos, evaluation seeds with their demos"
+    p = add_command(
+        generate, "tabletop", help="Panda training set, paired GR1 demos, evaluation seeds with their demos"
     )
-    p.add_argument(
-        "--tasks", nargs="+", help="task names (default: all; see `dcvla benchmark info tabletop`)"
-    )
+    p.add_argument("--tasks", nargs="+", help="task names (default: all; see: dcvla benchmark info tabletop)")
     p.add_argument(
         "--split",
         help="training episodes for this split's seen tasks; evaluation seeds for its unseen tasks and "

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from framework.core.cli import SubParsers, add_command
+
 
 def _cmd_import(args: argparse.Namespace) -> int:
     from framework.data.mcap_io.importer import import_mcap
@@ -14,10 +16,10 @@ def _cmd_import(args: argparse.Namespace) -> int:
     return 0
 
 
-def add_mcap_commands(data: argparse._SubParsersAction) -> None:
-    """Register ``import-mcap`` under ``dcvla data``."""
-    p = data.add_parser(
-        "import-mcap", help="MCAP robot recordings / human demo videos -> a LeRobot v3.0 dataset"
+def add_import_mcap_command(parent: SubParsers) -> None:
+    """``dcvla data import-mcap SOURCE --map MAP --out DIR``."""
+    p = add_command(
+        parent, "import-mcap", help="MCAP robot recordings / human demo videos -> a LeRobot v3.0 dataset"
     )
     p.add_argument(
         "source", help="an .mcap file (one episode) or a directory of them (one episode each, sorted)"
