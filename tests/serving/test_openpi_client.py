@@ -77,7 +77,7 @@ def _start_server(run: Path, *options: str) -> tuple[subprocess.Popen, queue.Que
     lines: queue.Queue = queue.Queue()
     threading.Thread(target=_lines, args=(server.stdout, lines), daemon=True).start()
     try:
-        return server, lines, _wait_for_url(lines, timeout_s=120)
+        return server, lines, _wait_for_url(lines, timeout_s=600)  # a loaded 2-core machine took > 120 s
     except BaseException:
         server.kill()
         raise
