@@ -142,6 +142,8 @@ SPEC = ServingSpec(
 
 def test_server_refuses_handshakes_without_the_key(caplog: pytest.LogCaptureFixture) -> None:
     caplog.set_level(logging.DEBUG)  # as `dcvla -v serve` logs: websockets' header lines too
+    # (and on websockets' own logger: `dcvla serve` without -v, run by a test before, set it to WARNING)
+    caplog.set_level(logging.DEBUG, logger="websockets")
     # no policy: handshakes are decided and the metadata sent before any request could reach one
     server = PolicyServer(None, SPEC, api_key=KEY)  # type: ignore[arg-type]
     with ServerThread(server) as thread:
