@@ -35,7 +35,8 @@ class Gr00tN15Config(RegisteredConfig):
     :meth:`padded_steps_masked` and :meth:`load_is_strict`.
     """
 
-    size: Literal["tiny", "small", "n1.5"] = "small"  # dimension preset (backbones/gr00t_n15/dims.py)
+    # dimension preset (backbones/gr00t_n15/dims.py)
+    size: Literal["tiny", "small", "medium", "n1.5"] = "small"
     # local dir or Hugging Face id (nvidia/GR00T-N1.5-3B, resolved in the HF cache) of the checkpoint
     pretrained: str | None = None
     # local HF tokenizer dir or Hub id (required with n1.5 `pretrained`); None: offline byte tokenizer

@@ -1,8 +1,9 @@
-"""Dimension presets of the GR00T N1.5 re-implementation (``tiny``, ``small``, ``n1.5``).
+"""Dimension presets of the GR00T N1.5 re-implementation (``tiny``, ``small``, ``medium``, ``n1.5``).
 
 A preset fixes every width, depth and count of the three parts (vision tower, truncated LLM, action head).
-``n1.5`` reproduces the official checkpoint (``nvidia/GR00T-N1.5-3B``); ``tiny`` is for unit tests and
-``small`` is the CPU default of the embedded benchmark. Config fields may override a few entries
+``n1.5`` reproduces the official checkpoint (``nvidia/GR00T-N1.5-3B``); ``tiny`` is for unit tests,
+``small`` is the CPU default of the embedded benchmark and ``medium`` a larger size a CPU can still train
+(the second size of ``dcvla bench peer``). Config fields may override a few entries
 (``select_layer``, ``dropout``, ``mlp_connector_layers``), see :func:`resolve_dims`.
 """
 
@@ -203,6 +204,38 @@ PRESETS: dict[str, Gr00tN15Dims] = {
         dit_head_dim=64,
         vl_layers=1,
         vl_heads=4,
+        vl_head_dim=64,
+        num_future_tokens=32,
+    ),
+    # Bench size between `small` and `n1.5` that still trains on a CPU (`dcvla bench peer`): 168 px / patch
+    # 14 -> 144 patches -> 36 tokens per view; every width doubled from `small`, 6 layers per part.
+    "medium": Gr00tN15Dims(
+        vision_hidden=384,
+        vision_intermediate=1536,
+        vision_layers=6,
+        vision_heads=6,
+        image_size=168,
+        patch_size=14,
+        use_pixel_shuffle=True,
+        downsample_ratio=0.5,
+        mlp_connector_layers=2,
+        llm_hidden=512,
+        llm_intermediate=1536,
+        llm_layers=6,
+        llm_heads=8,
+        llm_kv_heads=4,
+        llm_head_dim=64,
+        vocab_size=OFFLINE_VOCAB_SIZE,
+        rope_theta=1_000_000.0,
+        rms_norm_eps=1e-6,
+        max_position_embeddings=4096,
+        input_embedding_dim=512,
+        action_hidden_size=512,
+        dit_layers=6,
+        dit_heads=8,
+        dit_head_dim=64,
+        vl_layers=2,
+        vl_heads=8,
         vl_head_dim=64,
         num_future_tokens=32,
     ),

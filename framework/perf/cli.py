@@ -1,4 +1,4 @@
-"""``dcvla bench {train,infer,data,eval,serve,profile}`` (registered by ``framework.cli``)."""
+"""``dcvla bench {train,infer,data,eval,serve,profile,peer}`` (registered by ``framework.cli``)."""
 
 from __future__ import annotations
 
@@ -133,6 +133,52 @@ def _cmd_profile(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_peer(args: argparse.Namespace) -> int:
+    from framework.perf.peer import PeerBenchConfig, default_commands, print_peer, run_peer_bench
+    from framework.perf.report import write_json
+
+    cfg = PeerBenchConfig(
+        sizes=tuple(args.sizes),
+        rounds=args.rounds,
+        iters=args.iters,
+        warmup=args.warmup,
+        batch_size=args.batch_size,
+        views=args.views,
+        threads=args.threads,
+        precision=args.precision,
+    )
+    commands = default_commands(args.venv)  # fails first, with its message, where there is no venv
+    payload = _run(args, lambda work: run_peer_bench(cfg, work, commands))
+    print_peer(payload)
+    write_json(args.out, payload)
+    return 0
+
+
+def _add_peer(bench: Any) -> None:
+    p = bench.add_parser(
+        "peer",
+        help="dcvla's GR00T N1.5 beside lerobot 0.4.4's (parity venv), interleaved: train step, chunk",
+    )
+    p.add_argument(
+        "--sizes",
+        nargs="+",
+        choices=["tiny", "small", "medium", "n1.5"],
+        default=["small", "medium"],
+        help="backbone presets, one after the other (default: small medium)",
+    )
+    p.add_argument("--rounds", type=int, default=3, help="timed rounds per size (default: 3)")
+    p.add_argument("--iters", type=int, default=2, help="iterations per figure, side and round (default: 2)")
+    p.add_argument("--warmup", type=int, default=1, help="untimed rounds per size (default: 1)")
+    p.add_argument("--batch-size", type=int, default=4, help="samples per step and chunk (default: 4)")
+    p.add_argument("--views", type=int, default=2, help="camera views per sample (default: 2)")
+    p.add_argument("--threads", type=int, help="torch threads of both workers (default: this process's)")
+    p.add_argument("--precision", choices=["fp32", "bf16"], default="fp32", help="bf16: CPU autocast")
+    p.add_argument("--venv", help="the parity venv (default: $DCVLA_PARITY_VENV, else the setup script's)")
+    p.add_argument("--work-dir", help="keep the workers' logs here (default: a temporary directory)")
+    p.add_argument("--out", metavar="FILE.json", help="write the figures to this JSON file (atomically)")
+    p.set_defaults(func=_cmd_peer)
+
+
 def _common(p: argparse.ArgumentParser, batch: bool = True) -> None:
     p.add_argument("--quick", action="store_true", help="tiny sizes, a few iterations (what the tests run)")
     p.add_argument("--methods", nargs="+", metavar="NAME", help="methods to bench (default: see the command)")
@@ -147,7 +193,7 @@ def _common(p: argparse.ArgumentParser, batch: bool = True) -> None:
 
 
 def add_bench_command(sub: Any) -> None:
-    """``dcvla bench train|infer|data|eval|serve|profile [--quick] [--out FILE.json]``."""
+    """``dcvla bench train|infer|data|eval|serve|profile|peer [--quick] [--out FILE.json]``."""
     bench = sub.add_parser("bench", help="performance benches (docs/performance.md)").add_subparsers(
         dest="bench_command", required=True, metavar="BENCH"
     )
@@ -194,3 +240,4 @@ def add_bench_command(sub: Any) -> None:
         "--requests", type=int, help="requests per client per throughput round (default 8; quick 3)"
     )
     p.set_defaults(func=_cmd_serve)
+    _add_peer(bench)
