@@ -132,3 +132,14 @@ def test_peer_bench_real_one_round(tmp_path: Path) -> None:
         r = tiny["figures"][figure]
         assert len(r["dcvla_times_s"]) == len(r["lerobot_times_s"]) == 1
         assert r["dcvla_over_lerobot"] == pytest.approx(r["dcvla_times_s"][0] / r["lerobot_times_s"][0])
+
+
+def test_medium_preset_is_a_valid_backbone_size() -> None:
+    """``medium`` (the peer bench's second size): 168 px / patch 14 = 12 x 12 patches, pixel-shuffled 2x2."""
+    from backbones.gr00t_n15.config import Gr00tN15Config
+    from backbones.gr00t_n15.dims import PRESETS
+
+    dims = PRESETS["medium"]
+    assert dims.num_patches == 144 and dims.tokens_per_image == 36
+    assert dims.connector_in_dim == 4 * 384
+    assert Gr00tN15Config(size="medium").size == "medium"
