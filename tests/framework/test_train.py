@@ -128,8 +128,8 @@ def test_non_finite_loss_stops_and_keeps_last_checkpoint(tmp_path, tiny_datasets
     original = Policy.forward
     calls = {"n": 0}
 
-    def poisoned(self, batch, generator=None):
-        out = original(self, batch, generator)
+    def poisoned(self, batch, generator=None, **kwargs):
+        out = original(self, batch, generator, **kwargs)
         calls["n"] += 1
         if calls["n"] == 5:
             out.total = out.total * float("nan")

@@ -30,9 +30,9 @@ def _rss_over_run(tmp_path: Path, datasets, monkeypatch, steps: int, checkpoint_
     samples: list[float] = []
     forward = Policy.forward
 
-    def measured(self, batch, generator=None):
+    def measured(self, batch, generator=None, **kwargs):
         samples.append(rss_mb())
-        return forward(self, batch, generator=generator)
+        return forward(self, batch, generator=generator, **kwargs)
 
     monkeypatch.setattr(Policy, "forward", measured)
     start = time.perf_counter()

@@ -206,8 +206,12 @@ def test_pretrain_laq_resume_matches_an_uninterrupted_run(tiny_datasets, tmp_pat
     halves = load_file(str(tmp_path / "halves" / "model.safetensors"))
     assert straight.keys() == halves.keys()
     assert all(torch.equal(straight[k], halves[k]) for k in straight)
-    lines = (tmp_path / "halves" / "metrics.jsonl").read_text()
-    assert lines == (tmp_path / "straight" / "metrics.jsonl").read_text()
+
+    def logged(run: str) -> list[dict]:  # each line without its wall-clock "time"
+        lines = (tmp_path / run / "metrics.jsonl").read_text().splitlines()
+        return [{k: v for k, v in json.loads(line).items() if k != "time"} for line in lines]
+
+    assert logged("halves") == logged("straight") and len(logged("straight")) == 4
 
 
 def test_regression_loss_targets_the_continuous_latents(tiny_datasets, tmp_path) -> None:
