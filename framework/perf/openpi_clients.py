@@ -8,16 +8,14 @@ episode open, which times the step requests it is told to make and reports them 
 from __future__ import annotations
 
 import contextlib
-import json
 import os
-import queue
 import subprocess
-import threading
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 from framework.core.errors import InvalidInputError
+from framework.perf.line_process import LineProcess
 from framework.serving.openpi_env import OPENPI_CLIENT, VENV, NoNetworkError, openpi_client_python
 
 CLIENT_SCRIPT = Path(__file__).with_name("openpi_client_loop.py")
@@ -56,37 +54,17 @@ class OpenpiClient:
 
     def __init__(self, python: Path, port: int, request: Path, log: Path) -> None:
         self.log = log
-        self._stderr = log.open("w")
         env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}  # nothing of the dcvla env
-        self._proc = subprocess.Popen(
-            [str(python), str(CLIENT_SCRIPT), "127.0.0.1", str(port), str(request)],
-            stdin=subprocess.PIPE,
-            stdout=subprocess.PIPE,
-            stderr=self._stderr,
-            text=True,
-            env=env,
-        )
-        self._lines: queue.Queue[str | None] = queue.Queue()
-        threading.Thread(target=self._read, name="openpi-client-reader", daemon=True).start()
+        argv = [str(python), str(CLIENT_SCRIPT), "127.0.0.1", str(port), str(request)]
+        self._process = LineProcess(argv, env, log, "openpi-client-reader")
         self.ready: dict[str, Any] | None = None
         self.bursts: list[dict[str, Any]] = []
 
-    def _read(self) -> None:
-        assert self._proc.stdout is not None
-        for line in self._proc.stdout:
-            self._lines.put(line)
-        self._lines.put(None)
-
     def _receive(self) -> dict[str, Any]:
-        try:
-            line = self._lines.get(timeout=REPLY_TIMEOUT_S)
-        except queue.Empty:
-            line = ""
-        message = json.loads(line) if line else {"error": "no reply (exited or timed out)"}
+        message = self._process.receive(REPLY_TIMEOUT_S)
         if "error" in message:
-            self._stderr.flush()
             raise RuntimeError(
-                f"openpi client failed: {message['error']}\n{self.log}:\n{self.log.read_text()[-3000:]}"
+                f"openpi client failed: {message['error']}\n{self.log}:\n{self._process.log_tail()}"
             )
         return message
 
@@ -98,9 +76,7 @@ class OpenpiClient:
 
     def send(self, n: int) -> None:
         """Start ``n`` step requests (answered by :meth:`receive`)."""
-        assert self._proc.stdin is not None
-        self._proc.stdin.write(f"{n}\n")
-        self._proc.stdin.flush()
+        self._process.write(str(n))
 
     def receive(self) -> dict[str, Any]:
         """The report of the requests last sent (``times_s``, ``server_ms``, ``batch_sizes``, ``shapes``)."""
@@ -115,16 +91,7 @@ class OpenpiClient:
 
     def close(self, timeout_s: float = 30) -> None:
         """Ask the client to quit (killed if it does not), closing its connection."""
-        with contextlib.suppress(OSError, ValueError):
-            assert self._proc.stdin is not None
-            self._proc.stdin.write("quit\n")
-            self._proc.stdin.close()
-        try:
-            self._proc.wait(timeout_s)
-        except subprocess.TimeoutExpired:
-            self._proc.kill()
-            self._proc.wait(timeout_s)
-        self._stderr.close()
+        self._process.close("quit", timeout_s)
 
 
 @contextlib.contextmanager

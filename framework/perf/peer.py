@@ -17,17 +17,15 @@ from __future__ import annotations
 import contextlib
 import json
 import os
-import queue
 import statistics
-import subprocess
 import sys
-import threading
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from framework.core.errors import DcvlaError, InvalidInputError
+from framework.perf.line_process import LineProcess
 from framework.perf.measure import ratio
 
 SIDES = ("dcvla", "lerobot")
@@ -148,24 +146,7 @@ class Worker:
 
     def __init__(self, side: str, argv: Sequence[str], env: dict[str, str], log: Path) -> None:
         self.side, self.log = side, log
-        self._stderr = log.open("w")
-        self._proc = subprocess.Popen(
-            list(argv),
-            stdin=subprocess.PIPE,
-            stdout=subprocess.PIPE,
-            stderr=self._stderr,
-            text=True,
-            env=env,
-            cwd=str(REPO),
-        )
-        self._lines: queue.Queue[str | None] = queue.Queue()
-        threading.Thread(target=self._read, name=f"peer-{side}-reader", daemon=True).start()
-
-    def _read(self) -> None:
-        assert self._proc.stdout is not None
-        for line in self._proc.stdout:
-            self._lines.put(line)
-        self._lines.put(None)
+        self._process = LineProcess(argv, env, log, f"peer-{side}-reader", cwd=str(REPO))
 
     def request(self, message: dict[str, Any], timeout_s: float = REPLY_TIMEOUT_S) -> dict[str, Any]:
         """Send one request and wait for its reply.
@@ -175,36 +156,21 @@ class Worker:
                 (the message quotes the end of its stderr).
         """
         try:
-            assert self._proc.stdin is not None
-            self._proc.stdin.write(json.dumps(message) + "\n")
-            self._proc.stdin.flush()
-            line = self._lines.get(timeout=timeout_s)
-        except (BrokenPipeError, OSError):
-            line = None
-        except queue.Empty:
-            line = None
-        reply = json.loads(line) if line else {"error": "no reply (the process exited or timed out)"}
+            self._process.write(json.dumps(message))
+        except OSError:
+            reply = {"error": "no reply (the process exited or timed out)"}
+        else:
+            reply = self._process.receive(timeout_s)
         if "error" in reply:
-            self._stderr.flush()
-            tail = self.log.read_text(errors="replace")[-3000:]
             raise DcvlaError(
                 f"the {self.side} peer worker failed on {message.get('cmd')!r}: {reply['error']}\n"
-                f"{self.log}:\n{tail}"
+                f"{self.log}:\n{self._process.log_tail()}"
             )
         return reply
 
     def close(self, timeout_s: float = 30) -> None:
         """Ask the worker to quit (killed if it does not)."""
-        with contextlib.suppress(OSError, ValueError):
-            assert self._proc.stdin is not None
-            self._proc.stdin.write(json.dumps({"cmd": "quit"}) + "\n")
-            self._proc.stdin.close()
-        try:
-            self._proc.wait(timeout_s)
-        except subprocess.TimeoutExpired:
-            self._proc.kill()
-            self._proc.wait(timeout_s)
-        self._stderr.close()
+        self._process.close(json.dumps({"cmd": "quit"}), timeout_s)
 
 
 @contextlib.contextmanager
