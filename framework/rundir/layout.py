@@ -47,6 +47,7 @@ LOG_FILE = "run.log"  # a `dcvla run` job's train + eval output
 RUN_FILES = (CONFIG_FILE, RUN_INFO_FILE)  # the files that make a folder a run directory
 # config sections that do not change the trained model (a run resumes or is skipped when only they differ)
 NOT_TRAINING_KEYS = ("eval", "table", "description")
+NOT_TRAINING_FIELDS = (("train", "loggers"),)  # (section, field) pairs that do not change it either
 
 
 def write_status(run_dir: Path, state: str, step: int, message: str = "") -> None:
@@ -142,10 +143,6 @@ def trim_metrics(run_dir: Path, last_step: int) -> None:
         return
     kept = [line for line in path.read_text().splitlines() if line and json.loads(line)["step"] <= last_step]
     atomic_write_text(path, "".join(line + "\n" for line in kept))
-
-
-NOT_TRAINING_KEYS = ("eval", "table", "description")  # config sections that do not change the trained model
-NOT_TRAINING_FIELDS = (("train", "loggers"),)  # (section, field) pairs that do not change it either
 
 
 def same_training_config(run: Run, run_dir: Path) -> bool:
