@@ -158,6 +158,7 @@ def test_frozen_has_no_grads_and_stays_in_eval() -> None:
     assert trainable.training and trainable(a, b).loss.grad_fn is not None
 
 
+@pytest.mark.slow  # 150 LAQ training steps: ~70 s on 2 cores
 def test_reconstruction_loss_falls_in_a_short_training() -> None:
     torch.manual_seed(0)
     first, nxt = moving_squares(64, seed=0)

@@ -176,6 +176,7 @@ def test_cli_generation_killed_midway_resumes_to_the_same_datasets(
         gen.generate(_config(episodes=3), parts, progress=False)
 
 
+@pytest.mark.slow  # two generations of three GR1-paired slots: ~90 s on 2 cores
 def test_split_generation_writes_seen_seeds_and_completes_an_old_benchmark(tmp_path: Path) -> None:
     """Acceptance 1 at test size: a split's seen task gets held-out seeds (states unlike any training
     episode's); a benchmark from before (no seen seeds) is completed without touching its training sets."""

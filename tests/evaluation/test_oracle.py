@@ -62,9 +62,9 @@ def check_oracle(summary: dict, episodes: list, oracle: ExpertOracle) -> None:
     assert sum(e.success for e in episodes) >= 0.8 * len(episodes)  # the experts solve these seeds
 
 
-# every base task, two seeds each, with two env worker processes (the default run). The demo-needed family
-# tasks are left out: the oracle finds an episode's expert by its instruction, which a family shares (their
-# experts are the base tasks' plans, checked by tests/benchmarks/test_tabletop_experts.py).
+# every base task, seed 0, with two env worker processes (the default run; seeds 1-6 under -m slow). The
+# demo-needed family tasks are left out: the oracle finds an episode's expert by its instruction, which a
+# family shares (their experts are the base tasks' plans, checked by test_tabletop_experts.py).
 EVERY_TASK = [
     "pick_coke",
     "stack_blocks",
@@ -89,13 +89,13 @@ def test_expert_oracle_succeeds_through_the_whole_action_path(tmp_path: Path) ->
 
     assert sorted(EVERY_TASK) == sorted(BASE_TASKS)
     tasks = os.environ.get("ORACLE_TASKS", ",".join(EVERY_TASK)).split(",")
-    summary, episodes, oracle = run_oracle(tmp_path, {task: [0, 1] for task in tasks})
+    summary, episodes, oracle = run_oracle(tmp_path, {task: [0] for task in tasks})
     check_oracle(summary, episodes, oracle)
 
 
 @pytest.mark.slow
-def test_expert_oracle_on_five_seeds_of_every_task(tmp_path: Path) -> None:
+def test_expert_oracle_on_six_more_seeds_of_every_task(tmp_path: Path) -> None:
     pytest.importorskip("robosuite")
-    summary, episodes, oracle = run_oracle(tmp_path, {task: list(range(2, 7)) for task in EVERY_TASK})
+    summary, episodes, oracle = run_oracle(tmp_path, {task: list(range(1, 7)) for task in EVERY_TASK})
     check_oracle(summary, episodes, oracle)
     assert np.mean([e.success for e in episodes]) >= 0.9
