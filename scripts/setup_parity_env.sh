@@ -47,6 +47,8 @@ deps=(
     # `lerobot-train` on dcvla's datasets (docs/training.md: lerobot's own policies on our benchmark)
     "termcolor>=2.4.0,<4.0.0"
     "gymnasium>=1.1.1,<2.0.0"
+    # scripts/parity/peer_same_torch.py imports dcvla's backbone config beside lerobot's
+    "pydantic>=2.7,<3.0"
 )
 lerobot_req="lerobot==0.4.4"
 

@@ -10,13 +10,14 @@ Inference: ``K`` Euler steps from ``N(0, I)`` at timesteps ``int(k / K * 1000)``
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
 from backbones.gr00t_n15.dims import Gr00tN15Dims
-from backbones.gr00t_n15.dit import DiT, SelfAttentionTransformer
+from backbones.gr00t_n15.dit import DiT, KeyValue, SelfAttentionTransformer
 from framework.core.shard import WHOLE_BATCH, BatchShard
 
 NOISE_BETA_ALPHA = 1.5  # u ~ Beta(alpha, 1)
@@ -188,6 +189,7 @@ class FlowmatchingActionHead(nn.Module):
         noisy_actions: torch.Tensor,
         timestep: torch.Tensor,
         embodiment_id: torch.Tensor,
+        context_kv: Sequence[KeyValue] | None = None,
     ) -> torch.Tensor:
         """Predicted velocity of the noisy action chunk.
 
@@ -198,6 +200,8 @@ class FlowmatchingActionHead(nn.Module):
             noisy_actions: ``(B, H, max_action_dim)``.
             timestep: ``(B,)`` long discrete timesteps.
             embodiment_id: ``(B,)`` long.
+            context_kv: ``self.model.project_context(vl_tokens)``, computed once for several calls with
+                the same ``vl_tokens`` (:meth:`sample`'s steps); None: the DiT projects them.
 
         Returns:
             ``(B, H, max_action_dim)``.
@@ -209,7 +213,7 @@ class FlowmatchingActionHead(nn.Module):
         action_features = action_features + self.position_embedding(positions)[None].to(action_features.dtype)
         future = self.future_tokens.weight[None].expand(noisy_actions.shape[0], -1, -1)
         sa_embs = torch.cat([state_features, future.to(state_features.dtype), action_features], dim=1)
-        out = self.model(sa_embs, vl_tokens, timestep, vl_mask)
+        out = self.model(sa_embs, vl_tokens, timestep, vl_mask, context_kv=context_kv)
         return self.action_decoder(out, embodiment_id)[:, -horizon:]
 
     def loss(
@@ -288,9 +292,10 @@ class FlowmatchingActionHead(nn.Module):
                 device=generator.device if generator else device,
             )
         actions = noise.to(device=device, dtype=torch.float32)  # integrate in fp32 (also under autocast)
+        context_kv = self.model.project_context(tokens)  # the VL tokens' keys/values, shared by the steps
         for k in range(num_steps):
             t = int(k / num_steps * NUM_TIMESTEP_BUCKETS)
             timestep = torch.full((batch,), t, dtype=torch.long, device=device)
-            v = self.velocity(tokens, key_mask, state_features, actions, timestep, embodiment_id)
+            v = self.velocity(tokens, key_mask, state_features, actions, timestep, embodiment_id, context_kv)
             actions = actions + v.float() / num_steps
         return actions

@@ -9,12 +9,15 @@ official state dict loads unchanged.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
 from backbones.attention import scaled_dot_product_attention
+
+KeyValue = tuple[torch.Tensor, torch.Tensor]  # an attention's keys and values, each (B, heads, S, head_dim)
 
 
 def timestep_embedding(timesteps: torch.Tensor, dim: int = 256) -> torch.Tensor:
@@ -105,11 +108,19 @@ class Attention(nn.Module):
         self.to_v = nn.Linear(source, inner, bias=bias)
         self.to_out = nn.ModuleList([nn.Linear(inner, query_dim), nn.Dropout(dropout)])
 
+    def project_kv(self, source: torch.Tensor) -> KeyValue:
+        """Keys and values of ``source`` ``(B, S, C)``, split into heads: two ``(B, heads, S, head_dim)``."""
+        b, s, _ = source.shape
+        k = self.to_k(source).view(b, s, self.heads, -1).transpose(1, 2)
+        v = self.to_v(source).view(b, s, self.heads, -1).transpose(1, 2)
+        return k, v
+
     def forward(
         self,
         x: torch.Tensor,
         context: torch.Tensor | None = None,
         key_mask: torch.Tensor | None = None,
+        kv: KeyValue | None = None,
     ) -> torch.Tensor:
         """Attend from ``x`` to ``context`` (or to ``x``).
 
@@ -117,15 +128,15 @@ class Attention(nn.Module):
             x: ``(B, T, query_dim)`` queries.
             context: ``(B, S, cross_attention_dim)`` keys/values source, or None for self-attention.
             key_mask: ``(B, S)`` bool, True for keys that may be attended (None: all).
+            kv: :meth:`project_kv` of ``context`` computed before (``context`` is then not read): the
+                denoising steps of one chunk share their VL tokens, so they project them once.
 
         Returns:
             ``(B, T, query_dim)``.
         """
-        source = x if context is None else context
         b, t, _ = x.shape
         q = self.to_q(x).view(b, t, self.heads, -1).transpose(1, 2)
-        k = self.to_k(source).view(b, source.shape[1], self.heads, -1).transpose(1, 2)
-        v = self.to_v(source).view(b, source.shape[1], self.heads, -1).transpose(1, 2)
+        k, v = kv if kv is not None else self.project_kv(x if context is None else context)
         mask = None if key_mask is None else key_mask[:, None, None, :]
         out = scaled_dot_product_attention(q, k, v, attn_mask=mask)
         out = out.transpose(1, 2).reshape(b, t, -1)
@@ -202,10 +213,14 @@ class BasicTransformerBlock(nn.Module):
         context: torch.Tensor | None = None,
         context_mask: torch.Tensor | None = None,
         temb: torch.Tensor | None = None,
+        kv: KeyValue | None = None,
     ) -> torch.Tensor:
-        """``x`` ``(B, T, dim)``, ``context`` ``(B, S, C)``, mask ``(B, S)`` -> ``(B, T, dim)``."""
+        """``x`` ``(B, T, dim)``, ``context`` ``(B, S, C)``, mask ``(B, S)`` -> ``(B, T, dim)``.
+
+        ``kv``: ``attn1.project_kv(context)`` computed before (:meth:`Attention.forward`).
+        """
         h = self.norm1(x, temb) if self.ada_norm else self.norm1(x)
-        x = x + self.final_dropout(self.attn1(h, context, context_mask))
+        x = x + self.final_dropout(self.attn1(h, context, context_mask, kv=kv))
         return x + self.ff(self.norm3(x))
 
 
@@ -251,12 +266,26 @@ class DiT(nn.Module):
         self.proj_out_1 = nn.Linear(inner, 2 * inner)
         self.proj_out_2 = nn.Linear(inner, output_dim)
 
+    def project_context(self, encoder_hidden_states: torch.Tensor) -> list[KeyValue]:
+        """Every cross-attention block's keys and values of the VL tokens ``(B, S, cross_attention_dim)``.
+
+        They do not depend on the noisy actions or the timestep, so the Euler steps of one action chunk
+        share them (``forward(..., context_kv=...)``): the result is the same, with the VL tokens
+        projected once per chunk instead of once per step.
+        """
+        return [
+            block.attn1.project_kv(encoder_hidden_states)
+            for block in self.transformer_blocks
+            if block.attn1.is_cross_attention
+        ]
+
     def forward(
         self,
         hidden_states: torch.Tensor,
         encoder_hidden_states: torch.Tensor,
         timestep: torch.Tensor,
         encoder_attention_mask: torch.Tensor | None = None,
+        context_kv: Sequence[KeyValue] | None = None,
     ) -> torch.Tensor:
         """Denoiser body.
 
@@ -265,15 +294,19 @@ class DiT(nn.Module):
             encoder_hidden_states: ``(B, S, cross_attention_dim)`` VL tokens.
             timestep: ``(B,)`` long discrete timesteps.
             encoder_attention_mask: ``(B, S)`` bool (True: real) or None (attend to all, as official).
+            context_kv: :meth:`project_context` of ``encoder_hidden_states`` computed before (the Euler
+                steps of one chunk), else each cross-attention block projects the VL tokens itself.
 
         Returns:
             ``(B, T, output_dim)``.
         """
         temb = self.timestep_encoder(timestep)
         x = hidden_states
+        projected = iter(context_kv) if context_kv is not None else None
         for block in self.transformer_blocks:
             if block.attn1.is_cross_attention:
-                x = block(x, encoder_hidden_states, encoder_attention_mask, temb=temb)
+                kv = next(projected) if projected is not None else None
+                x = block(x, encoder_hidden_states, encoder_attention_mask, temb=temb, kv=kv)
             else:
                 x = block(x, temb=temb)
         shift, scale = self.proj_out_1(F.silu(temb)).chunk(2, dim=1)

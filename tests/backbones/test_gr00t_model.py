@@ -233,3 +233,35 @@ def test_gr00t_offers_the_backbone_protocol_methods_use() -> None:
     assert tower is model.backbone.eagle_model.vision_model  # shared, not a copy
     pixels = torch.zeros(1, 3, model.image_size, model.image_size)
     assert tower(pixel_values=pixels).last_hidden_state.shape[-1] == tower.config.hidden_size
+
+
+def test_a_chunk_projects_the_vl_tokens_once_and_equals_the_step_by_step_integration(build_tiny, make_batch):
+    """``sample`` shares the cross-attention keys/values over its Euler steps; the actions are those of
+    a plain Euler loop over ``velocity`` (which projects the VL tokens every step), bit for bit."""
+    from backbones.gr00t_n15.action_head import NUM_TIMESTEP_BUCKETS
+
+    model = build_tiny()
+    batch = make_batch()
+    head = model.action_head
+    steps, horizon = 4, model.config.action_horizon
+    with torch.no_grad():
+        vl = model.encode(batch.images, batch.instructions)
+        state = model._pad_state(batch.state)
+        embodiment = batch.embodiment_id.long()
+        calls: list[int] = []
+        cross = [b.attn1 for b in head.model.transformer_blocks if b.attn1.is_cross_attention]
+        handles = [a.to_k.register_forward_hook(lambda *_: calls.append(1)) for a in cross]
+        shared = head.sample(vl.tokens, vl.mask, state, embodiment, horizon, steps, noise=batch.noise)
+        assert len(calls) == len(cross)  # once per block for the whole chunk, not once per step
+        for handle in handles:
+            handle.remove()
+
+        tokens, key_mask = head.process_vl(vl.tokens, vl.mask)
+        state_features = head.state_encoder(state, embodiment)
+        actions = batch.noise.clone()
+        for k in range(steps):
+            timestep = torch.full((2,), int(k / steps * NUM_TIMESTEP_BUCKETS), dtype=torch.long)
+            velocity = head.velocity(tokens, key_mask, state_features, actions, timestep, embodiment)
+            actions = actions + velocity / steps
+    assert len(cross) >= 1
+    assert torch.equal(shared, actions)

@@ -250,7 +250,7 @@ def test_sampling_integrates_the_velocity_from_noise_to_the_actions(build_tiny, 
     head = model.action_head
     vl, mask, state, actions, emb = _head_inputs(model)
 
-    def exact(tokens, key_mask, state_features, noisy, timestep, embodiment_id):
+    def exact(tokens, key_mask, state_features, noisy, timestep, embodiment_id, context_kv=None):
         t = (timestep.float() / 1000)[:, None, None]
         return (actions - noisy) / (1 - t)
 
