@@ -107,7 +107,7 @@ def _cmd_analyze_learning(args: argparse.Namespace) -> int:
 
 def _cmd_analyze_demo_use(args: argparse.Namespace) -> int:
     from framework.core.errors import InvalidInputError
-    from framework.results.demo_use import demo_use, dumps, format_demo_use
+    from framework.results.demo_use import demo_use, dumps, format_demo_use, plot_demo_use
 
     if args.episodes < 2:
         raise InvalidInputError(
@@ -115,6 +115,10 @@ def _cmd_analyze_demo_use(args: argparse.Namespace) -> int:
         )
     results = [demo_use(Path(p), args.episodes, args.device, args.seed) for p in args.run_dirs]
     sys.stdout.write(dumps(results) + "\n" if args.json else format_demo_use(results))
+    if args.out:
+        plotted = plot_demo_use(results, Path(args.out))
+        if plotted is not None and not args.json:
+            print(f"plot: {plotted}")
     return 0
 
 
@@ -189,6 +193,10 @@ def add_analyze_command(parent: SubParsers) -> None:
     p.add_argument("--device", default="cpu", help="where the policy runs")
     p.add_argument("--seed", type=int, default=0, help="seed of the probe frames and the demo swaps")
     p.add_argument("--json", action="store_true", help="print the results as JSON (one object per run)")
+    p.add_argument(
+        "--out",
+        help="write the plot here (PNG): the ratios per run, and right vs swapped demos in closed loop",
+    )
     p.set_defaults(func=_cmd_analyze_demo_use)
     p = add_command(
         analyze,

@@ -16,7 +16,8 @@ isolates the demo (exactly 0 when it is ignored).
 
 In closed loop, ``dcvla eval RUN --swapped-demos`` evaluates the run's episodes again, each with another
 episode's demo (:func:`framework.evaluation.demos.swap_demos`), and :func:`closed_loop_use` compares the
-success with the right and with the swapped demos.
+success with the right and with the swapped demos. :func:`plot_demo_use` draws both (``dcvla analyze
+demo-use --out``).
 
 The held-out states are the episodes of the run's dataset it did not train on (``data.episodes`` lists
 the trained ones), or, when it trained on all, its episodes themselves (the ratio then measures use of the
@@ -26,14 +27,19 @@ demo on seen states).
 from __future__ import annotations
 
 import json
+import math
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 import torch
 
 from framework.core.errors import InvalidInputError
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 
 class ChunkPolicy(Protocol):
@@ -315,3 +321,77 @@ def format_demo_use(results: list[DemoUse]) -> str:
 def dumps(results: list[DemoUse]) -> str:
     """JSON of the results (a list, one object per run)."""
     return json.dumps([r.to_json() for r in results], indent=2)
+
+
+def _labels(results: Sequence[DemoUse]) -> list[str]:
+    """Method names where they tell the runs apart, else run names."""
+    methods = [r.method for r in results]
+    return methods if len(set(methods)) == len(methods) else [r.run for r in results]
+
+
+def demo_use_figure(results: Sequence[DemoUse]) -> Figure | None:
+    """The probe's results as a figure (None when there are none).
+
+    Left panel: each run's demo-use ratio and same-noise ratio (bars, value above; a non-finite ratio is
+    left out), with the ratio of a policy that ignores its demo (1) dashed. Right panel, when some run has
+    both evaluations (:attr:`DemoUse.closed_loop`): its success with the right and with the swapped demos
+    in percent, with 95% Wilson error bars.
+    """
+    from matplotlib.figure import Figure
+
+    if not results:
+        return None
+    labels = _labels(results)
+    looped = [(label, r.closed_loop) for label, r in zip(labels, results, strict=True) if r.closed_loop]
+    figure = Figure(figsize=(4.0 + 0.9 * len(results) + (3.0 + 0.9 * len(looped) if looped else 0), 3.8))
+    axes = figure.subplots(1, 2 if looped else 1, squeeze=False)[0]
+    xs = np.arange(len(results))
+    ax = axes[0]
+    for offset, name, values in (
+        (-0.2, "demo-use ratio (swap + new noise)", [r.ratio for r in results]),
+        (0.2, "same-noise ratio (swap only)", [r.same_noise_ratio for r in results]),
+    ):
+        heights = [v if math.isfinite(v) else np.nan for v in values]
+        bars = ax.bar(xs + offset, heights, 0.4, label=name, edgecolor="black", linewidth=0.3)
+        ax.bar_label(bars, fmt="%.2f", fontsize=7)
+    ax.axhline(1.0, color="gray", linestyle="--", linewidth=0.9, label="demo ignored (ratio 1)")
+    ax.set_xticks(xs, labels, rotation=20, ha="right")
+    ax.set_ylabel("action change / noise-seed change")
+    ax.set_title("open loop: demo swap vs noise seed", fontsize=9)
+    ax.legend(fontsize=7, loc="upper right")
+    if looped:
+        ax = axes[1]
+        at = np.arange(len(looped))
+        for offset, name in ((-0.2, "right"), (0.2, "swapped")):
+            pools = [loop[name] for _, loop in looped]
+            rates = [100 * p["rate"] for p in pools]
+            errors = (
+                [max(0.0, r - 100 * p["interval"][0]) for r, p in zip(rates, pools, strict=True)],
+                [max(0.0, 100 * p["interval"][1] - r) for r, p in zip(rates, pools, strict=True)],
+            )
+            ax.bar(
+                at + offset,
+                rates,
+                0.4,
+                yerr=errors,
+                capsize=3,
+                label=f"{name} demos",
+                edgecolor="black",
+                linewidth=0.3,
+                error_kw={"elinewidth": 0.8},
+            )
+        ax.set_xticks(at, [label for label, _ in looped], rotation=20, ha="right")
+        ax.set_ylim(0, 105)
+        ax.set_ylabel("success rate (%)")
+        ax.set_title("closed loop: right vs swapped demo (95% Wilson)", fontsize=9)
+        ax.legend(fontsize=7, loc="upper right")
+    figure.set_layout_engine("constrained")
+    return figure
+
+
+def plot_demo_use(results: Sequence[DemoUse], path: Path) -> Path | None:
+    """:func:`demo_use_figure` as a PNG at ``path`` (atomic); None when there is nothing to plot."""
+    from framework.results.plots import save_png
+
+    figure = demo_use_figure(results)
+    return None if figure is None else save_png(figure, Path(path))

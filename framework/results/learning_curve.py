@@ -127,7 +127,7 @@ def plot_learning_curves(points: Sequence[CurvePoint], path: Path) -> Path | Non
     """Success vs step, one panel per split (PNG, atomic); None when there is nothing to plot."""
     from matplotlib.figure import Figure
 
-    from framework.core.atomic import atomic_write_file
+    from framework.results.plots import save_png
 
     splits = [s for s in ("seen", "unseen") if any(p.split == s for p in points)]
     if not splits:
@@ -175,5 +175,4 @@ def plot_learning_curves(points: Sequence[CurvePoint], path: Path) -> Path | Non
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7, loc="upper left")
     figure.suptitle("Success vs training steps (band: 95% Wilson interval of the pooled rate)", fontsize=9)
-    atomic_write_file(path, lambda tmp: figure.savefig(tmp, format="png", dpi=120, bbox_inches="tight"))
-    return path
+    return save_png(figure, path)

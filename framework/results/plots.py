@@ -21,7 +21,8 @@ from framework.results.tir_analysis import GAIN_DECIMALS, MIN_TASKS, spearman_ne
 DPI = 120  # resolution of the PNG files
 
 
-def _save(figure: object, path: Path) -> Path:
+def save_png(figure: object, path: Path) -> Path:
+    """Write a matplotlib figure to ``path`` as PNG (atomically, :data:`DPI`); returns ``path``."""
     atomic_write_file(path, lambda tmp: figure.savefig(tmp, format="png", dpi=DPI, bbox_inches="tight"))
     return path
 
@@ -73,7 +74,7 @@ def plot_per_task(table: Table, path: Path) -> Path | None:
         ax.set_ylabel("success rate (%)")
         ax.set_title(panel.title or table.title or "per-task success (95% Wilson intervals)")
         ax.legend(fontsize="small", loc="upper left", bbox_to_anchor=(1.01, 1.0))
-    return _save(figure, path)
+    return save_png(figure, path)
 
 
 def tir_gains(panel: Panel, ours: str, tir: Mapping[str, float]) -> list[tuple[str, float, float]]:
@@ -121,7 +122,7 @@ def plot_tir_gain(table: Table, tir: Mapping[str, float] | None, path: Path) -> 
         ax.set_title(title, fontsize="medium")
         ax.set_xlabel("target interaction ratio, TIR (%)")
         ax.set_ylabel(f"gain of {ours_title} over the\nstrongest other method (pp)")
-    return _save(figure, path)
+    return save_png(figure, path)
 
 
 def write_plots(table: Table, tir: Mapping[str, float] | None, directory: Path, stem: str) -> list[Path]:

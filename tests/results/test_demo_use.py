@@ -104,13 +104,10 @@ def test_the_command_probes_a_trained_run(tiny_datasets, tmp_path, capsys) -> No
     train(run, tmp_path / "sta", progress=False)
     (plain,) = load_experiment(exp)
     train(plain, tmp_path / "nd", progress=False)
-    assert (
-        main(
-            ["analyze", "demo-use", str(tmp_path / "sta"), str(tmp_path / "nd"), "--episodes", "4", "--json"]
-        )
-        == 0
-    )
+    argv = ["analyze", "demo-use", str(tmp_path / "sta"), str(tmp_path / "nd"), "--episodes", "4", "--json"]
+    assert main([*argv, "--out", str(tmp_path / "demo_use.png")]) == 0
     sta, nd = json.loads(capsys.readouterr().out)
+    assert (tmp_path / "demo_use.png").read_bytes().startswith(b"\x89PNG\r\n\x1a\n")
     assert (sta["method"], nd["method"]) == ("seetraceact", "no_demo")
     assert sta["states"] == nd["states"] == 4 and sta["step"] == 2
     assert sta["same_instruction_swaps"] == 4  # 2 tasks x 2 episodes: each swap keeps the instruction
@@ -172,3 +169,60 @@ def test_closed_loop_use_pools_the_episodes_both_evaluations_share(tmp_path) -> 
     centre, half = p + z * z / (2 * n), z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
     expected = ((centre - half) / (1 + z * z / n), (centre + half) / (1 + z * z / n))
     assert loop["right"]["interval"] == pytest.approx(expected)
+
+
+def _result(method: str, ratio: float, same_noise: float, closed_loop: dict | None):
+    from framework.results.demo_use import DemoUse
+
+    return DemoUse(
+        f"grid/method={method}",
+        method,
+        10,
+        8,
+        8,
+        0.5,
+        0.5 * ratio,
+        0.5 * same_noise,
+        ratio,
+        same_noise,
+        closed_loop,
+    )
+
+
+def test_the_figure_draws_each_run_s_ratios_and_its_closed_loop_success_with_intervals() -> None:
+    from framework.results.demo_use import demo_use_figure
+
+    assert demo_use_figure([]) is None
+    loop = {
+        "right": {"successes": 3, "episodes": 4, "rate": 0.75, "interval": (0.30, 0.95)},
+        "swapped": {"successes": 1, "episodes": 4, "rate": 0.25, "interval": (0.05, 0.70)},
+        "difference": 0.5,
+    }
+    figure = demo_use_figure([_result("follows", 3.0, 2.5, loop), _result("ignores", 1.0, 0.0, None)])
+    opened, closed = figure.axes
+    ratios, same_noise = (list(c) for c in opened.containers)
+    assert [b.get_height() for b in ratios] == pytest.approx([3.0, 1.0])
+    assert [b.get_height() for b in same_noise] == pytest.approx([2.5, 0.0])
+    assert [t.get_text() for t in opened.get_xticklabels()] == ["follows", "ignores"]  # methods differ
+    assert [line.get_ydata()[0] for line in opened.get_lines()] == [1.0]  # the demo-ignored level
+    right, swapped = (c for c in closed.containers if hasattr(c, "patches"))
+    assert [b.get_height() for b in right] + [b.get_height() for b in swapped] == pytest.approx([75.0, 25.0])
+    # the error bar of the right demos spans the Wilson interval given, 30% to 95%
+    segments = right.errorbar.lines[2][0].get_segments()
+    assert [(s[0][1], s[1][1]) for s in segments] == [pytest.approx((30.0, 95.0))]
+    assert [t.get_text() for t in closed.get_xticklabels()] == ["follows"]  # only the run with both evals
+
+
+def test_runs_of_one_method_are_labelled_by_run_and_an_infinite_ratio_is_left_out(tmp_path) -> None:
+    from framework.results.demo_use import demo_use_figure, plot_demo_use
+
+    results = [
+        _result("seetraceact", float("inf"), float("inf"), None),
+        _result("seetraceact", 2.0, 1.0, None),
+    ]
+    (opened,) = demo_use_figure(results).axes  # no closed loop: one panel
+    assert [t.get_text() for t in opened.get_xticklabels()] == ["grid/method=seetraceact"] * 2
+    heights = [b.get_height() for b in opened.containers[0]]
+    assert np.isnan(heights[0]) and heights[1] == 2.0
+    assert plot_demo_use(results, tmp_path / "p.png").read_bytes()[:4] == b"\x89PNG"
+    assert plot_demo_use([], tmp_path / "none.png") is None and not (tmp_path / "none.png").exists()
