@@ -12,6 +12,9 @@ summary.json}``) so ``dcvla table`` reads them unchanged; a rerun skips the epis
         --demos /data/robocasa_dc/eval/demos_gr1 --demo-kind cross \
         --tasks CloseDrawer TurnOffSinkFaucet --episodes 50 --port 8000
 
+A server started with ``--api-key`` (or ``DCVLA_API_KEY``) needs the same key here: ``--api-key KEY``, or
+``DCVLA_API_KEY`` in the client's environment.
+
 The simulator side is the small :class:`Simulator` interface, so the protocol loop runs (and is tested)
 without RoboCasa.
 """
@@ -36,6 +39,7 @@ HORIZONS = {  # RoboCasa v0.2 dataset-registry horizons (= framework/benchmarks/
     "OpenDoubleDoor": 1000, "PnPCounterToMicrowave": 600, "PnPCounterToSink": 700,
 }  # fmt: skip
 DEFAULT_HORIZON = 500  # every other task
+API_KEY_ENV = "DCVLA_API_KEY"  # = framework.serving.auth.API_KEY_ENV: the server's key, read by both sides
 CAMERAS = {  # policy camera key -> RoboCasa camera (GR00T's single_panda_gripper video keys)
     "observation.images.left_view": "robot0_agentview_left",
     "observation.images.right_view": "robot0_agentview_right",
@@ -374,8 +378,27 @@ def evaluate(
     return summary
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Command line: evaluate a served policy on RoboCasa-DC tasks."""
+def connect(host: str, port: int, api_key: str | None) -> Any:
+    """openpi-client's websocket policy for the ``dcvla serve`` at ``host:port``.
+
+    Args:
+        host: The server's host.
+        port: Its port.
+        api_key: The server's key (``dcvla serve --api-key`` / ``DCVLA_API_KEY``); None for a server
+            without one. openpi-client sends it as ``Authorization: Api-Key <key>``.
+    """
+    try:
+        from openpi_client.websocket_client_policy import WebsocketClientPolicy
+    except ImportError as exc:
+        raise SystemExit("robocasa_client: pip install openpi-client==0.1.2 typing_extensions") from exc
+    return WebsocketClientPolicy(host, port, api_key=api_key)
+
+
+def parse_args(
+    argv: Sequence[str] | None = None, environ: dict[str, str] | None = None
+) -> argparse.Namespace:
+    """The command line; ``--api-key`` defaults to ``DCVLA_API_KEY`` of ``environ`` (None: ``os.environ``)."""
+    env = os.environ if environ is None else environ
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--run-dir", required=True, help="the served run's directory (records go to RUN_DIR/eval)")
     p.add_argument("--demos", required=True, help="demo videos: DIR/<task>/seed_<seed:03d>.mp4")
@@ -386,13 +409,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--max-steps", type=int, help="step limit (default: each task's RoboCasa horizon)")
     p.add_argument("--host", default="127.0.0.1", help="dcvla serve host")
     p.add_argument("--port", type=int, default=8000, help="dcvla serve port")
+    p.add_argument(
+        "--api-key",
+        default=env.get(API_KEY_ENV) or None,
+        help=f"the server's key (default: ${API_KEY_ENV}; none: a server started without one)",
+    )
     p.add_argument("--overwrite", action="store_true", help="discard an evaluation with other settings")
-    args = p.parse_args(argv)
-    try:
-        from openpi_client.websocket_client_policy import WebsocketClientPolicy
-    except ImportError as exc:
-        raise SystemExit("robocasa_client: pip install openpi-client==0.1.2 typing_extensions") from exc
-    policy = WebsocketClientPolicy(args.host, args.port)
+    return p.parse_args(argv)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Command line: evaluate a served policy on RoboCasa-DC tasks."""
+    args = parse_args(argv)
+    policy = connect(args.host, args.port, args.api_key)
     sim = RoboCasaSimulator()
     try:
         summary = evaluate(

@@ -153,3 +153,30 @@ def test_client_loop_against_dcvla_serve_writes_eval_records(tmp_path: Path, tin
     assert rec.summarize(run_dir, on_disk["settings"], tasks, records, True) == on_disk  # dcvla eval's format
     read = load_eval_summary(run_dir)
     assert read.complete and read.episodes == 4 and set(read.tasks) == set(tasks)
+
+
+def test_the_api_key_reaches_openpi_client_from_the_flag_or_the_environment(monkeypatch) -> None:
+    import types
+
+    from framework.serving.auth import API_KEY_ENV
+
+    client = _load_client()
+    assert client.API_KEY_ENV == API_KEY_ENV  # the two sides read one variable
+    base = ["--run-dir", "r", "--demos", "d", "--demo-kind", "cross", "--tasks", "CloseDrawer"]
+    assert client.parse_args(base, environ={}).api_key is None
+    assert client.parse_args(base, environ={API_KEY_ENV: "from-env"}).api_key == "from-env"
+    assert (
+        client.parse_args([*base, "--api-key", "flag"], environ={API_KEY_ENV: "from-env"}).api_key == "flag"
+    )
+    opened = []
+
+    class FakeWebsocketClientPolicy:  # records what openpi-client would be given
+        def __init__(self, host, port=None, api_key=None) -> None:
+            opened.append((host, port, api_key))
+
+    module = types.ModuleType("openpi_client.websocket_client_policy")
+    module.WebsocketClientPolicy = FakeWebsocketClientPolicy
+    monkeypatch.setitem(sys.modules, "openpi_client", types.ModuleType("openpi_client"))
+    monkeypatch.setitem(sys.modules, "openpi_client.websocket_client_policy", module)
+    client.connect("10.0.0.2", 8001, "secret")
+    assert opened == [("10.0.0.2", 8001, "secret")]
