@@ -9,6 +9,10 @@ for DDP and averages gradients. What keeps ``N x batch B/N`` equal to ``1 x batc
   every process, each keeping its rows, and the action loss is normalized by the global mask count
   (:mod:`framework.core.shard`);
 - the logged loss terms are averaged over the processes (the global batch's values);
+- every process holds the same weights and optimizer state, but its own global RNG stream (dropout): rank 0
+  draws what a 1-process run draws, rank ``r > 0`` is seeded from ``(seed, r)`` (:func:`process_seed`), and
+  each rank's RNG state travels in the checkpoint (``rng_per_process``), so a resumed run continues every
+  stream;
 - one small all-reduce per step makes every process agree on a non-finite loss and on a SIGTERM/SIGINT any
   of them received, so they stop at the same step and checkpoint together;
 - only the main process writes the run directory (config, status, metrics, checkpoints); the others read
@@ -120,6 +124,57 @@ def seed_everything(seed: int) -> None:
     random.seed(seed)
     np.random.seed(seed % 2**32)
     torch.manual_seed(seed)
+
+
+def process_seed(seed: int, rank: int) -> int:
+    """The seed of process ``rank``'s global RNGs (the dropout masks) in a run seeded ``seed``.
+
+    Rank 0 keeps ``seed``, so that a 1-process run and rank 0 of several draw alike; every other rank gets
+    its own seed from ``SeedSequence([seed, rank])``, so that the ranks' dropout masks differ (with one seed
+    everywhere, row ``i`` of every rank's batch would get the same mask).
+
+    Args:
+        seed: ``train.seed``.
+        rank: The process index.
+
+    Returns:
+        A seed in ``[0, 2**32)`` for ``rank > 0``; ``seed`` itself for rank 0.
+    """
+    if rank == 0:
+        return seed
+    return int(np.random.SeedSequence([seed % 2**64, rank]).generate_state(1)[0])
+
+
+def restore_rng(training_state: dict[str, Any], rank: int, num_processes: int, seed: int, step: int) -> None:
+    """Restore this process's global RNG state from a checkpoint's training state.
+
+    A checkpoint written by the same number of processes holds every rank's state (``rng_per_process``);
+    otherwise (a 1-process checkpoint, another world size) rank 0 restores the saved ``rng`` and rank
+    ``r > 0`` starts a fresh stream, :func:`process_seed` of ``(seed + step, r)``.
+
+    Args:
+        training_state: ``Checkpoint.training_state``.
+        rank: The process index.
+        num_processes: Processes of the resumed run.
+        seed: ``train.seed``.
+        step: The checkpoint's step.
+    """
+    states = training_state.get("rng_per_process")
+    if states is not None and len(states) == num_processes:
+        set_rng_state(states[rank])
+        return
+    set_rng_state(training_state["rng"])
+    if rank:
+        seed_everything(process_seed(seed + step, rank))
+
+
+def gather_rng_states(num_processes: int) -> list[dict[str, Any]] | None:
+    """Every process's global RNG state, in rank order (a collective: every rank calls it); None for 1."""
+    if num_processes == 1:
+        return None
+    states: list[Any] = [None] * num_processes
+    dist.all_gather_object(states, rng_state())
+    return states
 
 
 def _to_device(batch: dict[str, Any], device: torch.device) -> dict[str, Any]:
@@ -265,6 +320,8 @@ def _train_attempt(
         seed_everything(tcfg.seed)  # model init does not depend on how much randomness data loading used
         policy = build_policy(cfg, action_dim=data.action_dim)
         data.attach_method(policy.method, device=accelerator.device)
+    if accelerator.process_index:  # its own dropout masks (rank 0 keeps the 1-process stream)
+        seed_everything(process_seed(tcfg.seed, accelerator.process_index))
     optimizer = make_optimizer(policy, tcfg)
     scheduler = make_scheduler(optimizer, tcfg.warmup_steps, tcfg.steps, tcfg.scheduler)
     # the same seed on every process: each draws the global batch's noise and keeps its rows (BatchShard)
@@ -277,7 +334,9 @@ def _train_attempt(
         policy.load_state_dict(ckpt.model)
         optimizer.load_state_dict(ckpt.training_state["optimizer"])
         scheduler.load_state_dict(ckpt.training_state["scheduler"])
-        set_rng_state(ckpt.training_state["rng"])
+        restore_rng(
+            ckpt.training_state, accelerator.process_index, accelerator.num_processes, tcfg.seed, ckpt.step
+        )
         noise.set_state(ckpt.training_state["noise_rng"])
         step = attempt.step = ckpt.step
         if accelerator.is_main_process:
@@ -298,8 +357,9 @@ def _train_attempt(
     policy.train()
 
     def checkpoint_now() -> Path:
-        """Rank 0 writes the checkpoint (every process holds the same weights, optimizer and RNG states)."""
+        """Rank 0 writes the checkpoint: weights, optimizer state and the RNG state of every rank."""
         path = run_dir / "checkpoints" / f"step_{step:08d}"
+        per_process = gather_rng_states(accelerator.num_processes)
         if accelerator.is_main_process:
             unwrapped: Policy = accelerator.unwrap_model(policy)
             state = {
@@ -307,6 +367,7 @@ def _train_attempt(
                 "scheduler": scheduler.state_dict(),
                 "rng": rng_state(),
                 "noise_rng": noise.get_state(),
+                **({"rng_per_process": per_process} if per_process is not None else {}),
                 "samples_consumed_per_process": step * per_process_batch,
             }
             meta = {"run": run.name, "normalizer": data.normalizer.to_dict(), **data.describe()}

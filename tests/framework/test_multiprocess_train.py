@@ -107,6 +107,16 @@ def test_only_rank0_writes_the_run_directory(curves) -> None:
     assert not [p for p in curves["two"].iterdir() if p.name.startswith(".")], "temporary files left"
 
 
+def test_the_checkpoint_holds_each_rank_s_own_rng_state(curves) -> None:
+    state = torch.load(latest_checkpoint(curves["two"]) / "training_state.pt", weights_only=False)
+    rank0, rank1 = state["rng_per_process"]
+    assert torch.equal(rank0["torch"], state["rng"]["torch"])  # `rng` stays rank 0's
+    assert not torch.equal(rank0["torch"], rank1["torch"])  # the ranks' dropout masks come from two streams
+    assert rank0["python"] != rank1["python"]
+    one = torch.load(latest_checkpoint(curves["one"]) / "training_state.pt", weights_only=False)
+    assert "rng_per_process" not in one
+
+
 def test_sigterm_to_the_launcher_and_resume_with_demo_features_cached_once(curves) -> None:
     """accelerate launch, SIGTERM to it mid-run: both ranks stop at the same step, rank 0 checkpoints it;
     torchrun --resume finishes the run. A method with a cached demo encoder encodes each demo once."""
