@@ -64,7 +64,7 @@ class Policy(nn.Module):
             generator: Source of the flow-matching noise and times (None: the global RNG).
             shard: This process's rows of the global batch under data parallelism: the action loss draws
                 its noise and times for the global batch and keeps these rows, and normalizes by the global
-                mask count (:mod:`framework.core.shard`). Auxiliary method losses are this process's means.
+                mask count (:mod:`framework.core.shard`); the method's auxiliary losses get it too.
 
         Returns:
             The total loss and its terms.
@@ -77,7 +77,7 @@ class Policy(nn.Module):
         terms = {ACTION_LOSS: action_loss}
         total = action_loss
         weights = self.method.loss_weights()
-        for name, value in self.method.auxiliary_losses(batch, vl, hooks).items():
+        for name, value in self.method.auxiliary_losses(batch, vl, hooks, shard).items():
             if name == ACTION_LOSS:
                 raise ValueError(f"auxiliary loss name {ACTION_LOSS!r} is reserved for the action loss")
             terms[name] = value

@@ -8,7 +8,8 @@
 * the strict config base classes (:mod:`framework.core.config`),
 * the backbone hooks (:mod:`framework.core.hooks`),
 * the method plugin API and its data requests (:mod:`framework.core.method`),
-* the benchmark plugin API and its evaluation episodes (:mod:`framework.core.benchmark`).
+* the benchmark plugin API and its evaluation episodes (:mod:`framework.core.benchmark`),
+* a process's share of the global training batch (:mod:`framework.core.shard`).
 
 A method plugin needs only this package (and ``backbones`` for the backbone it builds on)::
 
@@ -64,6 +65,7 @@ _EXPORTS = {
         "DEMO_VIDEO_TOKENS",
     ),
     "benchmark": ("Benchmark", "BenchmarkConfig", "EvalEpisode", "EnvFactory", "noise_seed", "benchmark_for"),
+    "shard": ("BatchShard", "WHOLE_BATCH"),
 }
 _MODULE_OF = {name: module for module, names in _EXPORTS.items() for name in names}
 __all__ = [  # = the names of _EXPORTS (tests/framework/test_core.py checks)
@@ -85,8 +87,10 @@ __all__ = [  # = the names of _EXPORTS (tests/framework/test_core.py checks)
     "ROBOT_FEATURES",
     "ROBOT_FRAMES",
     "STATE",
+    "WHOLE_BATCH",
     "Backbone",
     "BackboneOutput",
+    "BatchShard",
     "Benchmark",
     "BenchmarkConfig",
     "ConfigError",
@@ -170,6 +174,7 @@ if TYPE_CHECKING:
         Registry,
         RegistryError,
     )
+    from framework.core.shard import WHOLE_BATCH, BatchShard
 
 
 def __getattr__(name: str) -> Any:

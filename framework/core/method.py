@@ -12,13 +12,14 @@ The policy (:class:`framework.policy.Policy`) calls, per training step::
 
     hooks = method.hook_inputs(batch)                 # video / query tokens
     vl = backbone.encode(images, instructions, hooks) # one VLM pass
-    loss = L_act(vl) + sum(w * l for l in method.auxiliary_losses(batch, vl, hooks))
+    loss = L_act(vl) + sum(w * l for l in method.auxiliary_losses(batch, vl, hooks, shard))
 
 and at inference only ``hook_inputs`` (with ``training=False``) before sampling actions.
 """
 
 from __future__ import annotations
 
+import inspect
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, ClassVar, Literal
@@ -28,6 +29,7 @@ from torch import nn
 
 from framework.core.config import RegisteredConfig
 from framework.core.hooks import BackboneOutput, HookInputs
+from framework.core.shard import WHOLE_BATCH, BatchShard
 
 if TYPE_CHECKING:
     from framework.config.schema import DataConfig
@@ -173,6 +175,12 @@ class Method(nn.Module, ABC):
         config_class = cls.__dict__.get("config_class") or getattr(cls, "config_class", None)
         if not (isinstance(config_class, type) and issubclass(config_class, MethodConfig)):
             raise TypeError(f"{cls.__qualname__} must set `config_class` to its MethodConfig subclass")
+        parameters = inspect.signature(cls.auxiliary_losses).parameters
+        if "shard" not in parameters and not any(p.kind is p.VAR_KEYWORD for p in parameters.values()):
+            raise TypeError(
+                f"{cls.__qualname__}.auxiliary_losses must accept `shard` (this process's rows of the global "
+                "batch): def auxiliary_losses(self, batch, vl, hooks, shard=WHOLE_BATCH)"
+            )
 
     def __init__(self, config: MethodConfig, backbone: Backbone) -> None:
         super().__init__()
@@ -253,15 +261,22 @@ class Method(nn.Module, ABC):
         return {"demo_features": features}
 
     def auxiliary_losses(
-        self, batch: dict[str, Any], vl: BackboneOutput, hooks: HookInputs
+        self, batch: dict[str, Any], vl: BackboneOutput, hooks: HookInputs, shard: BatchShard = WHOLE_BATCH
     ) -> dict[str, torch.Tensor]:
         """Named scalar auxiliary losses (unweighted) computed from the VLM pass (default: none).
 
+        Under data parallelism each process holds ``shard``'s rows of the global batch and DDP averages
+        the processes' gradients: a loss that is a mean over samples is right as this process's mean; a
+        loss over pairs of samples (contrastive) takes its pairs from the global batch with
+        :meth:`~framework.core.shard.BatchShard.gather` (see Vid2Robot's).
+
         Args:
-            batch: The training batch.
+            batch: The training batch (this process's ``b`` rows).
             vl: Its backbone output.
             hooks: What :meth:`hook_inputs` returned for this batch (its ``context`` carries values
                 computed there, so that nothing is stored on the module between the two calls).
+            shard: This process's rows of the global batch (:class:`~framework.core.shard.BatchShard`;
+                the whole batch with one process).
         """
         return {}
 

@@ -9,7 +9,10 @@ things a loss computes from the whole batch independent of that split:
   same generator and keeps its own rows, so sample ``j`` of a step gets the same noise whether one process
   holds the batch or several do, and every generator advances alike;
 - a masked mean ``sum(x * mask) / sum(mask)``: the denominator is summed over every process, so that the
-  mean of the per-process losses (what DDP's gradient average differentiates) is the global batch's mean.
+  mean of the per-process losses (what DDP's gradient average differentiates) is the global batch's mean;
+- a loss over pairs of the batch's rows (a contrastive loss): :meth:`BatchShard.gather` and
+  :meth:`BatchShard.gather_objects` give every process the global batch's rows (detached), the loss pairs
+  its own rows with all of them (e.g. :func:`methods.vid2robot.losses.sigmoid_contrastive_loss`).
 
 With ``count == 1`` (one process) both are exactly the single-process computation.
 """
@@ -68,13 +71,7 @@ class BatchShard:
         """
         total = value.detach().clone()
         if self.count > 1:
-            import torch.distributed as dist
-
-            if not dist.is_available() or not dist.is_initialized():
-                raise RuntimeError(
-                    f"BatchShard(count={self.count}) needs torch.distributed initialized (the launcher's "
-                    "process group)"
-                )
+            dist = self._process_group()
             dist.all_reduce(total, op=dist.ReduceOp.SUM)
         return total
 
@@ -92,6 +89,45 @@ class BatchShard:
             Scalar ``count * weighted_sum / max(global sum(mask), 1)``.
         """
         return weighted_sum * self.count / self.global_sum(weight).clamp(min=1.0)
+
+    def local_rows(self, rows: int) -> slice:
+        """Where this process's ``rows`` rows lie in :meth:`gather`'s output (rank order)."""
+        return slice(self.index * rows, (self.index + 1) * rows)
+
+    def gather(self, value: torch.Tensor) -> torch.Tensor:
+        """Every process's ``value`` concatenated along dim 0 in rank order, detached (no gradient back).
+
+        Args:
+            value: ``(b, ...)``, this process's rows; every process must hold the same shape.
+
+        Returns:
+            ``(count * b, ...)``; rows :meth:`local_rows` are ``value`` itself (detached).
+        """
+        if self.count == 1:
+            return value.detach()
+        dist = self._process_group()
+        parts = [torch.empty_like(value) for _ in range(self.count)]
+        dist.all_gather(parts, value.detach().contiguous())
+        return torch.cat(parts, dim=0)
+
+    def gather_objects(self, values: list) -> list:
+        """Every process's list of picklable ``values`` concatenated in rank order (e.g. instructions)."""
+        if self.count == 1:
+            return list(values)
+        dist = self._process_group()
+        parts: list = [None] * self.count
+        dist.all_gather_object(parts, list(values))
+        return [v for part in parts for v in part]
+
+    def _process_group(self):
+        import torch.distributed as dist
+
+        if not dist.is_available() or not dist.is_initialized():
+            raise RuntimeError(
+                f"BatchShard(count={self.count}) needs torch.distributed initialized (the launcher's "
+                "process group)"
+            )
+        return dist
 
 
 WHOLE_BATCH = BatchShard()  # one process holds the whole batch

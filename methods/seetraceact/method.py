@@ -9,7 +9,9 @@ from torch import nn
 
 from backbones.video.tokens import DemoTokensMixin
 from framework.core import (
+    WHOLE_BATCH,
     BackboneOutput,
+    BatchShard,
     DataRequirements,
     DemoVideo,
     ExtraFeature,
@@ -116,7 +118,7 @@ class SeeTraceActMethod(DemoTokensMixin, Method):
         return {cam: points[:, :, i] for i, cam in enumerate(self.config.trace_cameras)}
 
     def auxiliary_losses(
-        self, batch: dict[str, Any], vl: BackboneOutput, hooks: HookInputs
+        self, batch: dict[str, Any], vl: BackboneOutput, hooks: HookInputs, shard: BatchShard = WHOLE_BATCH
     ) -> dict[str, torch.Tensor]:
         """``trace_reg`` and ``trace_valid`` (2-D), or ``trace_3d``; none for ``trace: none``."""
         if self.trace_decoder is None:

@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import torch
 import torch.nn.functional as F
 from torch import nn
 
-from methods.vid2robot.losses import sigmoid_contrastive_loss
+from framework.core.shard import WHOLE_BATCH, BatchShard
+from methods.vid2robot.losses import global_sigmoid_contrastive_loss
 
 
 class AttentionPool(nn.Module):
@@ -73,10 +76,21 @@ class SigmoidContrastive(nn.Module):
         self.logit_bias = nn.Parameter(torch.tensor(float(init_bias)))
 
     def forward(
-        self, z1: torch.Tensor, z2: torch.Tensor, positives: torch.Tensor | None = None
+        self,
+        z1: torch.Tensor,
+        z2: torch.Tensor,
+        keys: torch.Tensor | Sequence[object] | None = None,
+        shard: BatchShard = WHOLE_BATCH,
     ) -> torch.Tensor:
-        """:func:`~methods.vid2robot.losses.sigmoid_contrastive_loss` of ``(B, d)`` embeddings."""
-        return sigmoid_contrastive_loss(z1, z2, self.logit_scale, self.logit_bias, positives)
+        """:func:`~methods.vid2robot.losses.global_sigmoid_contrastive_loss` of ``(b, d)`` embeddings.
+
+        Args:
+            z1: ``(b, d)`` unit-norm embeddings.
+            z2: ``(b, d)`` unit-norm embeddings.
+            keys: ``b`` per-row values; equal keys are positive pairs (None: only ``(i, i)``).
+            shard: This process's rows of the global batch (pairs are taken over the global batch).
+        """
+        return global_sigmoid_contrastive_loss(z1, z2, self.logit_scale, self.logit_bias, keys, shard)
 
 
 class Vid2RobotContrastive(nn.Module):
@@ -121,28 +135,30 @@ class Vid2RobotContrastive(nn.Module):
         self,
         prompt: torch.Tensor,
         text: torch.Tensor,
-        text_positives: torch.Tensor,
+        instructions: Sequence[object],
         robot: torch.Tensor | None = None,
-        pair_positives: torch.Tensor | None = None,
+        episodes: torch.Tensor | Sequence[object] | None = None,
+        shard: BatchShard = WHOLE_BATCH,
     ) -> dict[str, torch.Tensor]:
-        """The contrastive losses of one batch.
+        """The contrastive losses of one batch (pairs over the global batch when ``shard`` is part of it).
 
         Args:
-            prompt: ``(B, Nv, D)`` resampled prompt (demo) video tokens.
-            text: ``(B, text_dim)`` frozen text embeddings of the instructions.
-            text_positives: ``(B, B)`` bool, VTCL positives (same instruction).
-            robot: ``(B, Nv, D)`` resampled tokens of the robot's own video (needed with VVCL).
-            pair_positives: ``(B, B)`` bool, VVCL positives (same training pair).
+            prompt: ``(b, Nv, D)`` resampled prompt (demo) video tokens.
+            text: ``(b, text_dim)`` frozen text embeddings of the instructions.
+            instructions: ``b`` instruction strings: VTCL positives are pairs with the same one.
+            robot: ``(b, Nv, D)`` resampled tokens of the robot's own video (needed with VVCL).
+            episodes: ``(b,)`` training-pair (episode) ids: VVCL positives are pairs of the same one.
+            shard: This process's rows of the global batch.
 
         Returns:
             ``{"vtcl": scalar}``, plus ``"vvcl"`` with VVCL on.
         """
         z_text = F.normalize(self.text_proj(text.to(self.text_proj.weight.dtype)), dim=-1)
-        vtcl = self.vtcl(self.vt_head(prompt), z_text, text_positives)
+        vtcl = self.vtcl(self.vt_head(prompt), z_text, instructions, shard)
         if self.vv_head is None or self.vvcl is None:
             return {"vtcl": vtcl}
-        if robot is None:
-            raise ValueError("VVCL needs the robot video's tokens")
-        vtcl = (vtcl + self.vtcl(self.vt_head(robot), z_text, text_positives)) / 2
-        vvcl = self.vvcl(self.vv_head(robot), self.vv_head(prompt), pair_positives)
+        if robot is None or episodes is None:
+            raise ValueError("VVCL needs the robot video's tokens and the episode ids")
+        vtcl = (vtcl + self.vtcl(self.vt_head(robot), z_text, instructions, shard)) / 2
+        vvcl = self.vvcl(self.vv_head(robot), self.vv_head(prompt), episodes, shard)
         return {"vvcl": vvcl, "vtcl": vtcl}

@@ -7,6 +7,8 @@ from collections.abc import Sequence
 import torch
 import torch.nn.functional as F
 
+from framework.core.shard import WHOLE_BATCH, BatchShard
+
 
 def sigmoid_contrastive_loss(
     z1: torch.Tensor,
@@ -35,9 +37,75 @@ def sigmoid_contrastive_loss(
         positives = torch.eye(batch, dtype=torch.bool, device=z1.device)
     if positives.shape != (batch, batch):
         raise ValueError(f"positives must be ({batch}, {batch}), got {tuple(positives.shape)}")
-    logits = logit_scale.exp() * (z1 @ z2.t()) + logit_bias
+    return _pair_losses(z1, z2, logit_scale, logit_bias, positives).sum() / batch
+
+
+def global_sigmoid_contrastive_loss(
+    z1: torch.Tensor,
+    z2: torch.Tensor,
+    logit_scale: torch.Tensor,
+    logit_bias: torch.Tensor,
+    keys: torch.Tensor | Sequence[object] | None = None,
+    shard: BatchShard = WHOLE_BATCH,
+) -> torch.Tensor:
+    """:func:`sigmoid_contrastive_loss` over the global batch when ``shard`` holds only part of it.
+
+    Every pair ``(i, j)`` of the global batch's ``B`` rows counts, as with one process. Process ``r``
+    gathers every row (detached) and returns ``N / B`` times the sum over *its* rows ``i`` against all
+    columns ``j`` (gradient to its ``z1_i``, its own ``z2_j`` columns, ``t'`` and ``b``), plus a term whose
+    value is 0 and whose gradient is the other rows' pairs with its own columns (gradient to its ``z2_j``
+    only). So the mean over processes of the returned values is the global loss, and DDP's averaged
+    gradients are its gradients (no gradient has to cross processes: gloo has no reduce-scatter). With one
+    process this is :func:`sigmoid_contrastive_loss`.
+
+    Args:
+        z1: ``(b, d)`` this process's embeddings (L2-normalized by the caller).
+        z2: ``(b, d)`` this process's embeddings paired with ``z1`` row by row.
+        logit_scale: Scalar ``t'``.
+        logit_bias: Scalar ``b``.
+        keys: ``b`` values per row (a ``(b,)`` tensor or hashable values): pairs with equal keys are
+            positives (:func:`same_value_positives`, over the global batch); None: only ``(i, i)``.
+        shard: This process's rows of the global batch (``B = count * b``).
+
+    Returns:
+        Scalar, this process's part of the global loss.
+    """
+    batch = z1.shape[0]
+    if z1.ndim != 2 or z1.shape != z2.shape:
+        raise ValueError(f"z1 and z2 must both be (b, d), got {tuple(z1.shape)} and {tuple(z2.shape)}")
+    if shard.count == 1:
+        positives = None if keys is None else same_value_positives(keys).to(z1.device)
+        return sigmoid_contrastive_loss(z1, z2, logit_scale, logit_bias, positives)
+    if keys is None:
+        keys = range(shard.index * batch, (shard.index + 1) * batch)  # global row numbers
+    local_keys = keys.reshape(-1).tolist() if isinstance(keys, torch.Tensor) else list(keys)
+    if len(local_keys) != batch:
+        raise ValueError(f"keys: expected {batch} values (one per row), got {len(local_keys)}")
+    positives = same_value_positives(shard.gather_objects(local_keys)).to(z1.device)  # (B, B)
+    z1, z2 = z1.float(), z2.float()
+    mine = shard.local_rows(batch)
+    all_z1, all_z2 = shard.gather(z1), shard.gather(z2)
+    columns = torch.cat([all_z2[: mine.start], z2, all_z2[mine.stop :]])  # own columns keep their gradient
+    own_rows = _pair_losses(z1, columns, logit_scale, logit_bias, positives[mine]).sum()
+    other_rows = torch.cat([all_z1[: mine.start], all_z1[mine.stop :]])
+    other_positives = torch.cat([positives[: mine.start, mine], positives[mine.stop :, mine]])
+    own_columns = _pair_losses(
+        other_rows, z2, logit_scale.detach(), logit_bias.detach(), other_positives
+    ).sum()
+    return (own_rows + own_columns - own_columns.detach()) / batch  # N / B = 1 / b
+
+
+def _pair_losses(
+    rows: torch.Tensor,
+    columns: torch.Tensor,
+    logit_scale: torch.Tensor,
+    logit_bias: torch.Tensor,
+    positives: torch.Tensor,
+) -> torch.Tensor:
+    """``(R, C)`` terms ``-log sigmoid(y_ij (exp(t') rows_i . columns_j + b))`` (``y = +1`` on positives)."""
+    logits = logit_scale.exp() * (rows @ columns.t()) + logit_bias
     labels = positives.to(logits.dtype) * 2 - 1
-    return -F.logsigmoid(labels * logits).sum() / batch
+    return -F.logsigmoid(labels * logits)
 
 
 def same_value_positives(values: torch.Tensor | Sequence[object]) -> torch.Tensor:

@@ -12,7 +12,9 @@ from framework.core import (
     INSTRUCTION,
     ROBOT_FEATURES,
     ROBOT_FRAMES,
+    WHOLE_BATCH,
     BackboneOutput,
+    BatchShard,
     DataRequirements,
     DemoVideo,
     HookInputs,
@@ -20,7 +22,6 @@ from framework.core import (
 )
 from methods.vid2robot.config import Vid2RobotConfig
 from methods.vid2robot.heads import Vid2RobotContrastive
-from methods.vid2robot.losses import same_value_positives
 
 ROBOT_KEYS = (ROBOT_FRAMES, ROBOT_FEATURES)  # batch keys of the robot's own video (training only)
 
@@ -91,19 +92,21 @@ class Vid2RobotMethod(DemoTokensMixin, Method):
     # contrastive losses (training only)
     # ----------------------------------------------------------------------------------------------------
     def auxiliary_losses(
-        self, batch: dict[str, Any], vl: BackboneOutput, hooks: HookInputs
+        self, batch: dict[str, Any], vl: BackboneOutput, hooks: HookInputs, shard: BatchShard = WHOLE_BATCH
     ) -> dict[str, torch.Tensor]:
-        """``vvcl`` (with VVCL on) and ``vtcl``, from the resampled tokens (before the VLM)."""
+        """``vvcl`` (with VVCL on) and ``vtcl``, from the resampled tokens (before the VLM).
+
+        Under data parallelism the pairs are those of the global batch (``shard``), as with one process.
+        """
         prompt = hooks.context.get("prompt")
         if prompt is None:  # hook inputs made without training=True: resample
             prompt = self.demo_tokens.from_batch(batch)
-        text = self.text_encoder(list(batch[INSTRUCTION]))
-        text_positives = same_value_positives(list(batch[INSTRUCTION])).to(prompt.device)
+        instructions = list(batch[INSTRUCTION])
+        text = self.text_encoder(instructions)
         if self.config.vvcl is False:
-            return self.contrastive(prompt, text, text_positives)
+            return self.contrastive(prompt, text, instructions, shard=shard)
         robot = self.demo_tokens.from_batch(batch, ROBOT_FEATURES, ROBOT_FRAMES)
-        pair_positives = same_value_positives(batch[EPISODE_INDEX]).to(prompt.device)
-        return self.contrastive(prompt, text, text_positives, robot, pair_positives)
+        return self.contrastive(prompt, text, instructions, robot, batch[EPISODE_INDEX], shard)
 
     def loss_weights(self) -> dict[str, float]:
         """``L_total = L_act + lambda_vvcl L_VVCL + lambda_vtcl L_VTCL``."""

@@ -14,7 +14,9 @@ from backbones.video.tokens import DemoTokensMixin
 from framework.core import (
     DEMO_FEATURES,
     DEMO_FRAMES,
+    WHOLE_BATCH,
     BackboneOutput,
+    BatchShard,
     DataRequirements,
     DemoVideo,
     FramePairLabels,
@@ -370,7 +372,7 @@ class ViVLAMethod(DemoTokensMixin, Method):
         return demo, robot
 
     def auxiliary_losses(
-        self, batch: dict[str, Any], vl: BackboneOutput, hooks: HookInputs
+        self, batch: dict[str, Any], vl: BackboneOutput, hooks: HookInputs, shard: BatchShard = WHOLE_BATCH
     ) -> dict[str, torch.Tensor]:
         """``lact_demo`` (mean over the S demo tokens) and ``lact_robot`` (the robot token): CE or MSE."""
         out = self.lact_logits(vl)

@@ -68,3 +68,30 @@ def test_the_registry_key_is_written_once_and_is_the_config_type() -> None:
     ):
         WidgetConfig.model_validate({"type": "gadget"})
     assert NoDemoConfig().type == "no_demo"  # the built-in configs carry no second copy of their key
+
+
+def test_a_method_whose_auxiliary_losses_cannot_take_the_shard_is_refused_at_definition() -> None:
+    class ToyConfig(core.MethodConfig):
+        pass
+
+    with pytest.raises(TypeError, match=r"OldStyle.auxiliary_losses must accept `shard`"):
+
+        class OldStyle(core.Method):
+            config_class = ToyConfig
+
+            def hook_inputs(self, batch, training):
+                return core.HookInputs()
+
+            def auxiliary_losses(self, batch, vl, hooks):
+                return {}
+
+    class NewStyle(core.Method):  # the seam's signature, or **kwargs, is accepted
+        config_class = ToyConfig
+
+        def hook_inputs(self, batch, training):
+            return core.HookInputs()
+
+        def auxiliary_losses(self, batch, vl, hooks, shard=core.WHOLE_BATCH):
+            return {}
+
+    assert NewStyle.auxiliary_losses is not core.Method.auxiliary_losses

@@ -101,6 +101,29 @@ def test_two_processes_log_the_one_process_curve(curves) -> None:
     assert len(finals) == 2 and finals[0] == finals[1], finals
 
 
+def test_vid2robot_s_contrastive_losses_pair_the_global_batch(curves) -> None:
+    """VVCL and VTCL over 2 x B/2 are those over 1 x B (each process pairs its rows with every row)."""
+    root = curves["root"]
+    exp = write_experiment(
+        root / "v2r.yaml", curves["datasets"], steps=STEPS, checkpoint_every=1000, scheduler="constant"
+    )
+    raw = yaml.safe_load(exp.read_text())
+    raw["method"] = {"type": "vid2robot", **Vid2RobotConfig.tiny_overrides, "vvcl": True}
+    exp.write_text(yaml.safe_dump(raw, sort_keys=False))
+    _run([sys.executable, *_train_argv(exp, root / "v2r_one")], root, root / "cache4")
+    _run(_torchrun(exp, root / "v2r_two"), root, root / "cache5")
+    lines = {
+        n: [json.loads(x) for x in (root / n / "metrics.jsonl").read_text().splitlines()]
+        for n in ("v2r_one", "v2r_two")
+    }
+    for term in ("loss", "loss/vvcl", "loss/vtcl"):
+        one, two = ([line[term] for line in lines[n]] for n in ("v2r_one", "v2r_two"))
+        assert len(one) == len(two) == STEPS
+        gaps = [abs(a - b) for a, b in zip(one, two, strict=True)]
+        print(f"\n{term}: max |1 x B - 2 x B/2| over {STEPS} steps {max(gaps):.3g}")
+        assert max(gaps) <= LOSS_TOLERANCE * max(1.0, abs(one[0])), (term, one, two)
+
+
 def test_only_rank0_writes_the_run_directory(curves) -> None:
     _only_rank0_wrote(curves["two"], [3, 6])
     assert read_status(curves["two"])["state"] == "finished"

@@ -9,7 +9,15 @@ import torch.nn.functional as F
 from torch import nn
 
 from dcvla_goal_image.config import GoalImageConfig
-from framework.core import BackboneOutput, DataRequirements, DemoVideo, HookInputs, Method
+from framework.core import (
+    WHOLE_BATCH,
+    BackboneOutput,
+    BatchShard,
+    DataRequirements,
+    DemoVideo,
+    HookInputs,
+    Method,
+)
 
 
 class GoalImageMethod(Method):
@@ -42,7 +50,7 @@ class GoalImageMethod(Method):
         return HookInputs(video_tokens=video, query_tokens=queries if queries.shape[1] else None)
 
     def auxiliary_losses(
-        self, batch: dict[str, Any], vl: BackboneOutput, hooks: HookInputs
+        self, batch: dict[str, Any], vl: BackboneOutput, hooks: HookInputs, shard: BatchShard = WHOLE_BATCH
     ) -> dict[str, torch.Tensor]:
         """``chunk_mean``: MSE between the head's output on mean(z) and the mean of the real action rows."""
         if self.config.chunk_mean_weight == 0 or vl.z.shape[1] == 0:
