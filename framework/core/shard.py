@@ -12,7 +12,7 @@ things a loss computes from the whole batch independent of that split:
   mean of the per-process losses (what DDP's gradient average differentiates) is the global batch's mean;
 - a loss over pairs of the batch's rows (a contrastive loss): :meth:`BatchShard.gather` and
   :meth:`BatchShard.gather_objects` give every process the global batch's rows (detached), the loss pairs
-  its own rows with all of them (e.g. :func:`methods.vid2robot.losses.sigmoid_contrastive_loss`).
+  its own rows with all of them (e.g. :func:`methods.vid2robot.losses.global_sigmoid_contrastive_loss`).
 
 With ``count == 1`` (one process) both are exactly the single-process computation.
 """
@@ -71,7 +71,7 @@ class BatchShard:
         """
         total = value.detach().clone()
         if self.count > 1:
-            dist = self._process_group()
+            dist = self._distributed()
             dist.all_reduce(total, op=dist.ReduceOp.SUM)
         return total
 
@@ -105,7 +105,7 @@ class BatchShard:
         """
         if self.count == 1:
             return value.detach()
-        dist = self._process_group()
+        dist = self._distributed()
         parts = [torch.empty_like(value) for _ in range(self.count)]
         dist.all_gather(parts, value.detach().contiguous())
         return torch.cat(parts, dim=0)
@@ -114,12 +114,13 @@ class BatchShard:
         """Every process's list of picklable ``values`` concatenated in rank order (e.g. instructions)."""
         if self.count == 1:
             return list(values)
-        dist = self._process_group()
+        dist = self._distributed()
         parts: list = [None] * self.count
         dist.all_gather_object(parts, list(values))
         return [v for part in parts for v in part]
 
-    def _process_group(self):
+    def _distributed(self):
+        """``torch.distributed``, checked to hold the launcher's process group."""
         import torch.distributed as dist
 
         if not dist.is_available() or not dist.is_initialized():

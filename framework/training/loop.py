@@ -168,13 +168,9 @@ def restore_rng(training_state: dict[str, Any], rank: int, num_processes: int, s
         seed_everything(process_seed(seed + step, rank))
 
 
-def gather_rng_states(num_processes: int) -> list[dict[str, Any]] | None:
+def gather_rng_states(shard: BatchShard) -> list[dict[str, Any]] | None:
     """Every process's global RNG state, in rank order (a collective: every rank calls it); None for 1."""
-    if num_processes == 1:
-        return None
-    states: list[Any] = [None] * num_processes
-    dist.all_gather_object(states, rng_state())
-    return states
+    return None if shard.count == 1 else shard.gather_objects([rng_state()])
 
 
 def _to_device(batch: dict[str, Any], device: torch.device) -> dict[str, Any]:
@@ -359,7 +355,7 @@ def _train_attempt(
     def checkpoint_now() -> Path:
         """Rank 0 writes the checkpoint: weights, optimizer state and the RNG state of every rank."""
         path = run_dir / "checkpoints" / f"step_{step:08d}"
-        per_process = gather_rng_states(accelerator.num_processes)
+        per_process = gather_rng_states(shard)
         if accelerator.is_main_process:
             unwrapped: Policy = accelerator.unwrap_model(policy)
             state = {

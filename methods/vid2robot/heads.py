@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -79,7 +77,7 @@ class SigmoidContrastive(nn.Module):
         self,
         z1: torch.Tensor,
         z2: torch.Tensor,
-        keys: torch.Tensor | Sequence[object] | None = None,
+        positives: torch.Tensor | None = None,
         shard: BatchShard = WHOLE_BATCH,
     ) -> torch.Tensor:
         """:func:`~methods.vid2robot.losses.global_sigmoid_contrastive_loss` of ``(b, d)`` embeddings.
@@ -87,10 +85,10 @@ class SigmoidContrastive(nn.Module):
         Args:
             z1: ``(b, d)`` unit-norm embeddings.
             z2: ``(b, d)`` unit-norm embeddings.
-            keys: ``b`` per-row values; equal keys are positive pairs (None: only ``(i, i)``).
+            positives: ``(B, B)`` bool over the global batch (None: only ``(i, i)``).
             shard: This process's rows of the global batch (pairs are taken over the global batch).
         """
-        return global_sigmoid_contrastive_loss(z1, z2, self.logit_scale, self.logit_bias, keys, shard)
+        return global_sigmoid_contrastive_loss(z1, z2, self.logit_scale, self.logit_bias, positives, shard)
 
 
 class Vid2RobotContrastive(nn.Module):
@@ -135,9 +133,9 @@ class Vid2RobotContrastive(nn.Module):
         self,
         prompt: torch.Tensor,
         text: torch.Tensor,
-        instructions: Sequence[object],
+        text_positives: torch.Tensor,
         robot: torch.Tensor | None = None,
-        episodes: torch.Tensor | Sequence[object] | None = None,
+        pair_positives: torch.Tensor | None = None,
         shard: BatchShard = WHOLE_BATCH,
     ) -> dict[str, torch.Tensor]:
         """The contrastive losses of one batch (pairs over the global batch when ``shard`` is part of it).
@@ -145,20 +143,20 @@ class Vid2RobotContrastive(nn.Module):
         Args:
             prompt: ``(b, Nv, D)`` resampled prompt (demo) video tokens.
             text: ``(b, text_dim)`` frozen text embeddings of the instructions.
-            instructions: ``b`` instruction strings: VTCL positives are pairs with the same one.
+            text_positives: ``(B, B)`` bool over the global batch, VTCL positives (same instruction).
             robot: ``(b, Nv, D)`` resampled tokens of the robot's own video (needed with VVCL).
-            episodes: ``(b,)`` training-pair (episode) ids: VVCL positives are pairs of the same one.
+            pair_positives: ``(B, B)`` bool over the global batch, VVCL positives (same training pair).
             shard: This process's rows of the global batch.
 
         Returns:
             ``{"vtcl": scalar}``, plus ``"vvcl"`` with VVCL on.
         """
         z_text = F.normalize(self.text_proj(text.to(self.text_proj.weight.dtype)), dim=-1)
-        vtcl = self.vtcl(self.vt_head(prompt), z_text, instructions, shard)
+        vtcl = self.vtcl(self.vt_head(prompt), z_text, text_positives, shard)
         if self.vv_head is None or self.vvcl is None:
             return {"vtcl": vtcl}
-        if robot is None or episodes is None:
-            raise ValueError("VVCL needs the robot video's tokens and the episode ids")
-        vtcl = (vtcl + self.vtcl(self.vt_head(robot), z_text, instructions, shard)) / 2
-        vvcl = self.vvcl(self.vv_head(robot), self.vv_head(prompt), episodes, shard)
+        if robot is None:
+            raise ValueError("VVCL needs the robot video's tokens")
+        vtcl = (vtcl + self.vtcl(self.vt_head(robot), z_text, text_positives, shard)) / 2
+        vvcl = self.vvcl(self.vv_head(robot), self.vv_head(prompt), pair_positives, shard)
         return {"vvcl": vvcl, "vtcl": vtcl}

@@ -45,7 +45,7 @@ def global_sigmoid_contrastive_loss(
     z2: torch.Tensor,
     logit_scale: torch.Tensor,
     logit_bias: torch.Tensor,
-    keys: torch.Tensor | Sequence[object] | None = None,
+    positives: torch.Tensor | None = None,
     shard: BatchShard = WHOLE_BATCH,
 ) -> torch.Tensor:
     """:func:`sigmoid_contrastive_loss` over the global batch when ``shard`` holds only part of it.
@@ -63,8 +63,8 @@ def global_sigmoid_contrastive_loss(
         z2: ``(b, d)`` this process's embeddings paired with ``z1`` row by row.
         logit_scale: Scalar ``t'``.
         logit_bias: Scalar ``b``.
-        keys: ``b`` values per row (a ``(b,)`` tensor or hashable values): pairs with equal keys are
-            positives (:func:`same_value_positives`, over the global batch); None: only ``(i, i)``.
+        positives: ``(B, B)`` bool over the global batch in gather order (:func:`global_positives`);
+            None: only ``(i, i)``.
         shard: This process's rows of the global batch (``B = count * b``).
 
     Returns:
@@ -74,14 +74,14 @@ def global_sigmoid_contrastive_loss(
     if z1.ndim != 2 or z1.shape != z2.shape:
         raise ValueError(f"z1 and z2 must both be (b, d), got {tuple(z1.shape)} and {tuple(z2.shape)}")
     if shard.count == 1:
-        positives = None if keys is None else same_value_positives(keys).to(z1.device)
         return sigmoid_contrastive_loss(z1, z2, logit_scale, logit_bias, positives)
-    if keys is None:
-        keys = range(shard.index * batch, (shard.index + 1) * batch)  # global row numbers
-    local_keys = keys.reshape(-1).tolist() if isinstance(keys, torch.Tensor) else list(keys)
-    if len(local_keys) != batch:
-        raise ValueError(f"keys: expected {batch} values (one per row), got {len(local_keys)}")
-    positives = same_value_positives(shard.gather_objects(local_keys)).to(z1.device)  # (B, B)
+    total = shard.count * batch
+    if positives is None:
+        positives = torch.eye(total, dtype=torch.bool, device=z1.device)
+    if positives.shape != (total, total):
+        raise ValueError(
+            f"positives must be ({total}, {total}) over the global batch, got {tuple(positives.shape)}"
+        )
     z1, z2 = z1.float(), z2.float()
     mine = shard.local_rows(batch)
     all_z1, all_z2 = shard.gather(z1), shard.gather(z2)
@@ -120,3 +120,17 @@ def same_value_positives(values: torch.Tensor | Sequence[object]) -> torch.Tenso
     ids = {}
     codes = torch.tensor([ids.setdefault(v, len(ids)) for v in values])
     return codes[:, None] == codes[None, :]
+
+
+def global_positives(keys: torch.Tensor | Sequence[object], shard: BatchShard = WHOLE_BATCH) -> torch.Tensor:
+    """:func:`same_value_positives` over the global batch: every process's keys, in gather order.
+
+    Args:
+        keys: ``(b,)`` tensor or ``b`` hashable values of this process's rows (episode ids, instructions).
+        shard: This process's rows of the global batch.
+
+    Returns:
+        ``(B, B)`` bool, ``B = count * b`` (``(b, b)`` with one process).
+    """
+    local = keys.reshape(-1).tolist() if isinstance(keys, torch.Tensor) else list(keys)
+    return same_value_positives(shard.gather_objects(local))

@@ -22,6 +22,7 @@ from framework.core import (
 )
 from methods.vid2robot.config import Vid2RobotConfig
 from methods.vid2robot.heads import Vid2RobotContrastive
+from methods.vid2robot.losses import global_positives
 
 ROBOT_KEYS = (ROBOT_FRAMES, ROBOT_FEATURES)  # batch keys of the robot's own video (training only)
 
@@ -101,12 +102,13 @@ class Vid2RobotMethod(DemoTokensMixin, Method):
         prompt = hooks.context.get("prompt")
         if prompt is None:  # hook inputs made without training=True: resample
             prompt = self.demo_tokens.from_batch(batch)
-        instructions = list(batch[INSTRUCTION])
-        text = self.text_encoder(instructions)
+        text = self.text_encoder(list(batch[INSTRUCTION]))
+        text_positives = global_positives(list(batch[INSTRUCTION]), shard).to(prompt.device)
         if self.config.vvcl is False:
-            return self.contrastive(prompt, text, instructions, shard=shard)
+            return self.contrastive(prompt, text, text_positives, shard=shard)
         robot = self.demo_tokens.from_batch(batch, ROBOT_FEATURES, ROBOT_FRAMES)
-        return self.contrastive(prompt, text, instructions, robot, batch[EPISODE_INDEX], shard)
+        pair_positives = global_positives(batch[EPISODE_INDEX], shard).to(prompt.device)
+        return self.contrastive(prompt, text, text_positives, robot, pair_positives, shard)
 
     def loss_weights(self) -> dict[str, float]:
         """``L_total = L_act + lambda_vvcl L_VVCL + lambda_vtcl L_VTCL``."""

@@ -7,6 +7,7 @@ import random
 import numpy as np
 import torch
 
+from framework.core.shard import WHOLE_BATCH
 from framework.rundir.checkpoint import rng_state
 from framework.training.loop import gather_rng_states, process_seed, restore_rng, seed_everything
 
@@ -70,4 +71,4 @@ def test_a_resume_with_another_world_size_gives_rank_0_the_saved_state_and_the_o
 
 
 def test_one_process_gathers_nothing() -> None:
-    assert gather_rng_states(1) is None
+    assert gather_rng_states(WHOLE_BATCH) is None

@@ -18,6 +18,7 @@ import torch.nn.functional as F
 
 from framework.core.shard import BatchShard
 from methods.vid2robot.losses import (
+    global_positives,
     global_sigmoid_contrastive_loss,
     same_value_positives,
     sigmoid_contrastive_loss,
@@ -56,13 +57,14 @@ def _worker(rank: int, port: int, keys: list | None, results) -> None:
         shard = BatchShard(rank, WORLD)
         rows = torch.arange(rank, BATCH, WORLD)
         local_keys = None if keys is None else [keys[i] for i in rows.tolist()]
+        positives = None if local_keys is None else global_positives(local_keys, shard)
 
         def sharded(z1, z2, scale, bias):
-            return global_sigmoid_contrastive_loss(z1, z2, scale, bias, local_keys, shard)
+            return global_sigmoid_contrastive_loss(z1, z2, scale, bias, positives, shard)
 
         def per_process(z1, z2, scale, bias):  # the former behaviour: pairs within this process's rows only
-            positives = None if local_keys is None else same_value_positives(local_keys)
-            return sigmoid_contrastive_loss(z1, z2, scale, bias, positives)
+            own = None if local_keys is None else same_value_positives(local_keys)
+            return sigmoid_contrastive_loss(z1, z2, scale, bias, own)
 
         out = {}
         for name, fn in (("global", sharded), ("per_process", per_process)):
@@ -119,14 +121,19 @@ def test_one_process_is_the_plain_loss() -> None:
     z2 = F.normalize(torch.randn(4, 3), dim=-1)
     scale, bias = torch.tensor(1.0), torch.tensor(-2.0)
     keys = torch.tensor([7, 7, 1, 2])
+    assert torch.equal(global_positives(keys), same_value_positives(keys))
     expected = sigmoid_contrastive_loss(z1, z2, scale, bias, same_value_positives(keys))
-    torch.testing.assert_close(global_sigmoid_contrastive_loss(z1, z2, scale, bias, keys), expected)
+    torch.testing.assert_close(
+        global_sigmoid_contrastive_loss(z1, z2, scale, bias, global_positives(keys)), expected
+    )
     torch.testing.assert_close(
         global_sigmoid_contrastive_loss(z1, z2, scale, bias), sigmoid_contrastive_loss(z1, z2, scale, bias)
     )
 
 
-def test_keys_must_be_one_per_row() -> None:
+def test_positives_must_cover_the_global_batch() -> None:
     z = torch.zeros(3, 2)
-    with pytest.raises(ValueError, match="keys: expected 3 values"):
-        global_sigmoid_contrastive_loss(z, z, torch.tensor(0.0), torch.tensor(0.0), ["a"], BatchShard(0, 2))
+    with pytest.raises(ValueError, match=r"positives must be \(6, 6\) over the global batch"):
+        global_sigmoid_contrastive_loss(
+            z, z, torch.tensor(0.0), torch.tensor(0.0), torch.ones(3, 3, dtype=torch.bool), BatchShard(0, 2)
+        )
