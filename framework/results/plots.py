@@ -1,7 +1,8 @@
 """Plots of a results table (PNG, written atomically): per-task success bars, and TIR against the gain.
 
 * ``<stem>_per_task.png``: for each setting (a column of Table 1; the whole table otherwise), grouped bars
-  of every method's per-task success rate with 95% Wilson error bars; incomplete cells are hatched.
+  of every method's per-task success rate with 95% Wilson error bars; incomplete cells are hatched, and a
+  method without any evaluated cell keeps its legend entry, marked "(not evaluated)".
 * ``<stem>_tir_gain.png``: per setting, each task's TIR (x, percent) against the gain of ``ours`` over the
   strongest other method on that task (y, percentage points), labelled with the task, and Spearman's rho
   (one-sided p for rho < 0) when there are at least three tasks.
@@ -31,8 +32,21 @@ def _has_data(panel: Panel) -> bool:
     return any(not pool.empty for pool in panel.cells.values())
 
 
+NOT_EVALUATED = " (not evaluated)"  # appended to the legend entry of a method without a bar in the panel
+
+
 def plot_per_task(table: Table, path: Path) -> Path | None:
     """Grouped per-task bars of the panels with per-task data; returns ``path`` (None: nothing to plot)."""
+    figure = per_task_figure(table)
+    return None if figure is None else save_png(figure, path)
+
+
+def per_task_figure(table: Table) -> object | None:
+    """The figure of :func:`plot_per_task`: one axes per panel with data (None: no panel has any).
+
+    Every method keeps its legend entry and colour, so the colours of a partly evaluated grid match those
+    of the finished one; a method with no evaluated cell in a panel is labelled :data:`NOT_EVALUATED`.
+    """
     from matplotlib.figure import Figure
 
     panels = [panel for panel in table.panels if _has_data(panel)]
@@ -62,7 +76,7 @@ def plot_per_task(table: Table, path: Path) -> Path | None:
                 bar,
                 yerr=errors,
                 capsize=2,
-                label=method.title,
+                label=method.title if xs else method.title + NOT_EVALUATED,
                 edgecolor="black",
                 linewidth=1.2 if method.ours else 0.3,
                 error_kw={"elinewidth": 0.8},
@@ -74,7 +88,7 @@ def plot_per_task(table: Table, path: Path) -> Path | None:
         ax.set_ylabel("success rate (%)")
         ax.set_title(panel.title or table.title or "per-task success (95% Wilson intervals)")
         ax.legend(fontsize="small", loc="upper left", bbox_to_anchor=(1.01, 1.0))
-    return save_png(figure, path)
+    return figure
 
 
 def tir_gains(panel: Panel, ours: str, tir: Mapping[str, float]) -> list[tuple[str, float, float]]:
