@@ -102,8 +102,9 @@ class Vid2RobotMethod(DemoTokensMixin, Method):
         prompt = hooks.context.get("prompt")
         if prompt is None:  # hook inputs made without training=True: resample
             prompt = self.demo_tokens.from_batch(batch)
-        text = self.text_encoder(list(batch[INSTRUCTION]))
-        text_positives = global_positives(list(batch[INSTRUCTION]), shard).to(prompt.device)
+        instructions = list(batch[INSTRUCTION])
+        text = self.text_encoder(instructions)
+        text_positives = global_positives(instructions, shard).to(prompt.device)
         if self.config.vvcl is False:
             return self.contrastive(prompt, text, text_positives, shard=shard)
         robot = self.demo_tokens.from_batch(batch, ROBOT_FEATURES, ROBOT_FRAMES)
