@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 import signal
+import threading
 from collections.abc import Iterator, Sequence
 from typing import Any
 
@@ -95,16 +96,56 @@ class _RaisingLoader(DataLoader):
             yield batch
 
 
+WORKER_SIGTERM_GRACE_S = 120
+"""Seconds a DataLoader worker outlives a SIGTERM from outside while its main process checkpoints."""
+
+
+def _serve_sigterm(main_pid: int) -> None:
+    """A worker's SIGTERM, received by sender: the main process's ends the worker, any other one is deferred.
+
+    SLURM's time limit and ``pkill -f`` signal every process, the workers too. A worker that died of it
+    at once made torch raise "DataLoader worker (pid ...) is killed by signal: Terminated" in the main
+    process, before the main process's own SIGTERM handler could write its checkpoint. Deferred, the worker
+    keeps serving batches; the main process finishes its step, checkpoints and shuts the worker down. At the
+    interpreter's exit that shutdown is multiprocessing's SIGTERM, sent by the main process, which ends the
+    worker at once. An alarm (its default action ends the process) ends a worker whose main process never
+    does, ``WORKER_SIGTERM_GRACE_S`` after the first deferred signal.
+
+    Args:
+        main_pid: The main process's pid (the worker's parent).
+    """
+    deferred = False
+    while True:
+        sender = signal.sigwaitinfo({signal.SIGTERM}).si_pid
+        if sender == main_pid:
+            os._exit(128 + signal.SIGTERM)
+        if not deferred:
+            signal.alarm(WORKER_SIGTERM_GRACE_S)
+            deferred = True
+
+
+def _only_thread() -> bool:
+    """Whether this process has a single thread (Linux: one entry in /proc/self/task)."""
+    try:
+        return len(os.listdir("/proc/self/task")) == 1
+    except OSError:
+        return False
+
+
 def _worker_init(_: int) -> None:
     torch.set_num_threads(1)  # workers decode and index; one thread each avoids oversubscribing the cores
     # Ctrl-C and `kill -- -PGID` signal the whole process group: the main process turns SIGINT/SIGTERM into
     # a checkpoint-and-exit, so the workers must keep serving batches until the main process shuts them
-    # down rather than die mid-batch (a worker killed by the group's SIGTERM made the main process fail
-    # before its checkpoint). Their own process group keeps those signals away; the main process still
-    # stops them (and torch's watchdog ends them if it dies). SIGINT is also ignored for signals sent
-    # otherwise. SIGTERM is not: the main process's shutdown sends it to workers that do not stop.
+    # down rather than die mid-batch. Their own process group keeps those signals away; SIGINT is also
+    # ignored when sent otherwise, and a SIGTERM sent to the worker itself (SLURM, pkill) is deferred where
+    # the worker can tell who sent it: Linux, a forked worker (torch's default there), whose only thread
+    # blocks SIGTERM for the waiting thread. Elsewhere (spawned workers start with native threads that
+    # would still take the signal) it ends the worker as before.
     os.setpgrp()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if hasattr(signal, "sigwaitinfo") and _only_thread():
+        signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGTERM})  # threads started later inherit it
+        threading.Thread(target=_serve_sigterm, args=(os.getppid(),), name="sigterm", daemon=True).start()
 
 
 def make_dataloader(

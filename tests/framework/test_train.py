@@ -146,8 +146,18 @@ def test_non_finite_loss_stops_and_keeps_last_checkpoint(tmp_path, tiny_datasets
     assert all(torch.isfinite(v).all() for v in weights.values())
 
 
-def test_sigterm_to_the_process_group_with_loader_workers_still_checkpoints(tmp_path, tiny_datasets) -> None:
-    """`kill -- -PGID` (or a scheduler) signals the DataLoader workers as well as the main process."""
+def _children(pid: int) -> list[int]:
+    """The pids of a process's direct children (Linux /proc)."""
+    found: list[int] = []
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        found += [int(c) for c in (task / "children").read_text().split()]
+    return found
+
+
+def _sigterm_training_with_a_worker(
+    tmp_path: Path, tiny_datasets, send
+) -> tuple[subprocess.Popen, str, Path]:
+    """Start `dcvla train` with one DataLoader worker, call ``send(proc)`` at step 3, wait for the exit."""
     exp = write_experiment(tmp_path / "exp.yaml", tiny_datasets, steps=400, checkpoint_every=1000)
     raw = yaml.safe_load(exp.read_text())
     raw["data"]["num_workers"] = 1
@@ -161,14 +171,45 @@ def test_sigterm_to_the_process_group_with_loader_workers_still_checkpoints(tmp_
     )  # fmt: skip
     try:
         _wait_for_step(out / "metrics.jsonl", 3, proc)
-        os.killpg(proc.pid, signal.SIGTERM)
+        send(proc)
         _, stderr = proc.communicate(timeout=120)
     finally:
         proc.kill()
+    return proc, stderr, out
+
+
+def test_sigterm_to_the_process_group_with_loader_workers_still_checkpoints(tmp_path, tiny_datasets) -> None:
+    """`kill -- -PGID` signals the main process's group."""
+    proc, stderr, out = _sigterm_training_with_a_worker(
+        tmp_path, tiny_datasets, lambda p: os.killpg(p.pid, signal.SIGTERM)
+    )
     assert proc.returncode == 128 + signal.SIGTERM, stderr
     assert "Traceback" not in stderr
     status = read_status(out)
     assert status["state"] == "interrupted"
+    assert latest_checkpoint(out).name == f"step_{status['step']:08d}"
+
+
+def test_sigterm_to_every_process_with_loader_workers_still_checkpoints(tmp_path, tiny_datasets) -> None:
+    """SLURM's time limit (or `pkill -f "dcvla train"`) signals every process, the DataLoader worker too.
+
+    The worker is signalled first, the worst order: a worker that died of it made the main process raise
+    "DataLoader worker (pid ...) is killed by signal: Terminated" before its checkpoint.
+    """
+
+    def every_process(p: subprocess.Popen) -> None:
+        workers = _children(p.pid)
+        assert workers, "the training has no DataLoader worker to signal"
+        for pid in workers:
+            os.kill(pid, signal.SIGTERM)
+        time.sleep(0.5)  # the worker has had its signal before the main process gets one
+        p.send_signal(signal.SIGTERM)
+
+    proc, stderr, out = _sigterm_training_with_a_worker(tmp_path, tiny_datasets, every_process)
+    assert proc.returncode == 128 + signal.SIGTERM, stderr
+    assert "Traceback" not in stderr
+    status = read_status(out)
+    assert status["state"] == "interrupted" and status["message"] == "SIGTERM"
     assert latest_checkpoint(out).name == f"step_{status['step']:08d}"
 
 
