@@ -13,7 +13,10 @@ Three representations per demo, the last two as the trained policy computes them
 * ``encoder``: the frozen encoder's output (the cached demo features: V-JEPA 2 / SigLIP tokens, or UniSkill's
   ISD skill table averaged over the demo), flattened;
 * ``tokens``: what the VLM reads, the trained resampler's video tokens (UniSkill: its projected skill token
-  averaged over the demo), flattened.
+  averaged over the demo), flattened;
+* UniSkill only, ``token@0%``, ``token@25%``, ``token@50%``, ``token@75%``: the one projected skill token
+  the policy reads at a single step, the skill-table row at that fraction of the demo. A policy reads
+  one row per step, not the average, so a pooled ``tokens`` score can overstate what a step sees.
 
 Two questions per family:
 
@@ -46,7 +49,8 @@ import torch
 
 from framework.core.errors import InvalidInputError
 
-LEVELS = ("pixels", "encoder", "tokens")  # the representations probed (module docstring)
+LEVELS = ("pixels", "encoder", "tokens")  # the representations every demo method has (module docstring)
+STEP_FRACTIONS = (0.0, 0.25, 0.5, 0.75)  # UniSkill's per-step tokens: demo positions probed (docstring)
 QUESTIONS = ("which", "where")  # what is read out of them (module docstring)
 PIXEL_GRID = 16  # the pixels representation: each frame average-pooled to PIXEL_GRID x PIXEL_GRID,
 PIXEL_FRAMES = 16  # of this many frames spaced uniformly over the demo (any demo length: one width)
@@ -207,7 +211,9 @@ def demo_representations(method: Any, frames: torch.Tensor) -> dict[str, np.ndar
         frames: ``(B, T, 3, H, W)`` uint8 demo frames as the method's demo processor gives them.
 
     Returns:
-        ``{"pixels": (B, 16 * 3 * 16 * 16), "encoder": (B, F_enc), "tokens": (B, F_tok)}`` float64.
+        ``{"pixels": (B, 16 * 3 * 16 * 16), "encoder": (B, F_enc), "tokens": (B, F_tok)}`` float64; for a
+        skill table also ``"token@P%"`` ``(B, D)``, the projected token of row ``round(P / 100 * (L - 1))``
+        for each fraction of ``STEP_FRACTIONS``.
 
     Raises:
         InvalidInputError: The method has neither component.
@@ -226,11 +232,20 @@ def demo_representations(method: Any, frames: torch.Tensor) -> dict[str, np.ndar
     if hasattr(method, "skill_table"):
         skills = method.skill_table(frames)  # (B, L, 64)
         tokens = method.norm(method.proj(skills))  # (B, L, D): the one video token at each demo index
-        return {"pixels": pixels, "encoder": _flat(skills.mean(dim=1)), "tokens": _flat(tokens.mean(dim=1))}
+        reps = {"pixels": pixels, "encoder": _flat(skills.mean(dim=1)), "tokens": _flat(tokens.mean(dim=1))}
+        last = tokens.shape[1] - 1
+        for fraction in STEP_FRACTIONS:
+            reps[step_level(fraction)] = _flat(tokens[:, round(fraction * last)])
+        return reps
     raise InvalidInputError(
         f"method {method.config.type!r}: no demo representation to probe (it has neither a demo_tokens "
         "component nor a skill table)"
     )
+
+
+def step_level(fraction: float) -> str:
+    """The name of the per-step token representation at ``fraction`` of the demo, e.g. ``token@25%``."""
+    return f"token@{round(100 * fraction)}%"
 
 
 def _flat(x: torch.Tensor) -> np.ndarray:
@@ -308,14 +323,14 @@ def _encode(method: Any, demos: list[torch.Tensor], batch: int = 8) -> dict[str,
     by_shape: dict[tuple[int, ...], list[int]] = {}
     for i, d in enumerate(demos):
         by_shape.setdefault(tuple(d.shape), []).append(i)
-    rows: dict[str, dict[int, np.ndarray]] = {level: {} for level in LEVELS}
+    rows: dict[str, dict[int, np.ndarray]] = {}
     for indices in by_shape.values():
         for lo in range(0, len(indices), batch):
             chunk = indices[lo : lo + batch]
             reps = demo_representations(method, torch.stack([demos[i] for i in chunk]))
-            for level in LEVELS:
-                rows[level].update(zip(chunk, reps[level], strict=True))
-    return {level: np.stack([rows[level][i] for i in range(len(demos))]) for level in LEVELS}
+            for level, rep in reps.items():
+                rows.setdefault(level, {}).update(zip(chunk, rep, strict=True))
+    return {level: np.stack([by_demo[i] for i in range(len(demos))]) for level, by_demo in rows.items()}
 
 
 def probe_demo_features(run_dir: Path, device: str = "cpu") -> DemoFeatureProbe:
@@ -388,7 +403,8 @@ def probe_demo_features(run_dir: Path, device: str = "cpu") -> DemoFeatureProbe:
         train = _encode(method, [torch.as_tensor(f) for f in train_frames])
         test = _encode(method, [torch.as_tensor(f) for f in test_frames])
         train_labels, test_labels = [tasks[e] for e in train_eps], [ep.task for ep in test_eps]
-        fits = {"which": {lv: ridge_probe(train[lv], train_labels, test[lv], test_labels) for lv in LEVELS}}
+        levels = list(train)  # LEVELS, then a skill table's per-step tokens
+        fits = {"which": {lv: ridge_probe(train[lv], train_labels, test[lv], test_labels) for lv in levels}}
         if all(acted[t] is not None for t in targets):
             where = f"{Path(robot.root) / 'meta'} and {bench.root}"
             train_cand = _candidates(
@@ -399,7 +415,7 @@ def probe_demo_features(run_dir: Path, device: str = "cpu") -> DemoFeatureProbe:
             test_truth = np.array([targets.index(y) for y in test_labels])
             fits["where"] = {
                 lv: ridge_where_probe(train[lv], train_cand, train_truth, test[lv], test_cand, test_truth)
-                for lv in LEVELS
+                for lv in levels
             }
         results.append(FamilyProbe(instruction, targets, 1.0 / len(targets), len(train_eps), fits))
     return DemoFeatureProbe(

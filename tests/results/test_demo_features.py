@@ -124,6 +124,32 @@ def test_the_pixel_representation_is_the_block_mean_of_uniformly_spaced_frames()
     np.testing.assert_allclose(reps["pixels"], blocks.reshape(2, -1), rtol=1e-5, atol=1e-6)
 
 
+def test_a_skill_tables_per_step_tokens_are_its_rows_at_the_demo_fractions() -> None:
+    """Rows round(P / 100 * (L - 1)) of an L = 9 table: 0, 2, 4, 6 (worked by hand); and the pooled mean."""
+    table = torch.arange(2 * 9 * 64, dtype=torch.float32).reshape(2, 9, 64)
+    reps = demo_representations(_Table(table), torch.zeros(2, 9, 3, 16, 16, dtype=torch.uint8))
+    for name, row in {"token@0%": 0, "token@25%": 2, "token@50%": 4, "token@75%": 6}.items():
+        np.testing.assert_array_equal(reps[name], table[:, row].numpy())
+    np.testing.assert_allclose(reps["tokens"], table.numpy().mean(axis=1))
+
+
+class _Table(torch.nn.Module):
+    """A method whose skill table is given; identity projection and norm."""
+
+    def __init__(self, table: torch.Tensor) -> None:
+        super().__init__()
+        self.table = table
+
+    def skill_table(self, frames: torch.Tensor) -> torch.Tensor:
+        return self.table
+
+    def proj(self, skills: torch.Tensor) -> torch.Tensor:
+        return skills
+
+    def norm(self, x: torch.Tensor) -> torch.Tensor:
+        return x
+
+
 class _PixelsOnly(torch.nn.Module):
     """A method whose demo representation is a skill table of zeros (the pixels do not depend on it)."""
 
@@ -148,7 +174,9 @@ def test_every_demo_method_has_probe_representations(name: str, tiny_datasets, t
     if frames is None:
         pytest.skip(f"{name} reads no demo video")
     reps = demo_representations(method, frames)
-    assert set(reps) == {"pixels", "encoder", "tokens"}
+    steps = {"token@0%", "token@25%", "token@50%", "token@75%"}
+    per_step = steps if hasattr(method, "skill_table") else set()
+    assert set(reps) == {"pixels", "encoder", "tokens"} | per_step
     for level, rep in reps.items():
         assert rep.ndim == 2 and rep.shape[0] == 2 and np.isfinite(rep).all(), level
         assert not np.allclose(rep[0], rep[1]), f"{name}: two demos gave one {level} representation"
