@@ -118,7 +118,7 @@ def test_where_probe_input_with_other_shapes_is_refused() -> None:
 def test_the_pixel_representation_is_the_block_mean_of_uniformly_spaced_frames() -> None:
     """Against numpy: 32 frames of 112 px -> frames 0, 2, ..., 31 (np.linspace rounded), 7 x 7 block means."""
     frames = torch.randint(0, 256, (2, 32, 3, 112, 112), dtype=torch.uint8)
-    reps = demo_representations(_PixelsOnly(), frames)
+    reps = demo_representations(_Table(torch.zeros(2, 3, 64)), frames)  # the pixels do not depend on it
     picked = frames.numpy()[:, np.round(np.linspace(0, 31, 16)).astype(int)].astype(np.float64) / 255.0
     blocks = picked.reshape(2, 16, 3, 16, 7, 16, 7).mean(axis=(4, 6))
     np.testing.assert_allclose(reps["pixels"], blocks.reshape(2, -1), rtol=1e-5, atol=1e-6)
@@ -134,7 +134,7 @@ def test_a_skill_tables_per_step_tokens_are_its_rows_at_the_demo_fractions() -> 
 
 
 class _Table(torch.nn.Module):
-    """A method whose skill table is given; identity projection and norm."""
+    """A method whose skill table is given (whatever the frames); identity projection and norm."""
 
     def __init__(self, table: torch.Tensor) -> None:
         super().__init__()
@@ -142,19 +142,6 @@ class _Table(torch.nn.Module):
 
     def skill_table(self, frames: torch.Tensor) -> torch.Tensor:
         return self.table
-
-    def proj(self, skills: torch.Tensor) -> torch.Tensor:
-        return skills
-
-    def norm(self, x: torch.Tensor) -> torch.Tensor:
-        return x
-
-
-class _PixelsOnly(torch.nn.Module):
-    """A method whose demo representation is a skill table of zeros (the pixels do not depend on it)."""
-
-    def skill_table(self, frames: torch.Tensor) -> torch.Tensor:
-        return torch.zeros(frames.shape[0], 3, 64)
 
     def proj(self, skills: torch.Tensor) -> torch.Tensor:
         return skills
