@@ -1,7 +1,8 @@
 """The ``dcvla`` command line: the command tree, built from each area's ``add_<name>_command`` functions.
 
 Exit codes: 0 success, 2 invalid input (experiment file, dataset, argument), 1 any other failure,
-128 + signal number when training was interrupted by SIGTERM/SIGINT (after writing a checkpoint).
+128 + signal number when training was interrupted by SIGTERM/SIGINT (after writing a checkpoint) or an
+evaluation by SIGTERM (after recording its finished episodes).
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import sys
 from collections.abc import Sequence
 
 from framework.core.cli import add_group
-from framework.core.errors import DcvlaError, TrainingInterrupted
+from framework.core.errors import DcvlaError, EvaluationInterrupted, TrainingInterrupted
 
 log = logging.getLogger("dcvla")
 
@@ -23,7 +24,8 @@ DESCRIPTION = (
 )
 EPILOG = (
     "exit codes: 0 success, 2 invalid input (experiment file, dataset, argument), 1 any other failure, "
-    "128 + the signal number when training was interrupted by SIGTERM/SIGINT (after writing a checkpoint)"
+    "128 + the signal number when training was interrupted by SIGTERM/SIGINT (after writing a checkpoint) "
+    "or an evaluation by SIGTERM (after recording its finished episodes)"
 )
 
 
@@ -92,6 +94,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except TrainingInterrupted as exc:
         resume = shlex.join(["dcvla", *argv, *([] if "--resume" in argv else ["--resume"])])
         print(f"{exc}\n  resume with: {resume}", file=sys.stderr)
+        return exc.exit_code
+    except EvaluationInterrupted as exc:
+        print(f"{exc}\n  resume with: {shlex.join(['dcvla', *argv])}", file=sys.stderr)
         return exc.exit_code
     except DcvlaError as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -88,6 +88,33 @@ class TrainingInterrupted(DcvlaError):
         )
 
 
+class EvaluationInterrupted(DcvlaError):
+    """SIGTERM arrived during an evaluation: the finished episodes are recorded, the ones in flight dropped.
+
+    A rerun of the same command resumes with the episodes that have no record; ``exit_code`` is 128 + the
+    signal number.
+
+    Args:
+        signum: The signal received.
+        recorded: Episodes with a record (of this evaluation's episodes).
+        total: This evaluation's episodes.
+        records: The ``episodes.jsonl`` holding the records.
+    """
+
+    def __init__(self, signum: int, recorded: int, total: int, records: object) -> None:
+        import signal
+
+        self.signum = signum
+        self.recorded = recorded
+        self.total = total
+        self.records = records
+        self.exit_code = 128 + signum
+        super().__init__(
+            f"interrupted by {signal.Signals(signum).name} with {recorded} of {total} episode(s) recorded in "
+            f"{records} (the episodes in flight were dropped, not recorded as failures)"
+        )
+
+
 class RandomFrozenWeightsWarning(UserWarning):
     """A full-size frozen encoder was built without weights: its features are random and stay random."""
 

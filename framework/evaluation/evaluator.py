@@ -6,21 +6,27 @@ one whose manifest lies beside ``data.dataset``) gives the episodes, their demos
 Files (``RUN_DIR/eval``): ``settings.json`` (what the records depend on), ``episodes.jsonl`` (one record per
 finished episode: ``task, seed, seed_index, demos, success, steps, wall_s, failure``), ``summary.json``
 (:mod:`framework.evaluation.records`), ``videos/<task>_seed<seed>.mp4``. A rerun with the same settings
-resumes: only episodes without a record run. Each episode's policy noise is seeded from (its seed, its
-task, ``eval.seed``), so the records do not depend on the number of workers or on interruptions.
+resumes: only episodes without a record run. A SIGTERM stops the evaluation between chunks, with the
+finished episodes recorded and the ones in flight dropped
+(:class:`~framework.core.errors.EvaluationInterrupted`, exit code 143). Each episode's policy noise is
+seeded from (its seed, its task, ``eval.seed``), so the records do not depend on the number of workers or
+on interruptions.
 """
 
 from __future__ import annotations
 
 import logging
+import signal
+import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from framework.config.schema import EvalConfig
 from framework.core.benchmark import benchmark_for
-from framework.core.errors import InvalidInputError
+from framework.core.errors import EvaluationInterrupted, InvalidInputError
 from framework.evaluation import records as rec
 from framework.rundir.layout import CONFIG_FILE
 
@@ -30,6 +36,41 @@ if TYPE_CHECKING:
     from framework.inference import BatchedPolicy
 
 log = logging.getLogger(__name__)
+
+
+class _SignalFlag:
+    """A signal handler that remembers the first signal received (``signum``)."""
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+
+    def __call__(self, signum: int, frame: object) -> None:
+        if self.signum is None:
+            log.warning(
+                "received %s: stopping the evaluation (finished episodes are recorded; a rerun resumes)",
+                signal.Signals(signum).name,
+            )
+        self.signum = signum
+
+
+@contextmanager
+def _sigterm_to_flag() -> Iterator[_SignalFlag]:
+    """Within the block, SIGTERM sets the yielded flag rather than end the process (main thread only).
+
+    SLURM's time limit and ``pkill`` send it; the rollout loop then stops between chunks, so that no
+    episode in flight is recorded (the worker processes ignore the signal: their death would read as a
+    failed episode). Elsewhere than in the main thread (where Python cannot install handlers) the flag
+    never rises.
+    """
+    flag = _SignalFlag()
+    if threading.current_thread() is not threading.main_thread():
+        yield flag
+        return
+    previous = signal.signal(signal.SIGTERM, flag)
+    try:
+        yield flag
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def merge_eval_config(base: EvalConfig, overrides: EvalConfig | None) -> EvalConfig:
@@ -84,6 +125,8 @@ def evaluate(
     Raises:
         InvalidInputError: No run, no benchmark, settings that differ from a recorded evaluation, cameras /
             image size / state or action size the benchmark's env does not match, ``executed_steps > H``.
+        EvaluationInterrupted: SIGTERM arrived; the finished episodes are recorded (``summary.json`` says
+            ``complete: false``) and a rerun resumes.
     """
     from tqdm.auto import tqdm
 
@@ -198,13 +241,17 @@ def evaluate(
 
     started = time.perf_counter()
     try:
-        rollouts.run(todo, on_done)
+        with _sigterm_to_flag() as sigterm:
+            finished_all = rollouts.run(todo, on_done, stop=lambda: sigterm.signum is not None)
     finally:
         writer.close()
         bar.close()
         complete = {(r["task"], r["seed_index"]) for r in done} >= wanted
         summary = rec.summarize(run_dir, settings, tasks, done, complete, splits)
         rec.write_summary(eval_dir, summary)
+    if not finished_all:
+        recorded = sum((r["task"], r["seed_index"]) in wanted for r in done)
+        raise EvaluationInterrupted(sigterm.signum, recorded, len(wanted), eval_dir / rec.EPISODES)
     if todo and summary["complete"]:
         _track(run_dir, run.name, config, cfg, summary, episodes, eval_dir, bench.fps)
     elapsed = time.perf_counter() - started

@@ -94,13 +94,31 @@ class Rollouts:
         kind = InlineWorker if self.num_workers == 1 else ProcessWorker
         return kind(self.cameras, self.image_size, self.make_env)
 
-    def run(self, episodes: Sequence[EvalEpisode], on_done: Callable[[EpisodeResult], None]) -> None:
-        """Run ``episodes``; ``on_done`` gets each result as its episode ends (in completion order)."""
+    def run(
+        self,
+        episodes: Sequence[EvalEpisode],
+        on_done: Callable[[EpisodeResult], None],
+        stop: Callable[[], bool] | None = None,
+    ) -> bool:
+        """Run ``episodes``; ``on_done`` gets each result as its episode ends (in completion order).
+
+        Args:
+            episodes: The episodes to run.
+            on_done: Called with each result.
+            stop: Asked before each round of waiting for workers (at least once per chunk); once it says
+                True, the run returns without starting another episode and without results for the
+                episodes in flight.
+
+        Returns:
+            Whether every episode ran (False: ``stop`` ended the run).
+        """
         pending = deque(episodes)
         idle = [self._new_worker() for _ in range(min(self.num_workers, len(pending)))]
         active: dict[Worker, _Active] = {}
         try:
             while pending or active:
+                if stop is not None and stop():
+                    return False
                 while idle and pending:
                     worker = idle.pop()
                     active[worker] = self._start(worker, pending.popleft())
@@ -130,6 +148,7 @@ class Rollouts:
                         on_done(self._result(state, payload))
                 if waiting:
                     self._plan(waiting, active)
+            return True
         finally:
             for worker in [*idle, *active]:
                 worker.close()

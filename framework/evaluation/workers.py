@@ -16,7 +16,8 @@ unless the episode is recorded (rendering does not touch the physics). An except
 ends the episode with its ``error:`` failure and the environment is rebuilt for the next one.
 
 :class:`InlineWorker` runs the environment in this process (``--workers 1``); :class:`ProcessWorker` in a
-spawned process (MuJoCo's GL contexts do not survive a fork), whose death surfaces as :class:`WorkerDied`.
+spawned process (MuJoCo's GL contexts do not survive a fork), whose death surfaces as :class:`WorkerDied`;
+such a process ignores SIGINT and SIGTERM (the main process stops the evaluation and closes it).
 This module imports neither torch nor robosuite (the worker processes import only what the env needs).
 """
 
@@ -34,7 +35,7 @@ from typing import Any
 import numpy as np
 
 MAX_MESSAGE = 500  # characters of an exception message kept in a failure
-REPLY_TIMEOUT_S = 600.0  # a worker silent this long on one reset or one chunk is hung (terminated)
+REPLY_TIMEOUT_S = 600.0  # a worker silent this long on one reset or one chunk is hung (killed)
 
 
 class WorkerDied(RuntimeError):
@@ -174,7 +175,12 @@ class InlineWorker:
 def _worker_main(
     conn: Connection, cameras: Sequence[str], image_size: int, make_env: Callable[..., Any]
 ) -> None:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the main process's; it closes the workers
+    # Ctrl-C and SIGTERM are the main process's: it stops the evaluation and closes the workers. SLURM's
+    # time limit and `pkill` signal every process, this one too; dying of it, the worker's episode would
+    # be recorded as a failure ("WorkerDied") before the main process stopped. The main process ends a
+    # worker with "close", by closing the pipe (EOF) or, if it hangs, with SIGKILL.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     runner = EpisodeRunner(cameras, image_size, make_env)
     try:
         while True:
@@ -193,7 +199,7 @@ class ProcessWorker:
     """A worker in a spawned process, talking over a pipe.
 
     A worker that has not answered within ``reply_timeout_s`` (a hung simulator or renderer) is
-    terminated, and reads as a dead one: its episode fails, a fresh process takes its place.
+    killed, and reads as a dead one: its episode fails, a fresh process takes its place.
 
     Args:
         cameras: Cameras to render.
@@ -241,7 +247,7 @@ class ProcessWorker:
 
         Raises:
             WorkerDied: The process ended (killed, crashed, ``os._exit``) without replying, or did not
-                reply within ``reply_timeout_s`` (then it is terminated).
+                reply within ``reply_timeout_s`` (then it is killed).
         """
         if not self._broken:
             try:
@@ -252,23 +258,22 @@ class ProcessWorker:
             except (EOFError, OSError):
                 pass
         if self.process.is_alive() and self._overdue():
-            self.process.terminate()
+            self.process.kill()  # SIGKILL: the worker ignores SIGTERM
             self.process.join(timeout=10)
             raise WorkerDied(
-                f"environment worker process did not reply within {self.reply_timeout_s:g} s (hung); "
-                "terminated"
+                f"environment worker process did not reply within {self.reply_timeout_s:g} s (hung); killed"
             )
         self.process.join(timeout=10)
         raise WorkerDied(f"environment worker process died (exit code {self.process.exitcode})")
 
     def close(self) -> None:
-        """Stop the process (asking first, then terminating it)."""
+        """Stop the process (asking first, then killing it)."""
         if self.process.is_alive():
             with contextlib.suppress(OSError):
                 self.conn.send(("close",))
             self.process.join(timeout=10)
             if self.process.is_alive():
-                self.process.terminate()
+                self.process.kill()
                 self.process.join(timeout=5)
         self.conn.close()
 

@@ -7,6 +7,8 @@ import contextlib
 import functools
 import io
 import json
+import os
+import signal
 from pathlib import Path
 
 import numpy as np
@@ -15,7 +17,7 @@ import pytest
 from framework.cli import main
 from framework.config.schema import EvalConfig
 from framework.core.errors import InvalidInputError
-from framework.evaluation import evaluate
+from framework.evaluation import evaluate, evaluator
 from tests.evaluation.conftest import copy_run
 from tests.evaluation.helpers import TASK, faulty_env
 
@@ -129,6 +131,41 @@ def test_killed_evaluation_resumes_without_duplicates_or_losses(
     assert partial["complete"] is False and partial["episodes"] == 1
     with open(run / "eval" / "episodes.jsonl", "a") as f:  # a kill in the middle of writing a line
         f.write('{"task": "press_button", "seed": 8585')
+    summary = evaluate(run, progress=False)
+    assert summary["complete"] is True and summary["episodes"] == 2
+    assert _comparable(_records(run)) == _comparable(_records(reference))
+
+
+def test_sigterm_stops_the_evaluation_with_the_finished_episodes_recorded(
+    no_demo_run: Path, reference: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """SLURM's time limit: the evaluation stops between chunks, exit 143, and a rerun resumes."""
+    run = copy_run(no_demo_run, tmp_path / "run")
+
+    def default_action(signum: int, frame: object) -> None:  # stands for the process dying of it
+        raise AssertionError("the SIGTERM reached the handler outside the evaluation")
+
+    def terminate(record: dict) -> None:
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    # the CLI's evaluate, with a SIGTERM to this process as the first record is written
+    monkeypatch.setattr(evaluator, "evaluate", functools.partial(evaluator.evaluate, on_record=terminate))
+    previous = signal.signal(signal.SIGTERM, default_action)
+    try:
+        err = io.StringIO()
+        with contextlib.redirect_stderr(err):
+            code = main(["eval", str(run), "--no-progress"])
+        assert signal.getsignal(signal.SIGTERM) is default_action  # restored after the evaluation
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    assert code == 143
+    records = run / "eval" / "episodes.jsonl"
+    assert f"interrupted by SIGTERM with 1 of 2 episode(s) recorded in {records}" in err.getvalue()
+    assert f"resume with: dcvla eval {run} --no-progress" in err.getvalue()
+    (first,) = _records(run)  # the second episode never started: nothing recorded for it
+    assert first["failure"] in (None, "timeout")
+    partial = json.loads((run / "eval" / "summary.json").read_text())
+    assert partial["complete"] is False and partial["episodes"] == 1
     summary = evaluate(run, progress=False)
     assert summary["complete"] is True and summary["episodes"] == 2
     assert _comparable(_records(run)) == _comparable(_records(reference))

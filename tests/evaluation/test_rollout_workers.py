@@ -1,10 +1,14 @@
 """The rollout loop with worker processes, on a simulator-free env and a stub policy: a dead worker
 fails its episode and is replaced, results do not depend on the number of workers, workers that cannot
-start stop the evaluation."""
+start stop the evaluation, a SIGTERM sent to a worker does not end it, a stop request drops the episodes in
+flight."""
 
 from __future__ import annotations
 
 import functools
+import os
+import signal
+import time
 from collections.abc import Sequence
 from types import SimpleNamespace
 
@@ -49,7 +53,7 @@ def _episodes(seeds: list[int]) -> list[EvalEpisode]:
     return [EvalEpisode("fake", s, s, "do it", {}, 0, 5, s, False) for s in seeds]
 
 
-def _run(seeds: list[int], workers: int, **env) -> tuple[dict[int, tuple], Rollouts, StubPolicy]:
+def _rollouts(workers: int, **env) -> tuple[Rollouts, StubPolicy]:
     policy = StubPolicy()
     rollouts = Rollouts(
         policy,
@@ -63,8 +67,13 @@ def _run(seeds: list[int], workers: int, **env) -> tuple[dict[int, tuple], Rollo
         9,
         A,
     )
+    return rollouts, policy
+
+
+def _run(seeds: list[int], workers: int, **env) -> tuple[dict[int, tuple], Rollouts, StubPolicy]:
+    rollouts, policy = _rollouts(workers, **env)
     results = []
-    rollouts.run(_episodes(seeds), results.append)
+    assert rollouts.run(_episodes(seeds), results.append) is True
     return {r.episode.seed: (r.success, r.steps, r.failure) for r in results}, rollouts, policy
 
 
@@ -92,7 +101,7 @@ def test_workers_that_keep_dying_stop_the_evaluation() -> None:
         _run([0, 1, 2, 3, 4], workers=2, die_on=-1)
 
 
-def test_a_hung_worker_is_terminated_and_reads_as_dead() -> None:
+def test_a_hung_worker_is_killed_and_reads_as_dead() -> None:
     worker = ProcessWorker(("front",), 8, functools.partial(fake_env, hang_on=7), reply_timeout_s=1.0)
     try:
         job = {"task": "pick_block", "seed": 7, "initial_state": {}, "max_steps": 5, "record": False}
@@ -100,8 +109,37 @@ def test_a_hung_worker_is_terminated_and_reads_as_dead() -> None:
         assert worker.recv()[0] == "obs"  # resets fine; its first step never returns
         worker.send(("act", np.zeros((2, A), np.float32)))
         assert wait_ready([worker]) == [worker]  # overdue counts as ready
-        with pytest.raises(WorkerDied, match=r"did not reply within 1 s \(hung\); terminated"):
+        with pytest.raises(WorkerDied, match=r"did not reply within 1 s \(hung\); killed"):
             worker.recv()
         assert not worker.process.is_alive()
     finally:
         worker.close()
+
+
+def test_a_sigterm_sent_to_a_worker_leaves_it_serving() -> None:
+    """SLURM signals every process: the worker must outlive it, or its episode reads as a failure."""
+    worker = ProcessWorker(("front",), 8, fake_env)
+    try:
+        job = {"task": "pick_block", "seed": 0, "initial_state": {}, "max_steps": 5, "record": False}
+        worker.send(("reset", job))
+        assert worker.recv()[0] == "obs"  # the worker's main loop runs: its signal dispositions are set
+        os.kill(worker.process.pid, signal.SIGTERM)
+        time.sleep(0.5)
+        assert worker.process.is_alive()
+        worker.send(("act", np.zeros((2, A), np.float32)))
+        kind, result = worker.recv()
+        assert (kind, result["success"], result["steps"]) == ("done", True, 2)  # seed 0: success at step 2
+    finally:
+        worker.close()
+    assert not worker.process.is_alive()
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_a_stop_request_ends_the_run_without_results_for_the_episodes_in_flight(workers: int) -> None:
+    rollouts, _ = _rollouts(workers)
+    results = []
+    assert rollouts.run(_episodes([0, 1, 2, 3]), results.append, stop=lambda: len(results) >= 1) is False
+    (result,) = results  # the first episode to end; none started after it, none in flight reported
+    expected = {0: (True, 2, None), 1: (False, 5, "timeout")}  # the first `workers` seeds start at once
+    assert result.episode.seed < workers
+    assert (result.success, result.steps, result.failure) == expected[result.episode.seed]
