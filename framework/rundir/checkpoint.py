@@ -88,8 +88,13 @@ def save_checkpoint(
     training_state: dict[str, Any],
     meta: dict[str, Any],
     keep: int,
+    every: int | None = None,
 ) -> Path:
     """Write checkpoint ``step`` atomically, point ``latest`` at it and prune old ones.
+
+    With ``every`` (the run's checkpoint interval), a checkpoint off the interval (written when SIGTERM
+    stopped the run) is deleted as soon as a later one exists, and does not count against ``keep``: an
+    interrupted run keeps the same interval checkpoints (a learning curve's points) as an uninterrupted one.
 
     Args:
         run_dir: The run directory.
@@ -97,7 +102,8 @@ def save_checkpoint(
         model_state: Policy state dict (tensors are made contiguous CPU copies).
         training_state: Picklable optimizer/scheduler/RNG/data state.
         meta: JSON-serializable metadata (normalizer, dimensions, ...).
-        keep: Number of most recent checkpoints to keep.
+        keep: Number of most recent checkpoints to keep (of those on the interval, with ``every``).
+        every: Steps between the run's regular checkpoints (None: every checkpoint counts as regular).
 
     Returns:
         The checkpoint directory.
@@ -120,10 +126,22 @@ def save_checkpoint(
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     atomic_write_text(root / LATEST, final.name + "\n")
-    for old in sorted(p for p in root.glob("step_*") if p.is_dir())[:-keep]:
+    _prune(root, final, keep, every)
+    return final
+
+
+def _prune(root: Path, final: Path, keep: int, every: int | None) -> None:
+    """Delete the superseded off-interval checkpoints, then all but the ``keep`` newest regular ones."""
+    regular = []
+    for path in sorted(p for p in root.glob("step_*") if p.is_dir()):
+        number = path.name.removeprefix("step_")
+        if not (every is not None and number.isdigit() and int(number) % every != 0):
+            regular.append(path)
+        elif path != final:
+            shutil.rmtree(path, ignore_errors=True)
+    for old in regular[:-keep]:
         if old != final:
             shutil.rmtree(old, ignore_errors=True)
-    return final
 
 
 def latest_checkpoint(run_dir: Path) -> Path | None:

@@ -368,7 +368,13 @@ def _train_attempt(
             }
             meta = {"run": run.name, "normalizer": data.normalizer.to_dict(), **data.describe()}
             path = save_checkpoint(
-                run_dir, step, unwrapped.state_dict(), state, meta, keep=tcfg.keep_checkpoints
+                run_dir,
+                step,
+                unwrapped.state_dict(),
+                state,
+                meta,
+                keep=tcfg.keep_checkpoints,
+                every=tcfg.checkpoint_every,
             )
         accelerator.wait_for_everyone()
         return path

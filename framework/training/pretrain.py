@@ -187,7 +187,7 @@ class PretrainRun:
             },
         }
         self.last_checkpoint = save_checkpoint(
-            self.out, step, model, state, {"options": self.options}, self.keep
+            self.out, step, model, state, {"options": self.options}, self.keep, every=self.checkpoint_every
         )
         return self.last_checkpoint
 

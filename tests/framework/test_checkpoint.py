@@ -5,9 +5,14 @@ from framework.core.errors import InvalidInputError
 from framework.rundir.checkpoint import latest_checkpoint, load_checkpoint, save_checkpoint
 
 
-def _save(run_dir, step, keep=2):
+def _save(run_dir, step, keep=2, every=None):
     model = {"w": torch.full((2, 3), float(step)), "b": torch.arange(3.0)}
-    return save_checkpoint(run_dir, step, model, {"optimizer": {"step": step}}, {"note": "x"}, keep=keep)
+    state = {"optimizer": {"step": step}}
+    return save_checkpoint(run_dir, step, model, state, {"note": "x"}, keep=keep, every=every)
+
+
+def _names(run_dir):
+    return sorted(p.name for p in (run_dir / "checkpoints").glob("step_*"))
 
 
 def test_round_trip_and_latest(tmp_path) -> None:
@@ -25,6 +30,22 @@ def test_prunes_to_keep(tmp_path) -> None:
         _save(tmp_path, step, keep=2)
     names = sorted(p.name for p in (tmp_path / "checkpoints").glob("step_*"))
     assert names == ["step_00000003", "step_00000004"]
+
+
+def test_interrupt_checkpoints_go_once_superseded_and_do_not_count_against_keep(tmp_path) -> None:
+    """Every 10 steps, keep 2: SIGTERMs at 23 and 27 must not push step 20 out (a learning curve's point)."""
+    for step in (10, 20, 23):
+        _save(tmp_path, step, keep=2, every=10)
+    assert _names(tmp_path) == ["step_00000010", "step_00000020", "step_00000023"]  # 23: the latest
+    _save(tmp_path, 27, keep=2, every=10)  # stopped again before the next interval
+    assert _names(tmp_path) == ["step_00000010", "step_00000020", "step_00000027"]
+    _save(tmp_path, 30, keep=2, every=10)
+    assert _names(tmp_path) == ["step_00000020", "step_00000030"]
+    assert latest_checkpoint(tmp_path).name == "step_00000030"
+    _save(tmp_path, 35, keep=1, every=10)  # the newest regular one and the latest (a run's last step)
+    assert _names(tmp_path) == ["step_00000030", "step_00000035"]
+    _save(tmp_path, 40, keep=1, every=10)
+    assert _names(tmp_path) == ["step_00000040"]
 
 
 def test_failed_write_keeps_previous_checkpoint(tmp_path, monkeypatch) -> None:
