@@ -67,8 +67,24 @@ class NonFiniteLossError(DcvlaError):
     """Training produced a NaN/inf loss; the run stops and the last good checkpoint is kept."""
 
 
-class TrainingInterrupted(DcvlaError):
-    """SIGTERM/SIGINT arrived and a checkpoint was written; ``exit_code`` is 128 + the signal number.
+class Interrupted(DcvlaError):
+    """A signal stopped a long job cleanly; ``exit_code`` is 128 + the signal number.
+
+    Args:
+        signum: The signal received.
+        what: What was kept, appended to "interrupted by SIGTERM".
+    """
+
+    def __init__(self, signum: int, what: str) -> None:
+        import signal
+
+        self.signum = signum
+        self.exit_code = 128 + signum
+        super().__init__(f"interrupted by {signal.Signals(signum).name} {what}")
+
+
+class TrainingInterrupted(Interrupted):
+    """SIGTERM/SIGINT arrived and a checkpoint was written.
 
     Args:
         signum: The signal received.
@@ -77,22 +93,15 @@ class TrainingInterrupted(DcvlaError):
     """
 
     def __init__(self, signum: int, step: int, checkpoint: object) -> None:
-        import signal
-
-        self.signum = signum
         self.step = step
         self.checkpoint = checkpoint
-        self.exit_code = 128 + signum
-        super().__init__(
-            f"interrupted by {signal.Signals(signum).name} at step {step}; checkpoint {checkpoint}"
-        )
+        super().__init__(signum, f"at step {step}; checkpoint {checkpoint}")
 
 
-class EvaluationInterrupted(DcvlaError):
+class EvaluationInterrupted(Interrupted):
     """SIGTERM arrived during an evaluation: the finished episodes are recorded, the ones in flight dropped.
 
-    A rerun of the same command resumes with the episodes that have no record; ``exit_code`` is 128 + the
-    signal number.
+    A rerun of the same command resumes with the episodes that have no record.
 
     Args:
         signum: The signal received.
@@ -102,16 +111,13 @@ class EvaluationInterrupted(DcvlaError):
     """
 
     def __init__(self, signum: int, recorded: int, total: int, records: object) -> None:
-        import signal
-
-        self.signum = signum
         self.recorded = recorded
         self.total = total
         self.records = records
-        self.exit_code = 128 + signum
         super().__init__(
-            f"interrupted by {signal.Signals(signum).name} with {recorded} of {total} episode(s) recorded in "
-            f"{records} (the episodes in flight were dropped, not recorded as failures)"
+            signum,
+            f"with {recorded} of {total} episode(s) recorded in {records} (the episodes in flight were "
+            "dropped, not recorded as failures)",
         )
 
 
