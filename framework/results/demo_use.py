@@ -358,7 +358,9 @@ def demo_use_figure(results: Sequence[DemoUse]) -> Figure | None:
     ax.set_xticks(xs, labels, rotation=20, ha="right")
     ax.set_ylabel("action change / noise-seed change")
     ax.set_title("open loop: demo swap vs noise seed", fontsize=9)
-    ax.legend(fontsize=7, loc="upper right")
+    finite = [v for r in results for v in (r.ratio, r.same_noise_ratio) if math.isfinite(v)]
+    ax.set_ylim(0, 1.35 * max([1.0, *finite]))  # headroom: the legend sits above the tallest bar's label
+    ax.legend(fontsize=7, loc="upper left", ncols=3)
     if looped:
         ax = axes[1]
         at = np.arange(len(looped))
