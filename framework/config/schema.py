@@ -77,7 +77,7 @@ class TrainConfig(StrictModel):
     seed: int = 0  # seeds model init, data order and flow-matching noise
     log_every: int = Field(10, ge=1)  # steps between metrics-log lines
     checkpoint_every: int = Field(1_000, ge=1)  # steps between checkpoints (the last step always saves)
-    keep_checkpoints: int = Field(2, ge=1)  # newest interval checkpoints kept (a SIGTERM's goes once a later one exists)
+    keep_checkpoints: int = Field(2, ge=1)  # newest checkpoint_every checkpoints kept (docs/training.md)
     device: Literal["auto", "cpu", "cuda"] = "auto"  # accelerate picks the device for "auto"
     # experiment trackers of this run's training, `dcvla eval` and nothing else (docs/training.md,
     # "Experiment tracking"): jsonl (RUN_DIR/metrics.jsonl, the source of truth; always on, added first
