@@ -128,6 +128,8 @@ class Rollouts:
                     try:
                         kind, payload = worker.recv()
                     except WorkerDied as exc:
+                        if stop is not None and stop():  # died of the signal that stops us (at its start-up)
+                            return False
                         del active[worker]
                         worker.close()
                         self._died(exc)

@@ -129,6 +129,7 @@ class FakeEnv:
     def step(self, action: Any, *, render: bool = True) -> Any:
         """One step (images only with ``render``, as TabletopEnv); succeeds per the class rule."""
         if self.die_on in (self.seed, -1):
+            time.sleep(0.2)  # dies while the main process waits for the reply, not before it waits
             os._exit(5)
         if self.hang_on == self.seed:  # a simulator that never returns
             time.sleep(3600)

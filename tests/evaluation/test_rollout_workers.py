@@ -6,6 +6,7 @@ flight."""
 from __future__ import annotations
 
 import functools
+import multiprocessing
 import os
 import signal
 import time
@@ -143,3 +144,12 @@ def test_a_stop_request_ends_the_run_without_results_for_the_episodes_in_flight(
     expected = {0: (True, 2, None), 1: (False, 5, "timeout")}  # the first `workers` seeds start at once
     assert result.episode.seed < workers
     assert (result.success, result.steps, result.failure) == expected[result.episode.seed]
+
+
+def test_a_worker_that_dies_while_a_stop_is_requested_is_not_recorded() -> None:
+    """SIGTERM to every process can kill a worker still starting up: with the stop up, no failure is kept."""
+    rollouts, _ = _rollouts(2, die_on=0)
+    results = []
+    stopping = lambda: not multiprocessing.active_children()  # noqa: E731 -- true once the worker is gone
+    assert rollouts.run(_episodes([0]), results.append, stop=stopping) is False
+    assert results == []
