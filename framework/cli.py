@@ -14,7 +14,7 @@ import sys
 from collections.abc import Sequence
 
 from framework.core.cli import add_group
-from framework.core.errors import DcvlaError, EvaluationInterrupted, TrainingInterrupted
+from framework.core.errors import DcvlaError, Interrupted
 
 log = logging.getLogger("dcvla")
 
@@ -91,12 +91,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO, format="[dcvla] %(message)s")
     try:
         return args.func(args)
-    except TrainingInterrupted as exc:
-        resume = shlex.join(["dcvla", *argv, *([] if "--resume" in argv else ["--resume"])])
-        print(f"{exc}\n  resume with: {resume}", file=sys.stderr)
-        return exc.exit_code
-    except EvaluationInterrupted as exc:
-        print(f"{exc}\n  resume with: {shlex.join(['dcvla', *argv])}", file=sys.stderr)
+    except Interrupted as exc:  # training (with --resume) or evaluation (as it was) resumes
+        flag = [exc.resume_flag] if exc.resume_flag and exc.resume_flag not in argv else []
+        print(f"{exc}\n  resume with: {shlex.join(['dcvla', *argv, *flag])}", file=sys.stderr)
         return exc.exit_code
     except DcvlaError as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -70,10 +70,14 @@ class NonFiniteLossError(DcvlaError):
 class Interrupted(DcvlaError):
     """A signal stopped a long job cleanly; ``exit_code`` is 128 + the signal number.
 
+    ``resume_flag``: the flag the same command needs to resume (None: the command as it was resumes).
+
     Args:
         signum: The signal received.
         what: What was kept, appended to "interrupted by SIGTERM".
     """
+
+    resume_flag: str | None = None
 
     def __init__(self, signum: int, what: str) -> None:
         import signal
@@ -91,6 +95,8 @@ class TrainingInterrupted(Interrupted):
         step: The last completed optimizer step (the checkpoint's step).
         checkpoint: The checkpoint directory written.
     """
+
+    resume_flag = "--resume"
 
     def __init__(self, signum: int, step: int, checkpoint: object) -> None:
         self.step = step

@@ -15,18 +15,19 @@ on interruptions.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import signal
 import threading
 import time
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from framework.config.schema import EvalConfig
 from framework.core.benchmark import benchmark_for
 from framework.core.errors import EvaluationInterrupted, InvalidInputError
+from framework.core.signals import StopFlag, signals_to_flag
 from framework.evaluation import records as rec
 from framework.rundir.layout import CONFIG_FILE
 
@@ -37,40 +38,7 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 
-
-class _SignalFlag:
-    """A signal handler that remembers the first signal received (``signum``)."""
-
-    def __init__(self) -> None:
-        self.signum: int | None = None
-
-    def __call__(self, signum: int, frame: object) -> None:
-        if self.signum is None:
-            log.warning(
-                "received %s: stopping the evaluation (finished episodes are recorded; a rerun resumes)",
-                signal.Signals(signum).name,
-            )
-        self.signum = signum
-
-
-@contextmanager
-def _sigterm_to_flag() -> Iterator[_SignalFlag]:
-    """Within the block, SIGTERM sets the yielded flag rather than end the process (main thread only).
-
-    SLURM's time limit and ``pkill`` send it; the rollout loop then stops between chunks, so that no
-    episode in flight is recorded (the worker processes ignore the signal: their death would read as a
-    failed episode). Elsewhere than in the main thread (where Python cannot install handlers) the flag
-    never rises.
-    """
-    flag = _SignalFlag()
-    if threading.current_thread() is not threading.main_thread():
-        yield flag
-        return
-    previous = signal.signal(signal.SIGTERM, flag)
-    try:
-        yield flag
-    finally:
-        signal.signal(signal.SIGTERM, previous)
+STOP_DOING = "stopping the evaluation (finished episodes are recorded; a rerun resumes)"
 
 
 def merge_eval_config(base: EvalConfig, overrides: EvalConfig | None) -> EvalConfig:
@@ -241,7 +209,13 @@ def evaluate(
 
     started = time.perf_counter()
     try:
-        with _sigterm_to_flag() as sigterm:
+        # SIGTERM (SLURM's time limit, pkill) stops the loop between chunks; the env workers ignore it, as
+        # their death would read as a failed episode. Handlers go in the main thread only.
+        with (
+            signals_to_flag(STOP_DOING, signals=(signal.SIGTERM,))
+            if threading.current_thread() is threading.main_thread()
+            else contextlib.nullcontext(StopFlag(STOP_DOING))
+        ) as sigterm:
             finished_all = rollouts.run(todo, on_done, stop=lambda: sigterm.signum is not None)
     finally:
         writer.close()
@@ -249,9 +223,8 @@ def evaluate(
         complete = {(r["task"], r["seed_index"]) for r in done} >= wanted
         summary = rec.summarize(run_dir, settings, tasks, done, complete, splits)
         rec.write_summary(eval_dir, summary)
-    if not finished_all:
-        recorded = sum((r["task"], r["seed_index"]) in wanted for r in done)
-        raise EvaluationInterrupted(sigterm.signum, recorded, len(wanted), eval_dir / rec.EPISODES)
+    if not finished_all:  # `done` holds this evaluation's records only (loaded for `wanted`, then its own)
+        raise EvaluationInterrupted(sigterm.signum, len(done), len(wanted), eval_dir / rec.EPISODES)
     if todo and summary["complete"]:
         _track(run_dir, run.name, config, cfg, summary, episodes, eval_dir, bench.fps)
     elapsed = time.perf_counter() - started

@@ -33,8 +33,6 @@ import os
 import random
 import signal
 import time
-from collections.abc import Iterator
-from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -48,6 +46,7 @@ from framework.config.loader import Run, dump_config
 from framework.core.atomic import atomic_write_text
 from framework.core.errors import InvalidInputError, NonFiniteLossError, TrainingInterrupted
 from framework.core.shard import BatchShard
+from framework.core.signals import signals_to_flag
 from framework.policy import Policy, build_policy
 from framework.rundir.checkpoint import (
     latest_checkpoint,
@@ -85,38 +84,6 @@ class TrainResult:
     step: int
     checkpoint: Path
     final_loss: float | None
-
-
-class StopFlag:
-    """Turns SIGTERM/SIGINT into a flag checked between optimizer steps."""
-
-    def __init__(self) -> None:
-        self.signum: int | None = None
-
-    def __call__(self, signum: int, frame: object) -> None:
-        """The signal handler: remember the first signal; a second Ctrl-C aborts at once."""
-        if self.signum is not None and signum == signal.SIGINT:
-            raise KeyboardInterrupt  # a second Ctrl-C aborts without waiting for the step to end
-        self.signum = signum
-        log.warning(
-            "received %s: finishing this step, then writing a checkpoint", signal.Signals(signum).name
-        )
-
-
-@contextmanager
-def signals_to_flag() -> Iterator[StopFlag]:
-    """Within the block, SIGTERM/SIGINT set the yielded flag (``flag.signum``) rather than stop the process.
-
-    The training loops (:func:`train`, :mod:`~framework.training.pretrain`) check it between steps and
-    checkpoint.
-    """
-    flag = StopFlag()
-    previous = {sig: signal.signal(sig, flag) for sig in (signal.SIGTERM, signal.SIGINT)}
-    try:
-        yield flag
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
 
 
 def seed_everything(seed: int) -> None:

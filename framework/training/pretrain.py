@@ -25,6 +25,7 @@ from torch import nn
 
 from framework.core.atomic import atomic_write_file
 from framework.core.errors import InvalidInputError, TrainingInterrupted
+from framework.core.signals import signals_to_flag
 from framework.rundir.checkpoint import (
     latest_checkpoint,
     load_checkpoint,
@@ -34,7 +35,6 @@ from framework.rundir.checkpoint import (
 )
 from framework.rundir.layout import METRICS_FILE, trim_metrics
 from framework.rundir.trackers import build_trackers, check_names
-from framework.training.loop import signals_to_flag
 
 OPTIONS_FILE = "pretrain.json"
 WEIGHTS_FILE = "model.safetensors"
