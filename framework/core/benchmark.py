@@ -237,6 +237,30 @@ class Benchmark(ABC):
     def print_info(cls, info: dict[str, Any]) -> None:
         """Print :meth:`info` for people (``dcvla benchmark info NAME``)."""
 
+    @classmethod
+    def expert_table(
+        cls,
+        tasks: Sequence[str] | None,
+        seeds: int,
+        first_seed: int,
+        perturb: float,
+        workers: int,
+        progress: bool,
+    ) -> dict[str, Any]:
+        """Success of the benchmark's scripted experts per task and embodiment (``dcvla benchmark experts``).
+
+        Optional: a benchmark without scripted experts keeps this default, which refuses.
+
+        Raises:
+            InvalidInputError: This benchmark has no scripted experts.
+        """
+        raise InvalidInputError(f"benchmark {cls.__name__} has no scripted experts to measure")
+
+    @classmethod
+    def print_expert_table(cls, table: dict[str, Any]) -> None:
+        """Print :meth:`expert_table` for people."""
+        raise InvalidInputError(f"benchmark {cls.__name__} has no scripted experts to measure")
+
 
 def check_eval_split(split: str) -> None:
     """Refuse an ``eval.split`` other than ``seen``, ``unseen`` or ``all``.

@@ -1,21 +1,31 @@
-"""Scripted experts: every task's Panda and GR1 (or substitute demonstrator) expert succeeds on fixed seeds.
+"""Scripted experts: every task's Panda and GR1 (or substitute demonstrator) expert succeeds.
 
-The default run checks seed 0 of every task for both embodiments (physics only, no cameras); seed 1 is in
-the ``slow`` run.
+MuJoCo is bit-exact on one machine but not across CPU types (another instruction set rounds differently and
+contacts amplify it), so no test here hinges on one seed: an expert passes if one of its first
+``ATTEMPTS`` seeds succeeds (an expert at the 95 % target fails that with probability 0.05 ** ATTEMPTS), and
+the same holds with the initial state perturbed by 1e-6, this machine's stand-in for another CPU. The
+success rates themselves are measured by ``dcvla benchmark experts tabletop --seeds 20`` (the ``slow`` test
+below runs it and checks the 95 % target).
 """
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 pytest.importorskip("robosuite")
 
 from framework.benchmarks.tabletop.env import TabletopEnv
-from framework.benchmarks.tabletop.experts import make_expert, run_expert
+from framework.benchmarks.tabletop.expert_table import TARGET_RATE, demonstrator, expert_table, measure_cell
+from framework.benchmarks.tabletop.experts import make_expert, perturb_state, run_expert
 from framework.benchmarks.tabletop.plans import make_plan
 from framework.benchmarks.tabletop.tasks import TASKS
 
-SEEDS = (pytest.param(0, id="seed0"), pytest.param(1, id="seed1", marks=pytest.mark.slow))
+ATTEMPTS = 3  # seeds an expert may use to show one success
+PERTURB = 1e-6  # initial-state perturbation standing in for another CPU's rounding
+# below the 95 % target over 20 seeds (dcvla benchmark experts tabletop --seeds 20), with why: docs in the
+# tabletop README, "Scripted experts"
+BELOW_TARGET = {("stack_blocks", "gr1"), ("place_block_on_plate", "gr1")}
 
 
 def test_every_task_has_a_plan():
@@ -27,24 +37,66 @@ def test_every_task_has_a_plan():
     env.close()
 
 
-def _succeeds(task: str, robot: str, seed: int) -> None:
+def _succeeds(task: str, robot: str, perturb: float) -> None:
     env = TabletopEnv(task, robot=robot, cameras=())
-    result = run_expert(env, seed)
+    results = []
+    for seed in range(ATTEMPTS):
+        results.append(run_expert(env, seed, perturb=perturb))
+        if results[-1]["success"]:
+            break
     env.close()
-    assert result["success"], (task, robot, seed, result)
-    assert result["steps"] <= TASKS[task].max_steps
+    assert results[-1]["success"], (task, robot, perturb, results)
+    assert results[-1]["steps"] <= TASKS[task].max_steps
 
 
-@pytest.mark.parametrize("seed", SEEDS)
+@pytest.mark.parametrize(
+    "perturb", [0.0, pytest.param(PERTURB, marks=pytest.mark.slow)], ids=["exact", "perturbed"]
+)
 @pytest.mark.parametrize("task", sorted(TASKS))
-def test_panda_expert_succeeds(task, seed):
-    _succeeds(task, "panda", seed)
+def test_panda_expert_succeeds(task, perturb):
+    _succeeds(task, "panda", perturb)
 
 
-@pytest.mark.parametrize("seed", SEEDS)
+@pytest.mark.parametrize(
+    "perturb", [0.0, pytest.param(PERTURB, marks=pytest.mark.slow)], ids=["exact", "perturbed"]
+)
 @pytest.mark.parametrize("task", sorted(TASKS))
-def test_gr1_or_substitute_expert_succeeds(task, seed):
-    _succeeds(task, TASKS[task].demo_robot or "gr1", seed)
+def test_gr1_or_substitute_expert_succeeds(task, perturb):
+    _succeeds(task, demonstrator(task), perturb)
+
+
+def test_perturb_state_moves_every_position_by_at_most_its_scale():
+    env = TabletopEnv("pick_block", cameras=())
+    env.reset(seed=0)
+    before = env.scene.sim.data.qpos.copy()
+    perturb_state(env, 1e-6, np.random.default_rng(0))
+    delta = env.scene.sim.data.qpos - before
+    env.close()
+    assert np.all(np.abs(delta) <= 1e-6)
+    assert np.count_nonzero(delta) == delta.size  # every coordinate moved (uniform noise is never exactly 0)
+
+
+def test_expert_table_counts_the_episodes_it_ran():
+    seeds = [0, 1]
+    cell = measure_cell("press_button", "panda", seeds)
+    env = TabletopEnv("press_button", cameras=())
+    direct = [run_expert(env, s) for s in seeds]
+    env.close()
+    assert cell["trials"] == 2
+    assert cell["successes"] == sum(r["success"] for r in direct)
+    assert cell["failed_seeds"] == [s for s, r in zip(seeds, direct, strict=True) if not r["success"]]
+    table = expert_table(["press_button"], seeds=1, workers=1, progress=False)
+    assert [(c["task"], c["robot"], c["trials"]) for c in table["cells"]] == [
+        ("press_button", "panda", 1),
+        ("press_button", "gr1", 1),
+    ]
+
+
+@pytest.mark.slow
+def test_every_expert_reaches_the_target_rate_under_perturbation():
+    table = expert_table(seeds=20, perturb=PERTURB, workers=2, progress=False)
+    below = {(c["task"], c["robot"]) for c in table["cells"] if c["rate"] < TARGET_RATE}
+    assert below <= BELOW_TARGET, table["cells"]
 
 
 def test_expert_reports_done():

@@ -255,3 +255,19 @@ def test_a_benchmark_generated_before_a_setting_existed_still_resumes(tmp_path: 
     (tmp_path / gen.MANIFEST).write_text(json.dumps({"generation": {**old, "privileged_state": True}}))
     command = TabletopBenchmarkConfig().build(tmp_path).generate_command()
     assert command.endswith(f"--privileged-state --out {tmp_path}")
+
+
+def test_expert_counts_report_retried_seeds() -> None:
+    from framework.benchmarks.tabletop.generate import SlotResult, expert_counts
+
+    def result(index: int, panda: tuple[int, int], demo: tuple[int, int]) -> SlotResult:
+        trials = {"panda": panda[0], "demo": demo[0]}
+        successes = {"panda": panda[1], "demo": demo[1]}
+        return SlotResult(Slot("pick_block", "train", index), 7, trials, successes, {}, 0.0)
+
+    # first seed worked; Panda failed once then both worked; Panda ok twice, the GR1 failed the first seed
+    counts = expert_counts([result(0, (1, 1), (1, 1)), result(1, (2, 1), (1, 1)), result(2, (2, 2), (2, 1))])
+    assert counts["pick_block"]["retries"] == 2
+    assert counts["pick_block"]["panda"] == {"trials": 5, "successes": 4}
+    assert counts["pick_block"]["demo"] == {"trials": 4, "successes": 3}
+    assert counts["pick_block"]["demonstrator"] == "gr1"

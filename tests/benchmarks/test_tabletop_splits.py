@@ -72,10 +72,16 @@ def test_a_family_acts_on_a_placed_object_of_its_own_per_task() -> None:
         assert all(bench.acted_object(t) in {p.name for p in TASKS[t].placements} for t in tasks)
 
 
+# TIR tolerance: a few pixels of the 128 x 128 view per seed. The layouts are pure functions of the seed, but
+# the renderer (Mesa llvmpipe) and MuJoCo's arithmetic may round differently on another CPU type.
+TIR_TOLERANCE = 3e-4
+
+
 def test_stored_tir_matches_the_simulator() -> None:
     """The committed metadata is what the segmentation gives now (one task here; -m slow: all)."""
     pytest.importorskip("robosuite")
-    assert measure_tir("press_button", TIR_SEEDS) == pytest.approx(load_tir()["press_button"], abs=1e-6)
+    measured = measure_tir("pick_block", TIR_SEEDS)
+    assert measured == pytest.approx(load_tir()["pick_block"], abs=TIR_TOLERANCE)
 
 
 @pytest.mark.slow
@@ -83,7 +89,7 @@ def test_stored_tir_matches_the_simulator_for_every_task() -> None:
     pytest.importorskip("robosuite")
     stored = load_tir()
     for task in TASKS:
-        assert measure_tir(task, TIR_SEEDS) == pytest.approx(stored[task], abs=1e-6), task
+        assert measure_tir(task, TIR_SEEDS) == pytest.approx(stored[task], abs=TIR_TOLERANCE), task
 
 
 def test_benchmark_info_cli(capsys) -> None:

@@ -20,6 +20,7 @@ from typing import Any, Literal
 
 from pydantic import Field, model_validator
 
+from framework.benchmarks.tabletop.expert_table import expert_table, print_expert_table
 from framework.benchmarks.tabletop.files import (
     ENV_CAMERAS,
     EVAL_DEMOS,
@@ -346,6 +347,8 @@ class TabletopBenchmark(Benchmark):
 
     info = staticmethod(benchmark_info)  # dcvla benchmark info --json
     print_info = staticmethod(print_benchmark_info)  # dcvla benchmark info
+    expert_table = staticmethod(expert_table)  # dcvla benchmark experts tabletop --json
+    print_expert_table = staticmethod(print_expert_table)  # dcvla benchmark experts tabletop
 
 
 TabletopBenchmarkConfig.benchmark_class = TabletopBenchmark

@@ -37,7 +37,12 @@ def print_manifest(manifest: dict[str, Any], out: str) -> None:
 
     console = Console(width=None if sys.stdout.isatty() else 160)
     table = Table(
-        "task", "Panda expert", "demonstrator", "demo expert", title="scripted experts (successes / trials)"
+        "task",
+        "Panda expert",
+        "demonstrator",
+        "demo expert",
+        "retried seeds",
+        title="scripted experts (successes / trials)",
     )
     for task, counts in manifest["experts"].items():
         cells = []
@@ -45,7 +50,7 @@ def print_manifest(manifest: dict[str, Any], out: str) -> None:
             c = counts.get(robot, {"trials": 0, "successes": 0})
             rate = f" ({100 * c['successes'] / c['trials']:.0f} %)" if c["trials"] else ""
             cells.append(f"{c['successes']}/{c['trials']}{rate}")
-        table.add_row(task, cells[0], counts["demonstrator"], cells[1])
+        table.add_row(task, cells[0], counts["demonstrator"], cells[1], str(counts.get("retries", "")))
     console.print(table)
     for key, path in manifest["datasets"].items():
         count = manifest["episodes"].get(path)

@@ -32,6 +32,7 @@ POS_GAIN = 15.0  # position action per metre of error
 ORI_GAIN = 2.0  # orientation action per radian of error
 GR1_GRASP_OFFSET = (-0.065, -0.013, 0.02)  # grip site - object centre for a GR1 side grasp (y less r)
 GR1_FIST_OFFSET = (-0.061, -0.016, 0.097)  # grip site - touching point (thumb link) of the palm-down fist
+HELD_WITHIN = 0.04  # a held object this close to the working point is steered itself (else the hand is)
 GR1_OPEN = (-1.0, -1.0, -1.0, -1.0, -1.0, 1.0)  # GR1 hand open, thumb yaw pre-rotated
 GR1_CLOSED = (1.0,) * 6  # GR1 hand closed
 
@@ -107,6 +108,10 @@ class Expert:
         aim = obj + p.lead * line - p.gain * lateral
         return np.array([aim[0], aim[1], p.height])
 
+    def working_point(self, phase: Phase) -> np.ndarray:
+        """Where the working point is now (the end effector less :meth:`offset`)."""
+        return self.sim.data.site_xpos[self._site] - self.offset(phase)
+
     def eef_target(self, phase: Phase) -> np.ndarray:
         """Where the end effector should go in ``phase``."""
         eef = self.sim.data.site_xpos[self._site].copy()
@@ -121,9 +126,11 @@ class Expert:
     def act(self, obs: Any = None) -> np.ndarray:
         """The next action (holds still once the plan is done)."""
         phase = self.phase
-        target = self.eef_target(phase)
-        eef = self.sim.data.site_xpos[self._site]
-        err = target - eef
+        err = self.eef_target(phase) - self.sim.data.site_xpos[self._site]
+        if phase.holds is not None:
+            held = np.array(self.env.scene.object_pose(phase.holds)[:3])
+            if np.linalg.norm(self.working_point(phase) - held) < HELD_WITHIN:
+                err = np.array(phase.point) - held  # steer the object: the hand may hold it off-centre
         move = np.clip(POS_GAIN * err, -1.0, 1.0)
         rot = self.sim.data.site_xmat[self._site].reshape(3, 3)
         turn = np.clip(ORI_GAIN * (self.base_rot.T @ _axis_angle(self.orientation(phase) @ rot.T)), -1.0, 1.0)
@@ -181,10 +188,37 @@ def make_expert(env: TabletopEnv) -> Expert:
     return GR1Expert(env) if env.robot == "gr1" else PandaExpert(env)
 
 
-def run_expert(env: TabletopEnv, seed: int, max_steps: int | None = None) -> dict[str, Any]:
-    """One expert episode from ``seed``: ``{success, steps, seconds, phases_done}``."""
+def perturb_state(env: TabletopEnv, scale: float, rng: np.random.Generator) -> None:
+    """Add uniform noise in [-scale, scale] to every position coordinate of the simulator.
+
+    Robot joints, objects' free joints and articulations alike; the derived state is recomputed.
+
+    What another CPU's floating point does to a contact-rich rollout: MuJoCo is bit-exact on one machine,
+    but another instruction set rounds differently, and the difference grows through contacts. A perturbation
+    of ~1e-6 shows on one machine the spread of outcomes a seed has across machines.
+    """
+    sim = env.scene.sim
+    sim.data.qpos[:] = sim.data.qpos + rng.uniform(-scale, scale, sim.data.qpos.shape)
+    sim.forward()
+    env._raw = env.scene._get_observations(force_update=True)
+
+
+def run_expert(
+    env: TabletopEnv, seed: int, max_steps: int | None = None, perturb: float = 0.0
+) -> dict[str, Any]:
+    """One expert episode from ``seed``: ``{success, steps, seconds, phases_done}``.
+
+    Args:
+        env: The environment (any robot; cameras are rendered if it has them).
+        seed: Its reset seed (the object layout).
+        max_steps: Step limit (default: the task's).
+        perturb: Scale of a uniform perturbation of the initial positions (:func:`perturb_state`; 0: none),
+            drawn from ``seed``.
+    """
     start = time.perf_counter()
     obs, _ = env.reset(seed=seed)
+    if perturb > 0:
+        perturb_state(env, perturb, np.random.default_rng([seed, 7]))
     expert = make_expert(env)
     limit = max_steps or env.spec_task.max_steps
     success, steps = False, 0

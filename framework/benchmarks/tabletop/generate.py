@@ -802,10 +802,17 @@ def _remake_eval(
 
 
 def expert_counts(results: Sequence[SlotResult]) -> dict[str, dict[str, Any]]:
-    """``{task: {"panda": {"trials", "successes"}, "demo": {...}, "demonstrator": name}}`` over slots."""
+    """``{task: {"panda": {"trials", "successes"}, "demo": {...}, "demonstrator": name, "retries": n}}``.
+
+    ``retries``: candidate seeds tried beyond the first, over the task's slots (a seed is retried when either
+    expert fails it; ``dcvla benchmark experts`` measures the experts themselves).
+    """
     out: dict[str, dict[str, Any]] = {}
     for result in results:
-        per_task = out.setdefault(result.slot.task, {"demonstrator": _demonstrator(result.slot.task)})
+        per_task = out.setdefault(
+            result.slot.task, {"demonstrator": _demonstrator(result.slot.task), "retries": 0}
+        )
+        per_task["retries"] += max(0, result.trials.get("panda", 0) - 1)
         for robot, trials in result.trials.items():
             counts = per_task.setdefault(robot, {"trials": 0, "successes": 0})
             counts["trials"] += trials

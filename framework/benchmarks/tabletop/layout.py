@@ -21,6 +21,10 @@ TABLE_OFFSET = (-0.05, -0.15, 0.97)  # table top centre (m), the GR1 recipe
 TABLE_TOP = TABLE_OFFSET[2]  # height of the table surface
 REACH = (-0.13, 0.0, -0.25, -0.07)  # x_lo, x_hi, y_lo, y_hi: where the GR1 right hand grasps reliably (world)
 TABLE = (-0.22, 0.12, -0.42, 0.12)  # x_lo, x_hi, y_lo, y_hi: the usable table top (distractors)
+# offsets from an object the GR1 grasps that stay free for its hand (x_lo, x_hi, y_lo, y_hi): the hand comes
+# down on the object's -y side, its fingers reaching 8 cm past the object's centre in +x; an object there was
+# pushed away by the descending hand or stopped it (measured: the GR1 failed 8 of 20 pick_block seeds)
+HAND_SIDE = (-0.08, 0.09, -0.10, -0.02)
 
 
 @dataclass(frozen=True)
@@ -31,18 +35,43 @@ class Placement:
     region: tuple[float, float, float, float]  # x_lo, x_hi, y_lo, y_hi (world, or offsets if relative_to)
     yaw: tuple[float, float] = (0.0, 0.0)  # yaw range about +z (rad)
     relative_to: str | None = None  # region is an offset from this (earlier placed) object's position
+    # x_lo, x_hi, y_lo, y_hi offsets from the object that no other object may reach into (None: no such box)
+    keep_clear: tuple[float, float, float, float] | None = None
+
+
+def _reaches_into(box: tuple[float, float, float, float], dx: float, dy: float, radius: float) -> bool:
+    """Whether a disc of ``radius`` at (dx, dy) from an object reaches into its ``box`` (offsets)."""
+    x_lo, x_hi, y_lo, y_hi = box
+    nearest_x, nearest_y = min(max(dx, x_lo), x_hi), min(max(dy, y_lo), y_hi)
+    return bool(np.hypot(dx - nearest_x, dy - nearest_y) < radius)
+
+
+def _free(p: Placement, x: float, y: float, layout: dict, placements: dict[str, Placement]) -> bool:
+    """Whether ``p`` at (x, y) keeps its clearances: to every placed object, and of keep-clear boxes."""
+    for other, (ox, oy, _) in layout.items():
+        if np.hypot(x - ox, y - oy) < SPECS[p.name].radius + SPECS[other].radius:
+            return False
+        box = placements[other].keep_clear
+        if box is not None and _reaches_into(box, x - ox, y - oy, SPECS[p.name].radius):
+            return False
+        if p.keep_clear is not None and _reaches_into(p.keep_clear, ox - x, oy - y, SPECS[other].radius):
+            return False
+    return True
 
 
 def sample_layout(
     placements: Sequence[Placement], rng: np.random.Generator, tries: int = 200
 ) -> dict[str, tuple[float, float, float]]:
-    """Sample ``{name: (x, y, yaw)}`` with every pair of objects apart by their clearance radii.
+    """Sample ``{name: (x, y, yaw)}``: objects apart by their clearance radii, none in a keep-clear box.
+
+    No object's clearance disc reaches into another's ``keep_clear`` box.
 
     Objects are placed in order; one that finds no free spot in ``tries`` draws restarts the whole layout.
 
     Raises:
         RuntimeError: No valid layout in 50 restarts (the regions are too small for the objects).
     """
+    by_name = {p.name: p for p in placements}
     for _ in range(50):
         layout: dict[str, tuple[float, float, float]] = {}
         for p in placements:
@@ -52,11 +81,7 @@ def sample_layout(
                 x_lo, x_hi, y_lo, y_hi = bx + x_lo, bx + x_hi, by + y_lo, by + y_hi
             for _ in range(tries):
                 x, y = rng.uniform(x_lo, x_hi), rng.uniform(y_lo, y_hi)
-                free = all(
-                    np.hypot(x - ox, y - oy) >= SPECS[p.name].radius + SPECS[other].radius
-                    for other, (ox, oy, _) in layout.items()
-                )
-                if free:
+                if _free(p, x, y, layout, by_name):
                     layout[p.name] = (float(x), float(y), float(rng.uniform(*p.yaw)))
                     break
             else:

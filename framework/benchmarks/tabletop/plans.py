@@ -62,6 +62,7 @@ class Phase:
     push: Push | None = None  # live push steering instead of a fixed point
     relative: bool = False  # ``point`` is an offset from where the working point was when the phase began
     rise_to: float | None = None  # relative phases: go straight up to at least this height (world z)
+    holds: str | None = None  # the object in the hand: steer its centre (not the hand) onto ``point``
 
 
 def _p(
@@ -80,12 +81,16 @@ def _grasp_height(name: str) -> float:
 
 
 def pick(obj: str, pos: np.ndarray) -> list[Phase]:
-    """Approach above, descend, close and lift ``obj`` resting at ``pos``."""
+    """Approach above, descend, settle and close the hand around ``obj`` resting at ``pos``.
+
+    The hand settles at the grasp point before it closes (the GR1's hand still swung after its descent).
+    """
     r = _half_width(obj)
     g = pos + np.array([0.0, 0.0, _grasp_height(obj)])
     return [
         Phase("above", _p(g, dz=HOVER), "grasp", False, 60, 0.01, r),
         Phase("descend", _p(g), "grasp", False, 50, 0.007, r),
+        Phase("settle", _p(g), "grasp", False, 30, 0.005, r),
         Phase("close", _p(g), "grasp", True, 25, 0.0, r),
     ]
 
@@ -110,9 +115,9 @@ def pick_and_place(obj: str, pos: np.ndarray, place: np.ndarray) -> list[Phase]:
     at = place + np.array([0.0, 0.0, dz + 0.004])
     return [
         *pick(obj, pos),
-        Phase("lift", _p(lifted), "grasp", True, 60, 0.015, r),
-        Phase("carry", _p(over), "grasp", True, 70, 0.008, r),
-        Phase("lower", _p(at), "grasp", True, 50, 0.004, r),
+        Phase("lift", _p(lifted), "grasp", True, 60, 0.015, r, holds=obj),
+        Phase("carry", _p(over), "grasp", True, 70, 0.008, r, holds=obj),
+        Phase("lower", _p(at), "grasp", True, 50, 0.004, r, holds=obj),
         Phase("release", _p(at), "grasp", False, 20, 0.0, r),
         Phase("retreat", _p(at, dz=0.08), "grasp", False, 40, 0.015, r),
     ]

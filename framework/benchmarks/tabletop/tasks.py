@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from framework.benchmarks.tabletop.layout import REACH, TABLE, TABLE_TOP, Placement
+from framework.benchmarks.tabletop.layout import HAND_SIDE, REACH, TABLE, TABLE_TOP, Placement
 from framework.benchmarks.tabletop.objects import (
     BLOCK_HALF,
     CAN_HEIGHT,
@@ -153,8 +153,9 @@ def on_plate(name: str) -> Callable[[Any], bool]:
 # --- scene families: which objects and where ---------------------------------------------------------
 
 
-def _reach(name: str, yaw: tuple[float, float] = YAW) -> Placement:
-    return Placement(name, REACH, yaw)
+def _reach(name: str, yaw: tuple[float, float] = YAW, hand_side: bool = True) -> Placement:
+    # hand_side: keep the GR1 hand's side of the object free (objects the GR1 grasps or places onto)
+    return Placement(name, REACH, yaw, keep_clear=HAND_SIDE if hand_side else None)
 
 
 def _table(name: str, yaw: tuple[float, float] = YAW) -> Placement:
@@ -162,7 +163,13 @@ def _table(name: str, yaw: tuple[float, float] = YAW) -> Placement:
 
 
 BLOCKS = (_reach("blue_block"), _reach("green_block"), _table("red_block"), _table("yellow_block"))
-CUPS = (_reach("orange_cup"), _reach("green_cup"), _reach("blue_cup"), _table("red_block"))
+# stack_cups is demonstrated by the Sawyer: only the blue cup (pick_cup) is grasped by the GR1
+CUPS = (
+    _reach("orange_cup", hand_side=False),
+    _reach("green_cup", hand_side=False),
+    _reach("blue_cup"),
+    _table("red_block"),
+)
 PICK_COKE = (_reach("coke"), _table("green_block"), _table("blue_cup"), _table("yellow_block"))
 BUTTONS = (
     Placement("pink_button", (-0.20, -0.02, -0.29, -0.03)),
