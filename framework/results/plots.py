@@ -1,8 +1,9 @@
 """Plots of a results table (PNG, written atomically): per-task success bars, and TIR against the gain.
 
 * ``<stem>_per_task.png``: for each setting (a column of Table 1; the whole table otherwise), grouped bars
-  of every method's per-task success rate with 95% Wilson error bars; incomplete cells are hatched, and a
-  method without any evaluated cell keeps its legend entry, marked "(not evaluated)".
+  of every method's per-task success rate with 95% Wilson error bars, each labelled with its count
+  (successes/episodes, so that a 0 of 4 reads as such); incomplete cells are hatched, and a method without
+  any evaluated cell keeps its legend entry, marked "(not evaluated)".
 * ``<stem>_tir_gain.png``: per setting, each task's TIR (x, percent) against the gain of ``ours`` over the
   strongest other method on that task (y, percentage points), labelled with the task, and Spearman's rho
   (one-sided p for rho < 0) when there are at least three tasks.
@@ -59,7 +60,7 @@ def per_task_figure(table: Table) -> object | None:
     for ax, panel in zip(axes, panels, strict=True):
         bar = 0.8 / max(len(panel.methods), 1)
         for i, method in enumerate(panel.methods):
-            xs, heights, errors, hatches = [], [], ([], []), []
+            xs, heights, errors, hatches, tops, labels = [], [], ([], []), [], [], []
             for t, task in enumerate(panel.tasks):
                 pool: Pool = panel.cells[method.key, task]
                 if pool.empty:
@@ -70,6 +71,8 @@ def per_task_figure(table: Table) -> object | None:
                 errors[0].append(max(0.0, 100 * (pool.rate - low)))
                 errors[1].append(max(0.0, 100 * (high - pool.rate)))
                 hatches.append("//" if pool.incomplete else "")
+                tops.append(100 * high)
+                labels.append(f"{pool.successes}/{pool.episodes}")
             bars = ax.bar(
                 xs,
                 heights,
@@ -83,8 +86,10 @@ def per_task_figure(table: Table) -> object | None:
             )
             for patch, hatch in zip(bars, hatches, strict=True):
                 patch.set_hatch(hatch)
+            for x, top, label in zip(xs, tops, labels, strict=True):  # counts stay legible at low rates
+                ax.text(x, top + 1.5, label, ha="center", va="bottom", rotation=90, fontsize="xx-small")
         ax.set_xticks(range(len(panel.tasks)), panel.tasks, rotation=30, ha="right")
-        ax.set_ylim(0, 105)
+        ax.set_ylim(0, 118)  # room for the count labels above a full bar
         ax.set_ylabel("success rate (%)")
         ax.set_title(panel.title or table.title or "per-task success (95% Wilson intervals)")
         ax.legend(fontsize="small", loc="upper left", bbox_to_anchor=(1.01, 1.0))

@@ -14,7 +14,8 @@ Shapes (``table.kind``; see :class:`framework.config.schema.TableConfig`):
 
 Every grid axis with more than one label must be named by ``rows``, ``columns`` or ``average``, so that no
 axis (seeds, splits) is pooled by accident. The best entry per column (per row for ``per_task``, where a
-row is one setting) is marked among the cells shown, ties all marked; an incomplete best keeps its dagger.
+row is one setting) is marked among the cells shown when one cell alone holds it (a tie marks none); an
+incomplete best keeps its dagger.
 A cell without any evaluated episode is missing (an em dash); a cell with a partial evaluation
 (``complete: false``), or with some of its runs missing, is incomplete (a dagger). Both list their runs in
 :attr:`Table.missing` / :attr:`Table.partial`.
@@ -176,14 +177,20 @@ def _tasks_of(runs: Iterable[RunResult]) -> tuple[str, ...]:
 
 
 def _best(cells: Mapping[tuple[str, str], Pool], groups: Iterable[list[tuple[str, str]]]) -> frozenset:
-    """The keys holding the highest rate in each group (ties all marked; empty cells never)."""
+    """The key holding the highest rate in each group, where one cell alone holds it (empty cells never).
+
+    A tie marks nothing: when two or more cells share the top rate (five methods at 0 of 4, say), no entry
+    is the best one.
+    """
     best = set()
     for keys in groups:
         eligible = [k for k in keys if not cells[k].empty]
         if not eligible:
             continue
         top = max(Fraction(cells[k].successes, cells[k].episodes) for k in eligible)
-        best.update(k for k in eligible if Fraction(cells[k].successes, cells[k].episodes) == top)
+        holders = [k for k in eligible if Fraction(cells[k].successes, cells[k].episodes) == top]
+        if len(holders) == 1:
+            best.add(holders[0])
     return frozenset(best)
 
 

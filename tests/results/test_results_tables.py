@@ -52,8 +52,7 @@ def test_main_cells(tmp_path: Path) -> None:
         ("seetraceact", column("category_balanced", "same")),
         ("seetraceact", column("category_balanced", "cross")),  # the only evaluated cell of its column
         ("vid2robot", column("precision_sensitive", "same")),  # a partial best keeps its dagger
-        ("vid2robot", column("precision_sensitive", "cross")),  # 2/20 tie: both marked
-        ("seetraceact", column("precision_sensitive", "cross")),
+        # precision_sensitive / cross: a 2/20 tie, neither marked
     }
     assert table.missing == (MISSING,) and table.partial == (PARTIAL,)
     assert table.panels[0].title == "Category-balanced / Same-emb demo"
@@ -70,8 +69,7 @@ def test_main_markdown(tmp_path: Path) -> None:
     )
     assert lines[3] == "|:---|:---:|:---:|:---:|:---:|"
     assert lines[4] == (
-        "| Vid2Robot | 30.0% [14.5, 51.9] n=20 | — | **50.0%**† [29.9, 70.1] n=20 "
-        "| **10.0%** [2.8, 30.1] n=20 |"
+        "| Vid2Robot | 30.0% [14.5, 51.9] n=20 | — | **50.0%**† [29.9, 70.1] n=20 | 10.0% [2.8, 30.1] n=20 |"
     )
     assert lines[5].startswith(
         "| SeeTraceAct (Ours) | **45.0%** [25.8, 65.8] n=20 | **30.0%** [14.5, 51.9] n=20 |"
@@ -214,8 +212,7 @@ def test_per_task(tmp_path: Path) -> None:
         ("pick_cup", "seetraceact"),
         ("press_button", "seetraceact"),
         ("push_can", "uniskill"),
-        ("mystery", "uniskill"),
-        ("mystery", "seetraceact"),
+        # mystery: uniskill and seetraceact tie at the top, neither is marked
         (AVERAGE, "seetraceact"),
     }
     md = render_table(table, "md").splitlines()

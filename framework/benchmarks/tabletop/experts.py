@@ -8,7 +8,7 @@ open [-1, -1, -1, -1, -1, +1] (thumb pre-rotated) then all +1, and a grip site o
 +0.02) from the object centre (r: the object's half width; 0.035 for the 4.4 cm cube); for presses and
 pushes a closed fist palm down, with a calibrated offset from the grip site to the knuckles that touch.
 
-Run ``python -m framework.benchmarks.tabletop.experts --episodes 10`` for the success table (no cameras).
+``dcvla benchmark experts tabletop --seeds 20`` measures every expert's success rate (``expert_table.py``).
 """
 
 from __future__ import annotations
@@ -17,7 +17,6 @@ from framework.benchmarks.tabletop import import_robosuite
 
 import_robosuite()  # before robosuite's own imports below: the GL backend, quiet logs, a clear error
 
-import argparse
 import time
 from typing import Any
 
@@ -26,7 +25,6 @@ from robosuite.utils import transform_utils as T
 
 from framework.benchmarks.tabletop.env import GRIP_SITE, TabletopEnv
 from framework.benchmarks.tabletop.plans import Phase, make_plan
-from framework.benchmarks.tabletop.tasks import TASKS
 
 POS_GAIN = 15.0  # position action per metre of error
 ORI_GAIN = 2.0  # orientation action per radian of error
@@ -234,29 +232,3 @@ def run_expert(
         "seconds": time.perf_counter() - start,
         "phases_done": expert.index,
     }
-
-
-def main(argv: list[str] | None = None) -> None:
-    """Print the expert success table (task x robot) over ``--episodes`` seeds, without cameras."""
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--episodes", type=int, default=10)
-    parser.add_argument("--robots", nargs="+", default=["panda", "gr1"])
-    parser.add_argument("--tasks", nargs="+", default=list(TASKS))
-    parser.add_argument("--seed", type=int, default=0, help="first seed")
-    args = parser.parse_args(argv)
-    print(f"| task | {' | '.join(args.robots)} |")
-    print(f"|---|{'---|' * len(args.robots)}")
-    for task in args.tasks:
-        cells = []
-        for robot in args.robots:
-            env = TabletopEnv(task, robot=robot, cameras=())
-            runs = [run_expert(env, args.seed + i) for i in range(args.episodes)]
-            env.close()
-            wins = [r for r in runs if r["success"]]
-            mean = np.mean([r["steps"] for r in wins]) if wins else float("nan")
-            cells.append(f"{len(wins)}/{len(runs)} ({mean:.0f} steps)")
-        print(f"| {task} | {' | '.join(cells)} |", flush=True)
-
-
-if __name__ == "__main__":
-    main()
