@@ -24,8 +24,9 @@ def tiny_datasets(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]
 
 @pytest.fixture(autouse=True, scope="session")
 def _private_demo_cache(tmp_path_factory: pytest.TempPathFactory) -> None:
-    """Keep the demo-feature cache of every test out of the user's ~/.cache."""
+    """Keep the demo-feature and render-mesh caches of every test out of the user's ~/.cache."""
     os.environ["DCVLA_CACHE_DIR"] = str(tmp_path_factory.mktemp("demo_cache"))
+    os.environ["DCVLA_MESH_CACHE_DIR"] = str(tmp_path_factory.mktemp("mesh_cache"))
 
 
 @pytest.fixture

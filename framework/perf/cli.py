@@ -1,4 +1,4 @@
-"""``dcvla bench {train,infer,data,eval,serve,profile,peer}`` (registered by ``framework.cli``)."""
+"""``dcvla bench {train,infer,data,eval,serve,profile,peer,trees}`` (registered by ``framework.cli``)."""
 
 from __future__ import annotations
 
@@ -182,6 +182,37 @@ def _add_peer(bench: SubParsers) -> None:
     p.set_defaults(func=_cmd_peer)
 
 
+def _cmd_trees(args: argparse.Namespace) -> int:
+    from framework.perf.report import write_json
+    from framework.perf.trees import bench_trees
+
+    payload = bench_trees(
+        args.base, args.workload, args.rounds, args.task, args.size, args.slots, args.renders
+    )
+    rate = payload["units_per_minute"]
+    print(
+        f"{args.workload}: base {args.base} {rate['base']:.1f}/min, current tree {rate['current']:.1f}/min: "
+        f"{payload['speedup']:.2f}x (median of {args.rounds} alternating rounds each)"
+    )
+    write_json(args.out, payload)
+    return 0
+
+
+def _add_trees(bench: SubParsers) -> None:
+    p = add_command(
+        bench, "trees", help="one workload in a base commit's tree and this one, alternating: ratio"
+    )
+    p.add_argument("--base", required=True, help="the commit to compare with (e.g. the one before a change)")
+    p.add_argument("--workload", choices=["generate", "render"], default="generate", help="what to time")
+    p.add_argument("--rounds", type=int, default=3, help="runs per tree, alternating (default: 3)")
+    p.add_argument("--task", default="which_push_block", help="tabletop task (default: which_push_block)")
+    p.add_argument("--size", type=int, default=112, help="image size, px (default: 112)")
+    p.add_argument("--slots", type=int, default=2, help="generate: training and evaluation slots each")
+    p.add_argument("--renders", type=int, default=20, help="render: images per robot")
+    p.add_argument("--out", metavar="FILE.json", help="write the figures to this JSON file (atomically)")
+    p.set_defaults(func=_cmd_trees)
+
+
 def _common(p: argparse.ArgumentParser, batch: bool = True) -> None:
     p.add_argument("--quick", action="store_true", help="tiny sizes, a few iterations (what the tests run)")
     p.add_argument("--methods", nargs="+", metavar="NAME", help="methods to bench (default: see the command)")
@@ -196,7 +227,7 @@ def _common(p: argparse.ArgumentParser, batch: bool = True) -> None:
 
 
 def add_bench_command(parent: SubParsers) -> None:
-    """``dcvla bench train|infer|data|eval|serve|profile|peer [--quick] [--out FILE.json]``."""
+    """``dcvla bench train|infer|data|eval|serve|profile|peer|trees [--quick] [--out FILE.json]``."""
     bench = add_group(
         parent,
         "bench",
@@ -250,3 +281,4 @@ def add_bench_command(parent: SubParsers) -> None:
     )
     p.set_defaults(func=_cmd_serve)
     _add_peer(bench)
+    _add_trees(bench)

@@ -1,9 +1,12 @@
-"""Side-by-side cost of a camera image with the default and the fast offscreen rendering settings.
+"""Side-by-side cost of a camera image under the offscreen rendering settings, for the Panda and the GR1.
 
 ``python -m framework.benchmarks.tabletop.bench_render [--task pick_coke] [--size 128] [--rounds 5]``
-builds one env with MuJoCo's defaults (4x multisampling, mirror reflections) and one with
-``scene.FAST_RENDERING`` (neither), then alternates batches of renders between them so that both see the
-same machine load, and prints the per-image times and their ratio, for the Panda and the GR1.
+builds one env per setting and alternates batches of renders between them, so that all see the same machine
+load, then prints the median per-image times and their ratios to MuJoCo's defaults:
+
+* ``default``: 4x multisampling, mirror reflections, the robots' full visual meshes;
+* ``fast``: ``scene.FAST_RENDERING`` (no multisampling, no reflections);
+* ``fast+meshes``: also ``scene.SIMPLE_RENDER_MESHES`` (decimated visual meshes, ``render_meshes.py``).
 """
 
 from __future__ import annotations
@@ -14,17 +17,20 @@ from collections.abc import Sequence
 
 import numpy as np
 
+SETTINGS = {"default": (False, False), "fast": (True, False), "fast+meshes": (True, True)}
 
-def _env(task: str, robot: str, size: int, fast: bool):
+
+def _env(task: str, robot: str, size: int, fast: bool, meshes: bool):
     from framework.benchmarks.tabletop import scene
     from framework.benchmarks.tabletop.env import TabletopEnv
 
-    previous, scene.FAST_RENDERING = scene.FAST_RENDERING, fast
+    previous = scene.FAST_RENDERING, scene.SIMPLE_RENDER_MESHES
+    scene.FAST_RENDERING, scene.SIMPLE_RENDER_MESHES = fast, meshes
     try:
         env = TabletopEnv(task, robot=robot, cameras=("front",), image_size=size)
         env.reset(seed=0)
     finally:
-        scene.FAST_RENDERING = previous
+        scene.FAST_RENDERING, scene.SIMPLE_RENDER_MESHES = previous
     return env
 
 
@@ -36,21 +42,28 @@ def _time(env, renders: int) -> float:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Print default vs fast per-image render times and the speedup."""
+    """Print the per-image render times of each setting and their speedups over ``default``."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--task", default="pick_coke")
     parser.add_argument("--size", type=int, default=128)
     parser.add_argument("--rounds", type=int, default=5, help="alternating batches of 10 renders each")
     args = parser.parse_args(argv)
-    print(f"{'robot':6s} {'default ms':>11s} {'fast ms':>8s} {'speedup':>8s}")
+    print(
+        f"{'robot':6s} " + " ".join(f"{name + ' ms':>15s}" for name in SETTINGS) + "   speedups over default"
+    )
     for robot in ("panda", "gr1"):
-        envs = {fast: _env(args.task, robot, args.size, fast) for fast in (False, True)}
-        times: dict[bool, list[float]] = {False: [], True: []}
+        envs = {name: _env(args.task, robot, args.size, *flags) for name, flags in SETTINGS.items()}
+        times: dict[str, list[float]] = {name: [] for name in SETTINGS}
+        for env in envs.values():
+            _time(env, 2)  # warm-up
         for _ in range(args.rounds):
-            for fast, env in envs.items():
-                times[fast].append(_time(env, 10))
-        slow, quick = float(np.median(times[False])), float(np.median(times[True]))
-        print(f"{robot:6s} {1000 * slow:11.1f} {1000 * quick:8.1f} {slow / quick:7.2f}x")
+            for name, env in envs.items():
+                times[name].append(_time(env, 10))
+        medians = {name: float(np.median(t)) for name, t in times.items()}
+        ratios = ", ".join(
+            f"{name} {medians['default'] / m:.2f}x" for name, m in medians.items() if name != "default"
+        )
+        print(f"{robot:6s} " + " ".join(f"{1000 * m:15.1f}" for m in medians.values()) + f"   {ratios}")
         for env in envs.values():
             env.close()
     return 0

@@ -32,6 +32,7 @@ from framework.benchmarks.tabletop.layout import (
     yaw_quat,
 )
 from framework.benchmarks.tabletop.objects import LAPTOP_OPEN, SPECS, make_object
+from framework.benchmarks.tabletop.render_meshes import simplify_meshes_in_xml
 
 ARM_BASE_RAISE = 0.15  # a single arm's base is raised by this (its reset gripper hovers 19 cm up the table)
 
@@ -70,6 +71,9 @@ def look_at_quat(pos: Sequence[float], target: Sequence[float]) -> np.ndarray:
 # halves the cost of a camera image (side by side: `python -m framework.benchmarks.tabletop.bench_render`),
 # which dominates data generation and evaluation. Physics is untouched.
 FAST_RENDERING = True
+# Visual-only robot meshes decimated to at most a tenth of their faces (render_meshes.py): llvmpipe's cost
+# follows the triangles drawn; physics (collision meshes, inertias) is untouched.
+SIMPLE_RENDER_MESHES = True
 
 
 class TabletopScene(ManipulationEnv):
@@ -91,7 +95,12 @@ class TabletopScene(ManipulationEnv):
         super().__init__(robots=robots, **kwargs)
 
     def _initialize_sim(self, xml_string: str | None = None) -> None:
-        """Build the simulation, then turn off offscreen multisampling (see ``FAST_RENDERING``)."""
+        """Build the simulation, then turn off offscreen multisampling (see ``FAST_RENDERING``).
+
+        A scene that renders gets decimated visual meshes (see ``SIMPLE_RENDER_MESHES``).
+        """
+        if SIMPLE_RENDER_MESHES and self.has_offscreen_renderer:
+            xml_string = simplify_meshes_in_xml(xml_string or self.model.get_xml())
         super()._initialize_sim(xml_string)
         if FAST_RENDERING:
             self.sim.model.vis.quality.offsamples = 0  # read when the render context is created
