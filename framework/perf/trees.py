@@ -27,7 +27,9 @@ from typing import Any
 GENERATE = """
 import json, time
 from framework.benchmarks.tabletop.generate import EnvPool, GenerationConfig, Slot, make_slot
-cfg = GenerationConfig(tasks=({task!r},), episodes={slots}, eval_seeds={slots}, image_size={size}, vcodec="h264")
+cfg = GenerationConfig(
+    tasks=({task!r},), episodes={slots}, eval_seeds={slots}, image_size={size}, vcodec="h264"
+)
 envs = EnvPool({size})
 make_slot(cfg, Slot({task!r}, "train", 1000), envs)  # builds the envs (not timed)
 start = time.perf_counter()
