@@ -5,7 +5,7 @@ contacts amplify it), so no test here hinges on one seed: an expert passes if on
 ``ATTEMPTS`` seeds succeeds (an expert at the 95 % target fails that with probability 0.05 ** ATTEMPTS), and
 the same holds with the initial state perturbed by 1e-6, this machine's stand-in for another CPU. The
 success rates themselves are measured by ``dcvla benchmark experts tabletop --seeds 20`` (the ``slow`` test
-below runs it and checks the 95 % target).
+below runs it and checks every expert but the one named below the 95 % target keeps 17 of 20).
 """
 
 from __future__ import annotations
@@ -16,16 +16,19 @@ import pytest
 pytest.importorskip("robosuite")
 
 from framework.benchmarks.tabletop.env import TabletopEnv
-from framework.benchmarks.tabletop.expert_table import TARGET_RATE, demonstrator, expert_table, measure_cell
+from framework.benchmarks.tabletop.expert_table import demonstrator, expert_table, measure_cell
 from framework.benchmarks.tabletop.experts import make_expert, perturb_state, run_expert
 from framework.benchmarks.tabletop.plans import make_plan
 from framework.benchmarks.tabletop.tasks import TASKS
 
 ATTEMPTS = 3  # seeds an expert may use to show one success
 PERTURB = 1e-6  # initial-state perturbation standing in for another CPU's rounding
-# below the 95 % target over 20 seeds (dcvla benchmark experts tabletop --seeds 20), with why: docs in the
-# tabletop README, "Scripted experts"
-BELOW_TARGET = {("stack_blocks", "gr1"), ("place_block_on_plate", "gr1")}
+# below the 95 % target over 20 perturbed seeds (dcvla benchmark experts tabletop --seeds 20 --perturb 1e-6:
+# 11/20), with why in the tabletop README, "Experts": the GR1's opening hand sweeps the top block off
+BELOW_TARGET = {("stack_blocks", "gr1")}
+# the slow check's floor: 17 of 20, so that one machine's unlucky seed or two at a 95 % expert does not fail
+# it (P(<= 16 of 20 | p = 0.95) = 1.6 %); the table itself is the measurement
+SLOW_FLOOR = 0.85
 
 
 def test_every_task_has_a_plan():
@@ -95,7 +98,7 @@ def test_expert_table_counts_the_episodes_it_ran():
 @pytest.mark.slow
 def test_every_expert_reaches_the_target_rate_under_perturbation():
     table = expert_table(seeds=20, perturb=PERTURB, workers=2, progress=False)
-    below = {(c["task"], c["robot"]) for c in table["cells"] if c["rate"] < TARGET_RATE}
+    below = {(c["task"], c["robot"]) for c in table["cells"] if c["rate"] < SLOW_FLOOR}
     assert below <= BELOW_TARGET, table["cells"]
 
 
