@@ -7,7 +7,7 @@ current tree by turns (``--rounds`` each, base first), each run a fresh ``python
 only APIs both trees have, and prints one JSON object with ``seconds`` and ``units``. Workloads:
 
 * ``generate``: tabletop data generation, ``make_slot`` over ``--slots`` training slots and as many
-  evaluation slots of ``--task`` at ``--size`` px (physics-only probes, rendered replays, retries: what
+  evaluation slots of ``--task`` at ``--size`` px (rendered rollouts, retries: what
   ``dcvla data generate`` does per slot, without the encoding); units: slots.
 * ``render``: ``--renders`` front-camera images of ``--task`` for the Panda and the GR1 at ``--size`` px;
   units: images.

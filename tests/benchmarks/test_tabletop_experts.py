@@ -111,3 +111,24 @@ def test_expert_reports_done():
         env.step(expert.act())
     assert expert.done
     env.close()
+
+
+def test_benchmark_experts_cli(tmp_path, capsys):
+    import json
+
+    from framework.cli import main
+
+    out = tmp_path / "experts.json"
+    argv = ["benchmark", "experts", "tabletop", "--seeds", "1", "--tasks", "press_button", "--no-progress"]
+    assert main([*argv, "--json", "--out", str(out)]) == 0
+    printed = json.loads(capsys.readouterr().out)
+    assert printed == json.loads(out.read_text())
+    assert [(c["task"], c["robot"], c["trials"]) for c in printed["cells"]] == [
+        ("press_button", "panda", 1),
+        ("press_button", "gr1", 1),
+    ]
+    assert main(argv) == 0
+    assert "press_button" in capsys.readouterr().out
+    # a benchmark without scripted experts refuses by name
+    assert main(["benchmark", "experts", "robocasa_dc", "--seeds", "1"]) != 0
+    assert "RoboCasaBenchmark has no scripted experts" in capsys.readouterr().err

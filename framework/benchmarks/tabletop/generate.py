@@ -19,11 +19,11 @@ Output layout (``out``)::
     benchmark.json       the generation settings, the datasets and the experts' success counts
 
 How an episode is made (a *slot*: task, split, index): candidate seeds are derived from the generation
-seed, the task, the split and the index, and tried in turn. For each candidate the Panda expert runs first
-without cameras (physics only, fast); if it succeeds, the GR1 expert runs from the Panda's initial object
-state; only when both succeed are the episodes rendered, by replaying the same seeds with the cameras on
-(MuJoCo is deterministic and rendering does not touch the physics, so the rendered rollout is the probed
-one; a disagreement is reported, not hidden). Failed episodes are counted and never written.
+seed, the task, the split and the index, and tried in turn. For each candidate the Panda expert runs with
+its cameras on; if it succeeds, the GR1 expert runs from the Panda's initial object state with the demo
+camera on; the slot keeps the first candidate both solve. Failed episodes are counted and never written.
+(Until issue 31 each candidate was first probed physics-only and the successful ones replayed with cameras:
+with experts at 95-100 % the probes cost a third of a slot and saved only the rare failed renders.)
 
 Resuming: every finished slot is written atomically to ``out/.staging/`` (one compressed ``.npz`` each,
 failures included), so a killed run restarts where it stopped and, because each slot depends only on the
@@ -273,7 +273,7 @@ class SlotResult:
 def make_slot(
     config: GenerationConfig, slot: Slot, envs: EnvPool
 ) -> tuple[SlotResult, dict[str, np.ndarray]]:
-    """Find a seed both experts solve, then render the slot's episodes.
+    """Find a seed both experts solve, rendering each candidate's episodes as it runs.
 
     Returns:
         The result and the arrays to stage (empty when the slot failed): ``robot/...`` keys for a training
@@ -291,42 +291,30 @@ def make_slot(
     for attempt in range(config.max_attempts):
         seed = candidate_seed(config, slot, attempt)
         trials["panda"] += 1
-        panda = rollout(envs.get(slot.task, "panda", ()), seed)
+        if slot.split == "train":
+            panda = rollout(envs.get(slot.task, "panda", ROBOT_CAMERAS), seed)
+        else:  # the same-embodiment demo of an evaluation seed, re-coloured (the policy never sees it)
+            panda = rollout(envs.get(slot.task, "panda", (demo_cam,), randomize=True), seed)
         if not panda.success:
             continue
         successes["panda"] += 1
         trials["demo"] += 1
-        human = rollout(envs.get(slot.task, demo_robot, ()), seed, panda.initial_state)
-        if not human.success:
+        demo = rollout(envs.get(slot.task, demo_robot, (demo_cam,)), seed, panda.initial_state)
+        if not demo.success:
             continue
         successes["demo"] += 1
         arrays: dict[str, np.ndarray] = {}
         if slot.split == "train":
-            robot = rollout(envs.get(slot.task, "panda", ROBOT_CAMERAS), seed)
-            _check_replay(slot, seed, "panda", panda, robot)
-            arrays.update(_pack("robot", robot))
+            arrays.update(_pack("robot", panda))
             # the same-embodiment demo: the episode itself, seen by the task's demo camera (no new render)
-            own = dataclasses.replace(robot, images={demo_cam: robot.images[demo_cam]})
+            own = dataclasses.replace(panda, images={demo_cam: panda.images[demo_cam]})
             arrays.update(_pack("panda_demo", own, {demo_cam: DEMO_KEY}))
         else:
-            same = rollout(envs.get(slot.task, "panda", (demo_cam,), randomize=True), seed)
-            _check_replay(slot, seed, "panda", panda, same)
-            arrays.update(_pack("panda_demo", same, {demo_cam: DEMO_KEY}))
-        demo = rollout(envs.get(slot.task, demo_robot, (demo_cam,)), seed, panda.initial_state)
-        _check_replay(slot, seed, demo_robot, human, demo)
+            arrays.update(_pack("panda_demo", panda, {demo_cam: DEMO_KEY}))
         arrays.update(_pack("gr1", demo, {demo_cam: DEMO_KEY}, video_only=True))
         lengths = {k.split("/")[0]: len(v) for k, v in arrays.items() if k.endswith(f"/{DEMO_KEY}")}
         return SlotResult(slot, seed, trials, successes, lengths, time.perf_counter() - start), arrays
     return SlotResult(slot, None, trials, successes, {}, time.perf_counter() - start), {}
-
-
-def _check_replay(slot: Slot, seed: int, robot: str, probe: Rollout, rendered: Rollout) -> None:
-    if rendered.success != probe.success or len(rendered.actions) != len(probe.actions):
-        raise RuntimeError(
-            f"{slot.name} (seed {seed}, {robot}): the rendered replay differs from the physics-only run "
-            f"(success {probe.success} -> {rendered.success}, {len(probe.actions)} -> "
-            f"{len(rendered.actions)} steps); rendering must not change the simulation"
-        )
 
 
 def _pack(
