@@ -1,0 +1,58 @@
+# Quickstart size search, candidate A (issue 31, docs/quickstart_size.md): the which_push demo-needed family at
+# 64 px, 10 Panda episodes per task with paired GR1 demos, 30 held-out seeds per task, 1500 steps of batch 16
+# with a checkpoint every 300 steps, SeeTraceAct and no_demo. Success against training steps:
+#
+#   dcvla run experiments/tabletop/quickstart_size_which_push.yaml            # train both, evaluate the last step
+#   dcvla eval outputs/quickstart_size_which_push/method=<m> --checkpoint 600 # a curve point
+#   dcvla analyze learning outputs/quickstart_size_which_push/method=*        # the curve
+name: quickstart_size_which_push
+description: quickstart size search, which_push family at 64 px, SeeTraceAct and no_demo, checkpoints every 300 steps
+output_dir: outputs
+
+backbone:
+  type: gr00t_n15
+  size: small
+  tune_llm: true
+  tune_visual: true
+  attn_implementation: eager
+
+data:
+  benchmark:
+    type: tabletop
+    split: demo_needed
+    tasks: [which_push_block, which_push_can]
+    episodes: 10
+    eval_seeds: 30
+    image_size: 64
+    workers: 1
+    vcodec: h264
+    demos: cross
+  cameras: [observation.images.front, observation.images.side, observation.images.wrist]
+  num_workers: 0
+
+train:
+  steps: 1500
+  batch_size: 16
+  lr: 3.0e-4
+  warmup_steps: 100
+  mixed_precision: bf16
+  log_every: 50
+  checkpoint_every: 300
+  keep_checkpoints: 10
+
+eval:
+  executed_steps: 8
+  workers: 1
+  videos_per_task: 1
+
+grid:
+  method:
+    method:
+      - {type: no_demo}
+      - {type: seetraceact, encoder_size: small, num_frames: 16, trace_cameras: [front, side]}
+
+table:
+  kind: main
+  rows: method
+  ours: seetraceact
+  title: which_push at 64 px, 10 episodes per task, held-out seeds (a demo-blind policy reaches at most half its push success)
