@@ -17,7 +17,7 @@ pytest.importorskip("robosuite")
 
 from framework.benchmarks.tabletop.env import TabletopEnv
 from framework.benchmarks.tabletop.expert_table import demonstrator, expert_table, measure_cell
-from framework.benchmarks.tabletop.experts import make_expert, perturb_state, run_expert
+from framework.benchmarks.tabletop.experts import make_expert, run_expert
 from framework.benchmarks.tabletop.plans import make_plan
 from framework.benchmarks.tabletop.tasks import TASKS
 
@@ -68,11 +68,11 @@ def test_gr1_or_substitute_expert_succeeds(task, perturb):
     _succeeds(task, demonstrator(task), perturb)
 
 
-def test_perturb_state_moves_every_position_by_at_most_its_scale():
+def test_perturb_positions_moves_every_position_by_at_most_its_scale():
     env = TabletopEnv("pick_block", cameras=())
     env.reset(seed=0)
     before = env.scene.sim.data.qpos.copy()
-    perturb_state(env, 1e-6, np.random.default_rng(0))
+    env.perturb_positions(1e-6, np.random.default_rng(0))
     delta = env.scene.sim.data.qpos - before
     env.close()
     assert np.all(np.abs(delta) <= 1e-6)

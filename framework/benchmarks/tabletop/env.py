@@ -283,6 +283,19 @@ class TabletopEnv(gym.Env):
         sim.forward()
         self._raw = self.scene._get_observations(force_update=True)
 
+    def perturb_positions(self, scale: float, rng: np.random.Generator) -> None:
+        """Add uniform noise in [-scale, scale] to every position coordinate of the simulator.
+
+        Robot joints, objects' free joints and articulations alike; the derived state is recomputed. What
+        another CPU's floating point does to a contact-rich rollout: MuJoCo is bit-exact on one machine, but
+        another instruction set rounds differently and contacts amplify the difference, so ~1e-6 shows on one
+        machine the spread of outcomes a seed has across machines.
+        """
+        sim = self.scene.sim
+        sim.data.qpos[:] = sim.data.qpos + rng.uniform(-scale, scale, sim.data.qpos.shape)
+        sim.forward()
+        self._raw = self.scene._get_observations(force_update=True)
+
     def eef_pos(self) -> np.ndarray:
         """World position (3,) of the end effector (the gripper's / right hand's grip site)."""
         return np.array(self.scene.sim.data.get_site_xpos(GRIP_SITE))

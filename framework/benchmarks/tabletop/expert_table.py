@@ -3,7 +3,7 @@
 The generator keeps only episodes both experts solve and retries another seed otherwise, so a weak expert
 costs generation time and biases the layouts it keeps; this table says how often each one succeeds. With
 ``perturb`` every episode's initial positions get a uniform perturbation of that size (~1e-6: what another
-CPU's floating point does to a contact-rich rollout, :func:`experts.perturb_state`), so that one machine
+CPU's floating point does to a contact-rich rollout, ``TabletopEnv.perturb_positions``), so that one machine
 shows the spread a seed has across machines.
 """
 

@@ -186,21 +186,6 @@ def make_expert(env: TabletopEnv) -> Expert:
     return GR1Expert(env) if env.robot == "gr1" else PandaExpert(env)
 
 
-def perturb_state(env: TabletopEnv, scale: float, rng: np.random.Generator) -> None:
-    """Add uniform noise in [-scale, scale] to every position coordinate of the simulator.
-
-    Robot joints, objects' free joints and articulations alike; the derived state is recomputed.
-
-    What another CPU's floating point does to a contact-rich rollout: MuJoCo is bit-exact on one machine,
-    but another instruction set rounds differently, and the difference grows through contacts. A perturbation
-    of ~1e-6 shows on one machine the spread of outcomes a seed has across machines.
-    """
-    sim = env.scene.sim
-    sim.data.qpos[:] = sim.data.qpos + rng.uniform(-scale, scale, sim.data.qpos.shape)
-    sim.forward()
-    env._raw = env.scene._get_observations(force_update=True)
-
-
 def run_expert(
     env: TabletopEnv, seed: int, max_steps: int | None = None, perturb: float = 0.0
 ) -> dict[str, Any]:
@@ -210,13 +195,13 @@ def run_expert(
         env: The environment (any robot; cameras are rendered if it has them).
         seed: Its reset seed (the object layout).
         max_steps: Step limit (default: the task's).
-        perturb: Scale of a uniform perturbation of the initial positions (:func:`perturb_state`; 0: none),
-            drawn from ``seed``.
+        perturb: Scale of a uniform perturbation of the initial positions
+            (:meth:`TabletopEnv.perturb_positions`; 0: none), drawn from ``seed``.
     """
     start = time.perf_counter()
     obs, _ = env.reset(seed=seed)
     if perturb > 0:
-        perturb_state(env, perturb, np.random.default_rng([seed, 7]))
+        env.perturb_positions(perturb, np.random.default_rng([seed, 7]))
     expert = make_expert(env)
     limit = max_steps or env.spec_task.max_steps
     success, steps = False, 0
