@@ -30,6 +30,6 @@ train:
   batch_size: 16
   lr: 3.0e-4
   warmup_steps: 100
-  mixed_precision: bf16
+  mixed_precision: auto  # bf16 where the CPU/GPU has it natively (AMX, AVX512-BF16), fp32 elsewhere
   log_every: 10
   checkpoint_every: 500

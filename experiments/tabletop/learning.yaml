@@ -38,7 +38,7 @@ train:
   batch_size: 16
   lr: 3.0e-4
   warmup_steps: 200
-  mixed_precision: bf16
+  mixed_precision: auto  # bf16 where the CPU/GPU has it natively (AMX, AVX512-BF16), fp32 elsewhere
   log_every: 50
   checkpoint_every: 750  # checkpoints kept for the success-vs-steps curve
   keep_checkpoints: 10

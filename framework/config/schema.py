@@ -73,7 +73,9 @@ class TrainConfig(StrictModel):
     warmup_steps: int = Field(2_500, ge=0)  # linear warmup from 0 to `lr`
     scheduler: Literal["cosine", "constant"] = "cosine"  # decay after warmup (cosine to 0 at `steps`)
     grad_clip: float | None = Field(1.0, gt=0)  # max global grad norm (None: no clipping)
-    mixed_precision: Literal["no", "bf16"] = "no"  # bf16 autocast (also ~5x faster matmuls on AMX CPUs)
+    # bf16 autocast; "auto": bf16 where the device multiplies bf16 natively (bf16 CUDA GPUs, CPUs with AMX
+    # or AVX512-BF16), fp32 elsewhere (an AVX2-only CPU emulates bf16 ~10-30x slower; training/precision.py)
+    mixed_precision: Literal["no", "bf16", "auto"] = "no"
     seed: int = 0  # seeds model init, data order and flow-matching noise
     log_every: int = Field(10, ge=1)  # steps between metrics-log lines
     checkpoint_every: int = Field(1_000, ge=1)  # steps between checkpoints (the last step always saves)

@@ -187,7 +187,15 @@ def _cmd_trees(args: argparse.Namespace) -> int:
     from framework.perf.trees import bench_trees
 
     payload = bench_trees(
-        args.base, args.workload, args.rounds, args.task, args.size, args.slots, args.renders
+        args.base,
+        args.workload,
+        args.rounds,
+        args.task,
+        args.size,
+        args.slots,
+        args.renders,
+        args.method,
+        args.steps,
     )
     rate = payload["units_per_minute"]
     print(
@@ -203,12 +211,16 @@ def _add_trees(bench: SubParsers) -> None:
         bench, "trees", help="one workload in a base commit's tree and this one, alternating: ratio"
     )
     p.add_argument("--base", required=True, help="the commit to compare with (e.g. the one before a change)")
-    p.add_argument("--workload", choices=["generate", "render"], default="generate", help="what to time")
+    p.add_argument(
+        "--workload", choices=["generate", "render", "train"], default="generate", help="what to time"
+    )
     p.add_argument("--rounds", type=int, default=3, help="runs per tree, alternating (default: 3)")
     p.add_argument("--task", default="which_push_block", help="tabletop task (default: which_push_block)")
     p.add_argument("--size", type=int, default=112, help="image size, px (default: 112)")
     p.add_argument("--slots", type=int, default=2, help="generate: training and evaluation slots each")
     p.add_argument("--renders", type=int, default=20, help="render: images per robot")
+    p.add_argument("--method", default="no_demo", help="train: a method of demo_needed.yaml's grid")
+    p.add_argument("--steps", type=int, default=3, help="train: steps per run, the first not counted")
     p.add_argument("--out", metavar="FILE.json", help="write the figures to this JSON file (atomically)")
     p.set_defaults(func=_cmd_trees)
 

@@ -11,6 +11,11 @@ only APIs both trees have, and prints one JSON object with ``seconds`` and ``uni
   ``dcvla data generate`` does per slot, without the encoding); units: slots.
 * ``render``: ``--renders`` front-camera images of ``--task`` for the Panda and the GR1 at ``--size`` px;
   units: images.
+* ``train``: ``dcvla train``'s loop (:func:`framework.training.loop.train`) for ``--steps`` steps of
+  ``--method`` with the backbone, method and ``train:`` sections of the tree's own
+  ``experiments/tabletop/demo_needed.yaml`` (its precision included), on a synthetic dataset at that file's
+  image size and cameras instead of the generated benchmark; the first step (warm-up) is not counted;
+  units: samples.
 """
 
 from __future__ import annotations
@@ -55,7 +60,46 @@ for env in envs:
 print(json.dumps({{"seconds": time.perf_counter() - start, "units": 2 * {renders}}}))
 """
 
-WORKLOADS = {"generate": GENERATE, "render": RENDER}
+TRAIN = """
+import json, tempfile
+from pathlib import Path
+import yaml
+from framework.config.loader import load_experiment
+from framework.training.loop import train
+raw = yaml.safe_load(Path("experiments/tabletop/demo_needed.yaml").read_text())
+method = next(m for m in raw["grid"]["method"]["method"] if m["type"] == {method!r})
+data_dir = Path(tempfile.gettempdir()) / "dcvla_bench_trees_train" / "data_{{}}".format(Path.cwd().name)
+with tempfile.TemporaryDirectory() as tmp:
+    exp = {{
+        "name": "bench_trees_train",
+        "output_dir": tmp,
+        "backbone": raw["backbone"],
+        "method": method,
+        "data": {{
+            "dataset": str(data_dir / "robot"),
+            "demo_dataset": str(data_dir / "demo"),
+            "synthetic": {{
+                "num_tasks": 2, "episodes_per_task": 3, "image_size": raw["data"]["benchmark"]["image_size"]
+            }},
+            "cameras": raw["data"]["cameras"],
+            "num_workers": 0,
+        }},
+        "train": {{
+            **raw["train"], "steps": {steps}, "warmup_steps": 0, "log_every": 1, "checkpoint_every": 10**6
+        }},
+    }}
+    path = Path(tmp) / "exp.yaml"
+    path.write_text(yaml.safe_dump(exp, sort_keys=False))
+    (run,) = load_experiment(path)
+    train(run, Path(tmp) / "run", progress=False)
+    lines = [json.loads(x) for x in (Path(tmp) / "run" / "metrics.jsonl").read_text().splitlines()]
+batch = exp["train"]["batch_size"]
+seconds = sum(batch / r["samples_per_s"] for r in lines[1:])
+print(json.dumps({{"seconds": seconds, "units": batch * (len(lines) - 1),
+                  "mixed_precision": exp["train"].get("mixed_precision", "no")}}))
+"""
+
+WORKLOADS = {"generate": GENERATE, "render": RENDER, "train": TRAIN}
 
 
 def _run_in(tree: Path, code: str) -> dict[str, Any]:
@@ -77,6 +121,8 @@ def bench_trees(
     size: int = 112,
     slots: int = 2,
     renders: int = 20,
+    method: str = "no_demo",
+    steps: int = 3,
     repo: Path | None = None,
 ) -> dict[str, Any]:
     """Time ``workload`` in ``base``'s tree and the current one, alternating; returns medians and ratio.
@@ -89,7 +135,11 @@ def bench_trees(
     if workload not in WORKLOADS:
         raise ValueError(f"unknown workload {workload!r}; known: {', '.join(WORKLOADS)}")
     repo = repo or Path(__file__).resolve().parents[2]
-    code = WORKLOADS[workload].format(task=task, size=size, slots=slots, renders=renders)
+    if workload == "train" and steps < 2:
+        raise ValueError(f"--steps: the train workload needs at least 2 (the first is warm-up), got {steps}")
+    code = WORKLOADS[workload].format(
+        task=task, size=size, slots=slots, renders=renders, method=method, steps=steps
+    )
     with tempfile.TemporaryDirectory(prefix="dcvla_base_") as tmp:
         base_tree = Path(tmp) / "tree"
         subprocess.run(
@@ -114,7 +164,15 @@ def bench_trees(
     return {
         "workload": workload,
         "base": base,
-        "settings": {"task": task, "size": size, "slots": slots, "renders": renders, "rounds": rounds},
+        "settings": {
+            "task": task,
+            "size": size,
+            "slots": slots,
+            "renders": renders,
+            "method": method,
+            "steps": steps,
+            "rounds": rounds,
+        },
         "rounds": runs,
         "units_per_minute": rate,
         "speedup": rate["current"] / rate["base"],

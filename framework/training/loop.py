@@ -70,6 +70,7 @@ from framework.rundir.layout import (
 from framework.rundir.trackers import Trackers, build_trackers
 from framework.training.data import TrainingData, build_training_data
 from framework.training.plots import plot_metrics
+from framework.training.precision import make_accelerator, resolve_mixed_precision, training_device_type
 from framework.training.sampler import ResumableSampler
 from framework.training.schedule import make_scheduler
 
@@ -261,14 +262,12 @@ def _train_attempt(
     run: Run, run_dir: Path, resume_from: Path | None, progress: bool, attempt: Attempt
 ) -> TrainResult:
     """The body of :func:`train` once its run directory is prepared; keeps ``attempt`` current."""
-    from accelerate import Accelerator
     from tqdm.auto import tqdm
 
     cfg = run.config
     tcfg = cfg.train
-    accelerator = Accelerator(
-        mixed_precision=tcfg.mixed_precision, cpu=tcfg.device == "cpu", step_scheduler_with_optimizer=False
-    )
+    precision = resolve_mixed_precision(tcfg.mixed_precision, training_device_type(tcfg.device))
+    accelerator = make_accelerator(precision, cpu=tcfg.device == "cpu", step_scheduler_with_optimizer=False)
     if tcfg.batch_size % accelerator.num_processes:
         raise InvalidInputError(
             f"train.batch_size ({tcfg.batch_size}) must be divisible by the number of processes "
@@ -333,7 +332,12 @@ def _train_attempt(
                 **({"rng_per_process": per_process} if per_process is not None else {}),
                 "samples_consumed_per_process": step * per_process_batch,
             }
-            meta = {"run": run.name, "normalizer": data.normalizer.to_dict(), **data.describe()}
+            meta = {
+                "run": run.name,
+                "normalizer": data.normalizer.to_dict(),
+                "mixed_precision": precision,  # what train.mixed_precision resolved to on this machine
+                **data.describe(),
+            }
             path = save_checkpoint(
                 run_dir,
                 step,

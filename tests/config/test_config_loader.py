@@ -94,7 +94,7 @@ def test_wrong_types_in_method_and_literal(write, minimal, registries):
     assert dict(error.errors) == {
         "method.use_head": "wrong type (expected bool (true/false), got str 'yes')",
         "method.layers[1]": "wrong type (expected int, got str 'x')",
-        "train.mixed_precision": "invalid value (expected 'no' or 'bf16', got str 'bf17')",
+        "train.mixed_precision": "invalid value (expected 'no', 'bf16' or 'auto', got str 'bf17')",
         "output_dir": "wrong type (expected str, got int 3)",
     }
     lines = str(error).splitlines()
