@@ -82,8 +82,17 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     from framework.perf.report import write_json
 
     cfg = EvalBenchConfig.quick_config() if args.quick else EvalBenchConfig()
-    if args.size:
-        cfg = EvalBenchConfig(**{**cfg.__dict__, "size": args.size})
+    overrides = {
+        field: value
+        for field, value in (
+            ("size", args.size),
+            ("eval_seeds", args.eval_seeds),
+            ("rounds", args.rounds),
+            ("max_steps", args.max_steps),
+        )
+        if value is not None
+    }
+    cfg = EvalBenchConfig(**{**cfg.__dict__, **overrides})
     payload = _run(args, lambda work: run_eval_bench(cfg, work))
     print_eval(payload)
     write_json(args.out, payload)
@@ -276,6 +285,9 @@ def add_bench_command(parent: SubParsers) -> None:
     )
     p.add_argument("--quick", action="store_true", help="tiny sizes, one round (what the tests run)")
     p.add_argument("--size", choices=["tiny", "small"], help="backbone size of the policy (default: small)")
+    p.add_argument("--eval-seeds", type=int, help="episodes per round (default 4)")
+    p.add_argument("--rounds", type=int, help="rounds per worker count (default 2; the median is reported)")
+    p.add_argument("--max-steps", type=int, help="step limit of every episode (default 96)")
     p.add_argument("--work-dir", help="keep the benchmark and the run here (default: a temporary directory)")
     p.add_argument("--out", metavar="FILE.json", help="write the figures to this JSON file (atomically)")
     p.set_defaults(func=_cmd_eval)
