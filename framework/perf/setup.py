@@ -17,7 +17,8 @@ import torch
 
 from framework.core.registry import METHODS
 
-# Method fields at the `small` backbone size: the CPU-size settings of experiments/quickstart.yaml.
+# Method fields at the `small` backbone size: the CPU-size settings of experiments/tabletop/demo_needed.yaml
+# (those of the quickstart until it moved to the `tiny` backbone).
 SMALL_METHODS: dict[str, dict[str, Any]] = {
     "vid2robot": {"num_frames": 16, "embed_dim": 128},
     "uniskill": {"isd_size": "tiny", "skill_interval": 20},

@@ -91,11 +91,13 @@ def test_gpu_check_script_calls_the_module() -> None:
 @pytest.mark.slow  # generates a small tabletop benchmark (~45 s) and starts worker processes
 def test_bench_eval_quick(tmp_path: Path) -> None:
     out = tmp_path / "eval.json"
-    assert main(["bench", "eval", "--quick", "--work-dir", str(tmp_path / "work"), "--out", str(out)]) == 0
+    args = ["--eval-seeds", "3", "--max-steps", "12", "--work-dir", str(tmp_path / "work"), "--out", str(out)]
+    assert main(["bench", "eval", "--quick", *args]) == 0
     payload = json.loads(out.read_text())
     assert set(payload["workers"]) == {"1", "2"} and payload["speedup"] > 0
-    for figures in payload["workers"].values():
-        assert figures["steps"] == 2 * 16 and figures["steps_per_s"] > 0 and figures["round_s"] > 0
+    assert (payload["config"]["eval_seeds"], payload["config"]["max_steps"]) == (3, 12)
+    for figures in payload["workers"].values():  # an untrained policy runs every episode to the limit
+        assert figures["steps"] == 3 * 12 and figures["steps_per_s"] > 0 and figures["round_s"] > 0
 
 
 def _finite(*values: float) -> None:
