@@ -6,7 +6,10 @@
 # batch 16, each method evaluated on the same 60 held-out episodes conditioned on each seed's GR1 demo. A
 # policy that ignores its demo succeeds on at most half of its pushes.
 #
-#   dcvla run experiments/tabletop/which_push_tiny.yaml --jobs 2     # ~45 min on 2 cores (docs/quickstart_size.md)
+#   dcvla run experiments/tabletop/which_push_tiny.yaml --jobs 2     # 45.5 min on 2 cores from a fresh clone
+#
+# Measured (docs/quickstart_size.md): no_demo 16/60 = 26.7% [17.1, 39.0], Vid2Robot 11.7%, UniSkill 40.0%,
+# ViVLA 45/60 = 75.0% [62.8, 84.2], SeeTraceAct 39/60 = 65.0% [52.4, 75.8].
 #
 # It is what experiments/quickstart.yaml would be without the 30-minute budget; the quickstart runs the same
 # data and methods for fewer steps.
