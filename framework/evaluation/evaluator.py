@@ -26,6 +26,7 @@ from typing import TYPE_CHECKING, Any
 
 from framework.config.schema import EvalConfig
 from framework.core.benchmark import benchmark_for
+from framework.core.device import resolve_auto_device
 from framework.core.errors import EvaluationInterrupted, InvalidInputError
 from framework.core.signals import StopFlag, signals_to_flag
 from framework.evaluation import records as rec
@@ -46,14 +47,6 @@ def merge_eval_config(base: EvalConfig, overrides: EvalConfig | None) -> EvalCon
     if overrides is None:
         return base
     return base.model_copy(update={k: getattr(overrides, k) for k in overrides.model_fields_set})
-
-
-def _device(name: str) -> str:
-    if name != "auto":
-        return name
-    import torch
-
-    return "cuda" if torch.cuda.is_available() else "cpu"
 
 
 def evaluate(
@@ -129,7 +122,9 @@ def evaluate(
     source_path = run_dir if checkpoint is None else _checkpoint_path(run_dir, checkpoint)
     eval_dir = rec.eval_dir_of(run_dir, checkpoint, swapped_demos)
     if policy is None:
-        policy = BatchedPolicy.from_run(source_path, _device(cfg.device), seed=cfg.seed, demo_cache_dir=cache)
+        policy = BatchedPolicy.from_run(
+            source_path, resolve_auto_device(cfg.device), seed=cfg.seed, demo_cache_dir=cache
+        )
     meta = policy.meta
     if cfg.executed_steps > policy.action_horizon:
         raise InvalidInputError(

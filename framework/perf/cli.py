@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import tempfile
 from pathlib import Path
 from typing import Any
@@ -92,7 +93,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         )
         if value is not None
     }
-    cfg = EvalBenchConfig(**{**cfg.__dict__, **overrides})
+    cfg = dataclasses.replace(cfg, **overrides)
     payload = _run(args, lambda work: run_eval_bench(cfg, work))
     print_eval(payload)
     write_json(args.out, payload)
@@ -198,13 +199,13 @@ def _cmd_trees(args: argparse.Namespace) -> int:
     payload = bench_trees(
         args.base,
         args.workload,
-        args.rounds,
-        args.task,
-        args.size,
-        args.slots,
-        args.renders,
-        args.method,
-        args.steps,
+        rounds=args.rounds,
+        task=args.task,
+        size=args.size,
+        slots=args.slots,
+        renders=args.renders,
+        method=args.method,
+        steps=args.steps,
     )
     rate = payload["units_per_minute"]
     print(

@@ -44,6 +44,7 @@ import yaml
 
 from framework.config.loader import Run, dump_config
 from framework.core.atomic import atomic_write_text
+from framework.core.device import resolve_auto_device
 from framework.core.errors import InvalidInputError, NonFiniteLossError, TrainingInterrupted
 from framework.core.shard import BatchShard
 from framework.core.signals import signals_to_flag
@@ -70,7 +71,7 @@ from framework.rundir.layout import (
 from framework.rundir.trackers import Trackers, build_trackers
 from framework.training.data import TrainingData, build_training_data
 from framework.training.plots import plot_metrics
-from framework.training.precision import make_accelerator, resolve_mixed_precision, training_device_type
+from framework.training.precision import make_accelerator, resolve_mixed_precision
 from framework.training.sampler import ResumableSampler
 from framework.training.schedule import make_scheduler
 
@@ -266,7 +267,7 @@ def _train_attempt(
 
     cfg = run.config
     tcfg = cfg.train
-    precision = resolve_mixed_precision(tcfg.mixed_precision, training_device_type(tcfg.device))
+    precision = resolve_mixed_precision(tcfg.mixed_precision, resolve_auto_device(tcfg.device))
     accelerator = make_accelerator(precision, cpu=tcfg.device == "cpu", step_scheduler_with_optimizer=False)
     if tcfg.batch_size % accelerator.num_processes:
         raise InvalidInputError(

@@ -33,19 +33,13 @@ def cuda_has_bf16() -> bool:
     return bool(torch.cuda.is_available() and torch.cuda.is_bf16_supported())
 
 
-def training_device_type(device: str) -> str:
-    """The device type training will run on for ``train.device`` (``auto``: CUDA when available)."""
-    if device == "auto":
-        return "cuda" if torch.cuda.is_available() else "cpu"
-    return device
-
-
 def resolve_mixed_precision(setting: str, device_type: str) -> str:
     """Accelerate's ``mixed_precision`` (``"no"`` or ``"bf16"``) for a ``train.mixed_precision`` setting.
 
     Args:
         setting: ``train.mixed_precision``: ``"no"``, ``"bf16"`` or ``"auto"``.
-        device_type: ``"cpu"`` or ``"cuda"`` (:func:`training_device_type`).
+        device_type: ``"cpu"`` or ``"cuda"`` (``train.device`` through
+            :func:`framework.core.device.resolve_auto_device`).
 
     Returns:
         ``"bf16"`` for ``bf16``, and for ``auto`` where the device has native bf16; ``"no"`` otherwise.

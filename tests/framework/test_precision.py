@@ -9,6 +9,7 @@ import pytest
 import torch
 
 from framework.config.loader import load_experiment
+from framework.core.device import resolve_auto_device
 from framework.training import precision
 from framework.training.loop import train
 from tests.helpers import write_experiment
@@ -65,8 +66,8 @@ def test_cuda_follows_the_gpu(monkeypatch) -> None:
     assert precision.resolve_mixed_precision("auto", "cuda") == "no"
     monkeypatch.setattr(torch.cuda, "is_bf16_supported", lambda *a, **k: True)
     assert precision.resolve_mixed_precision("auto", "cuda") == "bf16"
-    assert precision.training_device_type("auto") == "cuda"
-    assert precision.training_device_type("cpu") == "cpu"
+    assert resolve_auto_device("auto") == "cuda"
+    assert resolve_auto_device("cpu") == "cpu"
 
 
 def test_unknown_setting_is_refused() -> None:
